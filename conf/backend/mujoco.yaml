@@ -1,0 +1,4 @@
+# MuJoCo simulation of RAMIEL (the default backend).
+defaults:
+  - base_mujoco
+  - _self_

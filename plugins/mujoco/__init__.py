@@ -1,0 +1,1 @@
+"""MuJoCo simulation backend for RAMIEL (entry point ``mujoco``)."""

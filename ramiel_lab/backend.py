@@ -1,0 +1,238 @@
+"""The backend plugin interface: one robot (simulated or real) behind one lifecycle.
+
+Modelled on python-can's ``BusABC``: public methods are template methods that check
+the lifecycle state and wrap a small set of ``_abstract`` hooks a plugin implements.
+The core never imports a backend; plugins are found through the entry-point group
+``ramiel_lab.backends`` (see :mod:`ramiel_lab.registry`).
+
+Lifecycle::
+
+    with Backend(cfg, robot, control_rate_hz=1000, rng=rng) as be:   # connect()
+        be.enable()                     # drives on (zero command)
+        while ...:
+            s = be.read()               # SensorReading of this tick
+            applied = be.command(Command.tensions(f))  # what was really applied
+            be.step()                   # advance one control tick / wait for it
+        be.disable()                    # drives limp (zero current)
+    # shutdown(): idempotent, also on errors; always leaves the robot limp
+
+Units: metres, seconds, newtons, amperes, radians. Wire index 0-2 extend the leg,
+3-5 retract it. "Winding" length grows as a motor winds its wire in.
+"""
+
+from __future__ import annotations
+
+import enum
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Optional
+
+import numpy as np
+
+from .errors import BackendStateError
+from .robot import N_WIRES, RobotParams
+
+
+class CommandMode(str, enum.Enum):
+    TENSION = "tension"  # wire tension setpoints [N], converted to current by the drive model
+    CURRENT = "current"  # motor current setpoints [A]
+
+
+@dataclass(frozen=True)
+class Command:
+    """Six setpoints for the wire modules, one per wire (+ = winding in / pulling)."""
+
+    mode: CommandMode
+    values: np.ndarray  # (6,)
+
+    @staticmethod
+    def tensions(tension_n: np.ndarray) -> "Command":
+        return Command(CommandMode.TENSION, _vec6(tension_n))
+
+    @staticmethod
+    def currents(current_a: np.ndarray) -> "Command":
+        return Command(CommandMode.CURRENT, _vec6(current_a))
+
+    @staticmethod
+    def zero() -> "Command":
+        return Command(CommandMode.CURRENT, np.zeros(N_WIRES))
+
+
+@dataclass(frozen=True)
+class AppliedCommand:
+    """What the drives actually applied this tick, after every clip."""
+
+    current_a: np.ndarray  # (6,) motor currents
+    tension_n: np.ndarray  # (6,) wire force the motors produce (current x force/amp)
+    clipped: np.ndarray  # (6,) bool: the request was limited (current or torque-speed)
+
+
+@dataclass(frozen=True)
+class SimTruth:
+    """Simulator ground truth. For logging and tests only: controllers never read it."""
+
+    q: np.ndarray  # (3,) roll, pitch [rad], slide [m]
+    qd: np.ndarray  # (3,)
+    foot_contact: bool
+    cog_m: np.ndarray  # (3,) whole-robot centre of gravity, world frame
+    body_pos_m: np.ndarray  # (3,) gimbal centre, world
+    body_quat: np.ndarray  # (4,) w, x, y, z, world
+    wire_tension_n: np.ndarray  # (6,) rope force in the wire
+    wire_path_m: np.ndarray  # (6,) true g(q): transit point → leg anchor length
+    winding_m: np.ndarray  # (6,) true spool position (no offset, no quantisation)
+    body_contact: bool = False  # body or landing leg touching the floor
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """Everything the robot's own sensors give at one control tick."""
+
+    t_s: float
+    winding_m: np.ndarray  # (6,) encoder wound length, arbitrary zero per power-up
+    winding_speed_mps: np.ndarray  # (6,)
+    current_a: np.ndarray  # (6,) measured motor current
+    tension_meas_n: np.ndarray  # (6,) sim: rope force; hardware: from the current
+    imu_acc_mps2: np.ndarray  # (3,) body frame, specific force
+    imu_gyro_radps: np.ndarray  # (3,) body frame
+    body_vel_mps: np.ndarray  # (3,) world frame, visual-inertial odometry (T265)
+    truth: Optional[SimTruth] = None  # None on hardware
+    faults: tuple[str, ...] = ()  # e.g. ("wire 3 snapped",)
+
+
+def _vec6(x: Any) -> np.ndarray:
+    a = np.asarray(x, dtype=float).reshape(-1)
+    if a.shape != (N_WIRES,):
+        raise ValueError(f"expected {N_WIRES} values, got shape {np.shape(x)}")
+    return a
+
+
+class _State(enum.Enum):
+    NEW = 0
+    CONNECTED = 1
+    ENABLED = 2
+    SHUT_DOWN = 3
+
+
+class Backend(ABC):
+    """Abstract robot backend. Subclass, implement the ``_hooks``, register an entry point.
+
+    Class attributes a plugin sets:
+        name: the ``backend=`` choice.
+        config_schema: a dataclass subclass of :class:`ramiel_lab.config.BackendConfig`.
+        is_simulation: True if :attr:`SensorReading.truth` is filled and the jig can be
+            applied programmatically (calibration without an operator).
+    """
+
+    name: ClassVar[str] = "abstract"
+    config_schema: ClassVar[type] = object
+    is_simulation: ClassVar[bool] = False
+
+    def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
+                 rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.robot = robot
+        self.control_dt_s = 1.0 / float(control_rate_hz)
+        self.rng = rng
+        self._state = _State.NEW
+
+    # ---- lifecycle (template methods) -------------------------------------------
+    def connect(self) -> None:
+        if self._state is _State.SHUT_DOWN:
+            raise BackendStateError(f"{self.name}: connect() after shutdown()")
+        if self._state is _State.NEW:
+            self._connect()
+            self._state = _State.CONNECTED
+
+    def enable(self) -> None:
+        self._require(_State.CONNECTED, _State.ENABLED, what="enable()")
+        if self._state is _State.CONNECTED:
+            self._enable()
+            self._state = _State.ENABLED
+
+    def read(self) -> SensorReading:
+        self._require(_State.CONNECTED, _State.ENABLED, what="read()")
+        return self._read()
+
+    def command(self, cmd: Command) -> AppliedCommand:
+        """Send setpoints; returns what was actually applied after clipping."""
+        self._require(_State.ENABLED, what="command()")
+        return self._command(cmd)
+
+    def step(self) -> None:
+        """Simulation: advance one control tick. Hardware: block until the next tick."""
+        self._require(_State.CONNECTED, _State.ENABLED, what="step()")
+        self._step()
+
+    def disable(self) -> None:
+        """Drives limp (zero current). Safe to call in any state."""
+        if self._state is _State.ENABLED:
+            try:
+                self._disable()
+            finally:
+                self._state = _State.CONNECTED
+
+    def shutdown(self) -> None:
+        """Disable and release everything. Idempotent."""
+        if self._state is _State.SHUT_DOWN:
+            return
+        try:
+            self.disable()
+        finally:
+            try:
+                if self._state is not _State.NEW:
+                    self._shutdown()
+            finally:
+                self._state = _State.SHUT_DOWN
+
+    @property
+    def enabled(self) -> bool:
+        return self._state is _State.ENABLED
+
+    def __enter__(self) -> "Backend":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.shutdown()
+
+    # ---- jig and pose (calibration / trial start) -------------------------------
+    def attach_jig(self, q_jig: np.ndarray) -> None:
+        """Fix roll, pitch, slide at ``q_jig`` (simulation: a constraint; hardware: the
+        operator mounts the jig and the backend confirms)."""
+        raise NotImplementedError(f"backend {self.name!r} has no jig")
+
+    def release_jig(self) -> None:
+        raise NotImplementedError(f"backend {self.name!r} has no jig")
+
+    def describe(self) -> dict[str, Any]:
+        """Key facts for the result metadata (rates, model hash, bus, ...)."""
+        return {"backend": self.name}
+
+    # ---- hooks -----------------------------------------------------------------
+    @abstractmethod
+    def _connect(self) -> None: ...
+
+    @abstractmethod
+    def _enable(self) -> None: ...
+
+    @abstractmethod
+    def _read(self) -> SensorReading: ...
+
+    @abstractmethod
+    def _command(self, cmd: Command) -> AppliedCommand: ...
+
+    @abstractmethod
+    def _step(self) -> None: ...
+
+    @abstractmethod
+    def _disable(self) -> None: ...
+
+    @abstractmethod
+    def _shutdown(self) -> None: ...
+
+    # ---- helpers -----------------------------------------------------------------
+    def _require(self, *states: _State, what: str) -> None:
+        if self._state not in states:
+            raise BackendStateError(
+                f"{self.name}: {what} needs state {'/'.join(s.name for s in states)}, "
+                f"backend is {self._state.name}")

@@ -1,0 +1,76 @@
+"""Wire kinematics: path lengths g(q) and the muscle Jacobian J_m(q) = dg/dq.
+
+q = (roll, pitch, slide). The gimbal rolls about body x, then pitches about the rolled y;
+the slide moves the leg frame ``slide`` metres along -z of the gimbal. A wire's path is
+the straight segment from its transit point on the body (``b``, body frame) to its
+attachment on the leg (``a``, leg frame):
+
+    p(q) = Rx(roll) Ry(pitch) (a - slide e_z),     g(q) = |b - p(q)|
+    dg/dq_j = (p - b)/g . dp/dq_j
+
+The same anchor arrays build the MuJoCo tendons, so the two agree by construction
+(tests check it against ``ten_length`` and finite differences).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .robot import RobotParams
+
+
+class WireKinematics:
+    def __init__(self, robot: RobotParams) -> None:
+        self.b = robot.body_anchors_m.copy()  # (6, 3)
+        self.a = robot.leg_anchors_m.copy()  # (6, 3)
+        self.q_min = robot.q_min
+        self.q_max = robot.q_max
+
+    def _leg_points(self, q: np.ndarray):
+        r, p, s = float(q[0]), float(q[1]), float(q[2])
+        cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+        ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+        drx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
+        dry = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
+        v = self.a.copy()
+        v[:, 2] -= s
+        rot = rx @ ry
+        pts = v @ rot.T
+        return pts, v, rx, ry, drx, dry, rot
+
+    def lengths(self, q: np.ndarray) -> np.ndarray:
+        """g(q): the six wire path lengths [m]."""
+        pts = self._leg_points(q)[0]
+        return np.linalg.norm(pts - self.b, axis=1)
+
+    def lengths_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """g(q) (6,) and J_m(q) = dg/dq (6, 3), analytic."""
+        pts, v, rx, ry, drx, dry, rot = self._leg_points(q)
+        d = pts - self.b
+        g = np.linalg.norm(d, axis=1)
+        u = d / g[:, None]
+        dp_dr = v @ (drx @ ry).T
+        dp_dp = v @ (rx @ dry).T
+        dp_ds = -rot[:, 2]
+        jac = np.empty((len(g), 3))
+        jac[:, 0] = np.einsum("ij,ij->i", u, dp_dr)
+        jac[:, 1] = np.einsum("ij,ij->i", u, dp_dp)
+        jac[:, 2] = u @ dp_ds
+        return g, jac
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.lengths_and_jacobian(q)[1]
+
+    def solve_pose(self, lengths_m: np.ndarray, q0: np.ndarray | None = None,
+                   iters: int = 30, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+        """Least-squares q with g(q) ≈ lengths (Gauss-Newton). Returns (q, residual_m)."""
+        q = np.array(q0 if q0 is not None else 0.5 * (self.q_min + self.q_max), float)
+        for _ in range(iters):
+            g, jac = self.lengths_and_jacobian(q)
+            r = g - lengths_m
+            dq, *_ = np.linalg.lstsq(jac, -r, rcond=None)
+            q = q + dq
+            if float(dq @ dq) < tol:
+                break
+        return q, self.lengths(q) - lengths_m

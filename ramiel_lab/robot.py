@@ -1,0 +1,82 @@
+"""Robot parameters as numpy arrays, built once from the ``robot`` config group."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+N_WIRES = 6
+EXTEND_WIRES = (0, 1, 2)  # lift the body
+RETRACT_WIRES = (3, 4, 5)  # pull the foot up
+JOINT_NAMES = ("roll", "pitch", "slide")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    cfg: Any  # the resolved robot config (a plain dict-like tree, read-only)
+    body_anchors_m: np.ndarray  # (6, 3), body frame
+    leg_anchors_m: np.ndarray  # (6, 3), leg frame
+    q_min: np.ndarray  # (3,) roll, pitch [rad], slide [m]
+    q_max: np.ndarray
+
+    # ---- motor / drive, derived -------------------------------------------------
+    @property
+    def wire_force_per_amp_n(self) -> float:
+        m = self.cfg.motor
+        return m.torque_constant_nm_per_a * m.reduction / m.pulley_radius_m
+
+    @property
+    def motor_rad_per_wire_m(self) -> float:
+        """Motor shaft angle per metre of wire wound (rad/m)."""
+        m = self.cfg.motor
+        return m.reduction / m.pulley_radius_m
+
+    @property
+    def spool_armature_kg(self) -> float:
+        """Rotor inertia reflected to the wire, as an equivalent mass (kg)."""
+        return self.cfg.motor.rotor_inertia_kgm2 * self.motor_rad_per_wire_m**2
+
+    @property
+    def total_mass_kg(self) -> float:
+        return float(self.cfg.body.mass_kg + self.cfg.leg.mass_kg)
+
+    def current_limits_a(self, wire_speed_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on motor current at a given winding speed (+ = winding in).
+
+        The drive pushes at most ``current_limit_a`` and at most what the supply voltage
+        can drive through the winding against the back-EMF:
+        I in [max(-Imax, (-V - Ke w)/R), min(Imax, (V - Ke w)/R)],  w = motor rad/s.
+        """
+        m = self.cfg.motor
+        emf = m.back_emf_v_s_per_rad * self.motor_rad_per_wire_m * np.asarray(wire_speed_mps)
+        hi = np.minimum(m.current_limit_a, (m.supply_voltage_v - emf) / m.winding_resistance_ohm)
+        lo = np.maximum(-m.current_limit_a, (-m.supply_voltage_v - emf) / m.winding_resistance_ohm)
+        return lo, hi
+
+    def clip_joints(self, q: np.ndarray) -> np.ndarray:
+        return np.clip(q, self.q_min, self.q_max)
+
+
+def robot_params(robot_cfg: DictConfig | Any) -> RobotParams:
+    """Build :class:`RobotParams` from the composed ``robot`` config node."""
+    if isinstance(robot_cfg, DictConfig):
+        cfg = OmegaConf.create(OmegaConf.to_container(robot_cfg, resolve=True))
+        OmegaConf.set_readonly(cfg, True)
+    else:
+        cfg = robot_cfg
+    wires = list(cfg.wires)
+    if len(wires) != N_WIRES:
+        from .errors import ConfigError
+
+        raise ConfigError(f"robot.wires: expected {N_WIRES} wires, got {len(wires)}")
+    g = cfg.gimbal
+    return RobotParams(
+        cfg=cfg,
+        body_anchors_m=np.array([w.body_anchor_m for w in wires], dtype=float),
+        leg_anchors_m=np.array([w.leg_anchor_m for w in wires], dtype=float),
+        q_min=np.array([g.roll_range_rad[0], g.pitch_range_rad[0], g.slide_range_m[0]], float),
+        q_max=np.array([g.roll_range_rad[1], g.pitch_range_rad[1], g.slide_range_m[1]], float),
+    )
