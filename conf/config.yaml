@@ -23,3 +23,21 @@ hydra:
     formatters:
       simple:
         format: "[%(asctime)s][%(levelname)s] %(message)s"
+  help:
+    app_name: ramiel-lab run
+    header: |
+      ramiel-lab run [OVERRIDES...] [-m] [--cfg job|hydra|all] [--info]
+      Run one RAMIEL trial (or a series with -m) and record it under results_dir.
+    footer: |
+      Examples:
+        ramiel-lab run trial=calibration
+        ramiel-lab run trial=calibration robot.instance.seed=3 results_dir=/data/runs
+        ramiel-lab run -m trial=calibration robot.instance.seed='range(4)'
+      Hydra's own flags: ramiel-lab run --hydra-help
+    template: |
+      ${hydra.help.header}
+      == Config groups (pick one option each: group=option) ==
+      $APP_CONFIG_GROUPS
+      == Config (override any key: key=value) ==
+      $CONFIG
+      ${hydra.help.footer}

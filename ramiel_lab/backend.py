@@ -236,3 +236,12 @@ class Backend(ABC):
             raise BackendStateError(
                 f"{self.name}: {what} needs state {'/'.join(s.name for s in states)}, "
                 f"backend is {self._state.name}")
+
+
+def instance_key(backend_cls: type[Backend], robot: RobotParams) -> str:
+    """Which calibration fits this robot: one per power-up of the real robot; in
+    simulation the power-up is drawn from ``robot.instance.seed``."""
+    key = f"{backend_cls.name}-{robot.cfg.name}"
+    if backend_cls.is_simulation:
+        key += f"-instance{robot.cfg.instance.seed}"
+    return key

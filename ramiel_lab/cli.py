@@ -1,0 +1,212 @@
+"""``ramiel-lab``: the command line. A thin layer over :mod:`ramiel_lab.runner`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, NoReturn, Optional
+
+import click
+
+from . import __version__
+from .errors import ConfigError, RamielError
+
+USAGE_ERROR = 2
+
+
+def _fail(msg: str, code: int = USAGE_ERROR) -> NoReturn:
+    click.echo(f"ramiel-lab: error: {msg}", err=True)
+    sys.exit(code)
+
+
+# --------------------------------------------------------------------------- config errors
+
+
+def describe_config_error(exc: BaseException) -> str:
+    """One line for a Hydra/OmegaConf composition error: the bad key and valid choices."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
+
+    chain = []
+    e: Optional[BaseException] = exc
+    while e is not None and e not in chain:
+        chain.append(e)
+        e = e.__cause__ or e.__context__
+    for e in chain:
+        if isinstance(e, MissingConfigException) and e.missing_cfg_file:
+            group, _, name = str(e.missing_cfg_file).rpartition("/")
+            opts = ", ".join(o for o in (e.options or []) if not o.startswith("base_"))
+            if group:
+                return f"unknown {group} {name!r}; valid choices: {opts or 'none'}"
+            return f"config {name!r} not found"
+    for e in chain:
+        if isinstance(e, ConfigKeyError) and getattr(e, "full_key", None):
+            valid = _valid_keys(e)
+            hint = f" (valid keys: {', '.join(valid)})" if valid else ""
+            return f"unknown config key {e.full_key!r}{hint}"
+    for e in chain:
+        if isinstance(e, ValidationError) and getattr(e, "full_key", None):
+            first = str(e.msg if hasattr(e, "msg") else e).splitlines()[0]
+            return f"bad value for {e.full_key!r}: {first}"
+    for e in chain:
+        if isinstance(e, OverrideParseException):
+            return f"cannot parse override {e.override!r}: {str(e.message).splitlines()[0]}"
+    for e in chain:
+        if isinstance(e, OmegaConfBaseException) and getattr(e, "full_key", None):
+            return f"{e.full_key}: {str(e).splitlines()[0]}"
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return "; ".join(lines[:2]) if lines else type(exc).__name__
+
+
+def _valid_keys(e: Any) -> list[str]:
+    import dataclasses
+
+    t = getattr(e, "object_type", None)
+    if t is not None and dataclasses.is_dataclass(t):
+        return [f.name for f in dataclasses.fields(t)]
+    return []
+
+
+def _validate(argv: list[str]) -> Any:
+    """Compose the first job of ``argv`` before Hydra runs, so that a config error is
+    one line and exit 2 instead of Hydra's multi-line report."""
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from .runner import compose_config
+
+    args = get_args_parser().parse_args(argv)
+    try:
+        parsed = OverridesParser.create().parse_overrides(args.overrides)
+    except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
+        _fail(describe_config_error(e))
+    first = []
+    for o in parsed:
+        if o.get_key_element().lstrip("+~").startswith("hydra"):
+            continue
+        if o.is_sweep_override():
+            if not args.multirun:
+                _fail(f"{o.input_line!r} is a sweep; add -m to run a series")
+            first.append(f"{o.get_key_element()}={next(iter(o.sweep_string_iterator()))}")
+        else:
+            first.append(o.input_line)
+    try:
+        return compose_config(first)
+    except Exception as e:  # noqa: BLE001
+        _fail(describe_config_error(e))
+
+
+# --------------------------------------------------------------------------- commands
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="ramiel-lab")
+def cli() -> None:
+    """Run, record and compare RAMIEL experiments (simulation or the real robot).
+
+    \b
+    Quick start:
+      ramiel-lab run trial=calibration          # the 0.5 N jig routine (MuJoCo)
+      ramiel-lab run --help                     # config groups and every option
+      ramiel-lab backends                       # installed backend plugins
+    Results go to runs/<trial-id>/ (summary/events/timeseries Parquet).
+    """
+
+
+@cli.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True,
+                               "help_option_names": []})
+@click.argument("hydra_args", nargs=-1, type=click.UNPROCESSED)
+def run(hydra_args: tuple[str, ...]) -> None:
+    """Run one trial, or a series with -m. Arguments are Hydra overrides and flags.
+
+    \b
+    Examples:
+      ramiel-lab run trial=calibration
+      ramiel-lab run trial=calibration robot.instance.seed=3 results_dir=/data/runs
+      ramiel-lab run -m trial=calibration robot.instance.seed='range(4)'
+      ramiel-lab run trial=calibration --cfg job      # print the composed config
+      ramiel-lab run --help                           # Hydra's help: groups, options
+    """
+    argv = list(hydra_args)
+    if not any(a in ("--shell-completion", "-sc") for a in argv):
+        _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")])
+    from .hydra_app import hydra_main
+
+    sys.argv = ["ramiel-lab run", *argv]
+    hydra_main()
+
+
+@cli.command()
+def backends() -> None:
+    """List installed backend plugins (entry points ``ramiel_lab.backends``)."""
+    from .registry import BACKEND_GROUP, TRIAL_GROUP, info, load
+
+    for title, group in (("backends", BACKEND_GROUP), ("trials", TRIAL_GROUP)):
+        click.echo(f"{title} ({group}):")
+        for p in info(group):
+            try:
+                cls = load(group, p.name)
+                doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+                state = ""
+            except RamielError as e:
+                doc, state = "", f"  [BROKEN: {e}]"
+            click.echo(f"  {p.name:<14} {p.distribution} {p.version}  {p.target}{state}")
+            if doc:
+                click.echo(f"  {'':<14} {doc}")
+            click.echo(f"  {'':<14} from {p.location}")
+
+
+@cli.group()
+def model() -> None:
+    """The robot model (MuJoCo)."""
+
+
+@model.command("export")
+@click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("overrides", nargs=-1)
+def model_export(path: Path, overrides: tuple[str, ...]) -> None:
+    """Write the compiled scene (robot + floor) as MJCF to PATH.
+
+    OVERRIDES are Hydra overrides of the robot, e.g. robot.leg.mass_kg=0.6.
+    Open the file with MuJoCo's own tools: python -m mujoco.viewer --mjcf=PATH
+    """
+    from .registry import load_backend
+    from .robot import robot_params
+
+    cfg = _validate(list(overrides))
+    backend_cls = load_backend(cfg.backend.name)
+    export = getattr(backend_cls, "export_model", None)
+    if export is None:
+        _fail(f"backend {cfg.backend.name!r} has no model to export")
+    xml = export(cfg.backend, robot_params(cfg.robot))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(xml)
+    click.echo(f"wrote {path} ({len(xml)} bytes)")
+
+
+@cli.command()
+@click.argument("run_dirs", nargs=-1, required=True,
+                type=click.Path(exists=True, file_okay=False, path_type=Path))
+def recover(run_dirs: tuple[Path, ...]) -> None:
+    """Make a killed trial's folder whole: merge flushed data into valid Parquet.
+
+    Reading a folder with the library (or `stats`) recovers it automatically too.
+    """
+    from .results import recover as _recover
+
+    for d in run_dirs:
+        report = _recover(d)
+        click.echo(f"{d}: {report}")
+
+
+def main() -> None:
+    try:
+        cli(standalone_mode=True)
+    except ConfigError as e:
+        _fail(str(e), e.exit_code)
+    except RamielError as e:
+        _fail(str(e), e.exit_code)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,346 @@
+"""Joint-state EKF from the wire encoders (DESIGN.md §2).
+
+State x = [q; q̇] ∈ R⁶, q = (roll [rad], pitch [rad], slide [m]).
+Measurement z = [l; l̇] ∈ R¹² (calibrated wire *path* lengths [m] and their rates [m/s]).
+
+    x_{i+1} = F x_i + w,     F = [[I, dt I], [0, I]]         (constant velocity)
+    z_i     = h(x_i) + v,    h(x) = [g(q); J_m(q) q̇]
+
+with the analytic measurement Jacobian
+
+    H = [[J_m,            0  ],
+         [∂(J_m q̇)/∂q,   J_m ]].
+
+The lower-left block is the Hessian of g contracted with q̇. Writing p_i(q) for the leg
+anchor of wire i (gimbal frame), d_i = p_i − b_i, g_i = |d_i|, u_i = d_i / g_i and
+w_i = Σ_j ∂p_i/∂q_j q̇_j (the anchor velocity, so ġ_i = u_i·w_i):
+
+    ∂ġ_i/∂q_k = (∂p_i/∂q_k · w_i − J_ik ġ_i) / g_i  +  u_i · ∂w_i/∂q_k
+
+(first term: the change of the wire direction u, second: the change of the anchor
+velocity). ∂w/∂q_k needs the second derivatives of p = Rx(roll) Ry(pitch) (a − slide e_z),
+which are products of Rx, Rx', Rx'' with Ry, Ry', Ry''.
+
+Two numerically equivalent implementations of one EKF step:
+
+* ``implementation="filterpy"``: filterpy's :class:`ExtendedKalmanFilter` (``predict`` +
+  ``update`` with the 12×12 innovation inverse and the Joseph-form covariance update),
+  the reference.
+* ``implementation="fast"`` (the default): the same filter with the update written in
+  information form for the diagonal R, ``P⁺ = (I + P Hᵀ R⁻¹ H)⁻¹ P``,
+  ``K = P⁺ Hᵀ R⁻¹`` — one 6×6 solve instead of a 12×12 inverse, and no generic-code
+  overhead. ``tests/test_estimation.py`` checks it against the filterpy path step for step
+  (same estimates to ~1e-12) over trajectories with touchdowns and slack wires.
+
+Down-weighting: on the rising edge of ``touchdown`` the retracting wires
+(:data:`ramiel_lab.robot.RETRACT_WIRES`) get both their length and speed variances
+multiplied by ``downweight_factor`` for ``touchdown_downweight_s``; any wire flagged
+``slack`` gets the same while it is flagged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..robot import N_WIRES, RETRACT_WIRES
+
+__all__ = ["EstimatorConfig", "JointEKF", "measurement_model"]
+
+
+@dataclass
+class EstimatorConfig:
+    """Schema of the ``estimator`` config group (``conf/estimator/*.yaml``).
+
+    Joint-indexed lists are ordered (roll, pitch, slide); their units are spelled out per
+    element in the field name (``rad_rad_m`` = [rad, rad, m]).
+    """
+
+    # ---- joint EKF ------------------------------------------------------------------
+    implementation: str = "fast"  # "fast" (tested equal to filterpy) or "filterpy"
+    # Process noise as random walks, Q = diag(σ_q², σ_q̇²)·dt (independent of the rate):
+    process_noise_q_rad_rad_m_per_sqrt_s: list[float] = field(
+        default_factory=lambda: [0.01, 0.01, 0.01])
+    process_noise_qd_radps_radps_mps_per_sqrt_s: list[float] = field(
+        default_factory=lambda: [10.0, 10.0, 10.0])
+    wire_length_std_m: float = 2.0e-4  # encoder quantisation, wire stretch, calibration
+    wire_speed_std_mps: float = 0.02
+    touchdown_downweight_s: float = 0.1  # retracting wires weighted down after touchdown
+    downweight_factor: float = 1.0e4  # variance inflation of a down-weighted wire
+    slack_tension_threshold_n: float = 2.0  # measured tension below this = slack wire
+    initial_std_q_rad_rad_m: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.02])
+    initial_std_qd_radps_radps_mps: list[float] = field(
+        default_factory=lambda: [0.5, 0.5, 0.5])
+    # ---- body attitude (Madgwick IMU filter) ----------------------------------------
+    attitude_implementation: str = "lean"  # "lean" (tested equal to ahrs) or "ahrs"
+    madgwick_beta: float = 0.05  # gradient-step gain [1/s] (ahrs' ``gain``)
+
+
+def _cfg_get(cfg: Any, name: str) -> Any:
+    """Read a field from a dataclass, DictConfig or dict; missing → the schema default."""
+    if isinstance(cfg, dict):
+        if name in cfg:
+            return cfg[name]
+    elif cfg is not None and hasattr(cfg, name):
+        return getattr(cfg, name)
+    return getattr(EstimatorConfig(), name)
+
+
+def _vec(x: Any, n: int, what: str) -> np.ndarray:
+    a = np.asarray(list(x) if not isinstance(x, np.ndarray) else x, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{what}: expected {n} values, got shape {a.shape}")
+    return a
+
+
+# --------------------------------------------------------------------------- h(x), H(x)
+
+
+class _MeasurementModel:
+    """h(x) and H(x) for the six wires, vectorised over the wires.
+
+    All leg-side vectors are affine in v_aug = [a − slide e_z; 1]: each quantity below is
+    a 3×4 matrix M_m with  quantity_i = M_m v_aug,i  for wire i. They are built from the
+    products Rx^(i) Ry^(j) (i-th / j-th derivative), which have the closed form
+
+        Rx^(i) Ry^(j) = [[x C', 0, x S'], [S S', C y, -S C'], [-C S', S y, C C']],
+
+    x = δ_i0, y = δ_j0, (C, S) = i-th derivative of (cos roll, sin roll), (C', S') the
+    j-th derivative of (cos pitch, sin pitch). Quantities (m): 0 p, 1 ∂p/∂roll,
+    2 ∂p/∂pitch, 3 ∂p/∂slide, 4 w = ṗ, 5 ∂w/∂roll, 6 ∂w/∂pitch, 7 ∂w/∂slide.
+    """
+
+    def __init__(self, kin: Any) -> None:
+        a = np.asarray(kin.a, float)
+        self.b = np.asarray(kin.b, float).copy()
+        n = a.shape[0]
+        self.n = n
+        self._a_aug = np.hstack([a, np.ones((n, 1))])  # homogeneous leg anchors
+        self._ez_aug = np.array([0.0, 0.0, 1.0, 0.0])
+        self.H = np.zeros((2 * n, 6))
+        self.h = np.zeros(2 * n)
+
+    @staticmethod
+    def affine_maps(x: np.ndarray) -> np.ndarray:
+        """The eight 3×4 maps, as a (24, 4) array ordered (xyz component k, quantity m)."""
+        r, p, s, rd, pd, sd = x.tolist()
+        cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+        crcp, crsp, srcp, srsp = cr * cp, cr * sp, sr * cp, sr * sp
+        m00 = (cp, 0.0, sp, srsp, cr, -srcp, -crsp, sr, crcp)  # Rx Ry
+        m10 = (0.0, 0.0, 0.0, crsp, -sr, -crcp, srsp, cr, -srcp)  # Rx' Ry
+        m01 = (-sp, 0.0, cp, srcp, 0.0, srsp, -crcp, 0.0, -crsp)  # Rx Ry'
+        m20 = (0.0, 0.0, 0.0, -srsp, -cr, srcp, crsp, -sr, -crcp)  # Rx'' Ry
+        m11 = (0.0, 0.0, 0.0, crcp, 0.0, crsp, srcp, 0.0, srsp)  # Rx' Ry'
+        m02 = (-cp, 0.0, -sp, -srsp, 0.0, srcp, crsp, 0.0, -crcp)  # Rx Ry''
+        rows: list[float] = []
+        ext = rows.extend
+        for k in range(3):
+            i0, i1, i2 = 3 * k, 3 * k + 1, 3 * k + 2
+            e00, e10, e01 = -m00[i2], -m10[i2], -m01[i2]  # −M e_z: slide derivatives
+            ext((m00[i0], m00[i1], m00[i2], 0.0,
+                 m10[i0], m10[i1], m10[i2], 0.0,
+                 m01[i0], m01[i1], m01[i2], 0.0,
+                 0.0, 0.0, 0.0, e00,
+                 m10[i0] * rd + m01[i0] * pd, m10[i1] * rd + m01[i1] * pd,
+                 m10[i2] * rd + m01[i2] * pd, e00 * sd,
+                 m20[i0] * rd + m11[i0] * pd, m20[i1] * rd + m11[i1] * pd,
+                 m20[i2] * rd + m11[i2] * pd, e10 * sd,
+                 m11[i0] * rd + m02[i0] * pd, m11[i1] * rd + m02[i1] * pd,
+                 m11[i2] * rd + m02[i2] * pd, e01 * sd,
+                 0.0, 0.0, 0.0, e10 * rd + e01 * pd))
+        return np.array(rows).reshape(24, 4)
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Returns (h (12,), H (12, 6)); both are internal buffers, overwritten next call."""
+        M = self.affine_maps(x)
+        v = self._a_aug - float(x[2]) * self._ez_aug  # (n, 4)
+        T = (v @ M.T).reshape(self.n, 3, 8)  # (wire, xyz, quantity)
+        d = T[:, :, 0] - self.b
+        g = np.sqrt(np.einsum("wi,wi->w", d, d))
+        u = d / g[:, None]
+        # u · [∂p/∂q (3), w, ∂w/∂q (3)]  →  J_m (3), ġ, u·∂w/∂q (3)
+        U = np.einsum("wi,wim->wm", u, T[:, :, 1:])
+        jac = U[:, 0:3]
+        gd = U[:, 3]
+        dpw = np.einsum("wik,wi->wk", T[:, :, 1:4], T[:, :, 4])  # ∂p/∂q_k · w
+        n = self.n
+        h, H = self.h, self.H
+        h[:n] = g
+        h[n:] = gd
+        H[:n, :3] = jac
+        H[n:, 3:] = jac
+        H[n:, :3] = (dpw - jac * gd[:, None]) / g[:, None] + U[:, 4:7]
+        return h, H
+
+
+def measurement_model(kin: Any, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """h(x) (12,) and its analytic Jacobian H(x) (12, 6) for the wire kinematics ``kin``."""
+    h, H = _MeasurementModel(kin)(np.asarray(x, float).reshape(6))
+    return h.copy(), H.copy()
+
+
+# --------------------------------------------------------------------------- the EKF
+
+
+class JointEKF:
+    """EKF on x = [q; q̇] from wire path lengths and speeds, one :meth:`step` per tick.
+
+    Args:
+        kin: :class:`ramiel_lab.kinematics.WireKinematics` (uses its anchors ``a``, ``b``).
+        cfg: :class:`EstimatorConfig` (or a DictConfig / dict with its fields).
+        dt_s: the control period.
+        q0: initial joint estimate (3,); q̇ starts at 0.
+    """
+
+    def __init__(self, kin: Any, cfg: Any, dt_s: float, q0: Any) -> None:
+        self.kin = kin
+        self.cfg = cfg
+        self.dt_s = float(dt_s)
+        impl = str(_cfg_get(cfg, "implementation"))
+        if impl not in ("fast", "filterpy"):
+            raise ValueError(f"estimator.implementation: 'fast' or 'filterpy', got {impl!r}")
+        self.implementation = impl
+        dt = self.dt_s
+        sq = _vec(_cfg_get(cfg, "process_noise_q_rad_rad_m_per_sqrt_s"), 3, "process noise q")
+        sqd = _vec(_cfg_get(cfg, "process_noise_qd_radps_radps_mps_per_sqrt_s"), 3,
+                   "process noise qd")
+        self.Q = np.diag(np.concatenate([sq**2, sqd**2]) * dt)
+        self.F = np.eye(6)
+        self.F[:3, 3:] = dt * np.eye(3)
+        self._FT = self.F.T.copy()
+        self._P0 = np.diag(np.concatenate([
+            _vec(_cfg_get(cfg, "initial_std_q_rad_rad_m"), 3, "initial std q"),
+            _vec(_cfg_get(cfg, "initial_std_qd_radps_radps_mps"), 3, "initial std qd")]) ** 2)
+        n = N_WIRES
+        self._R_base = np.concatenate([
+            np.full(n, float(_cfg_get(cfg, "wire_length_std_m")) ** 2),
+            np.full(n, float(_cfg_get(cfg, "wire_speed_std_mps")) ** 2)])
+        self.downweight_factor = float(_cfg_get(cfg, "downweight_factor"))
+        self.touchdown_downweight_s = float(_cfg_get(cfg, "touchdown_downweight_s"))
+        self.slack_tension_threshold_n = float(_cfg_get(cfg, "slack_tension_threshold_n"))
+        self._downweight_ticks = int(round(self.touchdown_downweight_s / dt))
+        self._retract = np.zeros(n, bool)
+        self._retract[list(RETRACT_WIRES)] = True
+        self._model = _MeasurementModel(kin)
+        self._z = np.empty(2 * n)
+        self._I6 = np.eye(6)
+        if impl == "filterpy":
+            from filterpy.kalman import ExtendedKalmanFilter
+
+            self._kf = ExtendedKalmanFilter(dim_x=6, dim_z=2 * n)
+            self._kf.F = self.F.copy()
+            self._kf.Q = self.Q.copy()
+        self.reset(q0)
+
+    # ---- state -------------------------------------------------------------------
+    def reset(self, q0: Any, qd0: Any = 0.0) -> None:
+        """Restart at q0 (3,), q̇0 (3,) or scalar, with the configured initial covariance."""
+        x = np.empty(6)
+        x[:3] = _vec(q0, 3, "q0")
+        x[3:] = np.broadcast_to(np.asarray(qd0, float), (3,))
+        self._x = x
+        self._P = self._P0.copy()
+        self._ticks_left = 0  # down-weighting of the retracting wires after touchdown
+        self._prev_touchdown = False
+        self.weighted_down = np.zeros(N_WIRES, bool)  # last step's down-weighted wires
+        if self.implementation == "filterpy":
+            self._kf.x = x.copy()  # 1-D state: keeps filterpy's x/z shapes consistent
+            self._kf.P = self._P0.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """[q; q̇] (6,), a copy."""
+        return (self._kf.x if self.implementation == "filterpy" else self._x).copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        return (self._kf.P if self.implementation == "filterpy" else self._P).copy()
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.x[:3]
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.x[3:]
+
+    def slack_from_tension(self, tension_n: np.ndarray) -> np.ndarray:
+        """Slack flags (6,) bool: measured tension below ``slack_tension_threshold_n``."""
+        return np.asarray(tension_n, float) < self.slack_tension_threshold_n
+
+    def measurement_variance(self, *, touchdown: bool = False,
+                             slack: np.ndarray | None = None) -> np.ndarray:
+        """Diagonal of R (12,) for this tick; advances the touchdown window (used by step)."""
+        if touchdown and not self._prev_touchdown:
+            self._ticks_left = self._downweight_ticks
+        self._prev_touchdown = bool(touchdown)
+        down = self._retract if self._ticks_left > 0 else None
+        if self._ticks_left > 0:
+            self._ticks_left -= 1
+        if slack is not None:
+            sl = np.asarray(slack, bool).reshape(N_WIRES)
+            down = sl if down is None else (down | sl)
+        if down is None or not down.any():
+            self.weighted_down = np.zeros(N_WIRES, bool)
+            return self._R_base
+        self.weighted_down = down.copy()
+        r = self._R_base.copy()
+        dd = np.concatenate([down, down])
+        r[dd] *= self.downweight_factor
+        return r
+
+    # ---- one tick ----------------------------------------------------------------
+    def step(self, wire_len_m: np.ndarray, wire_speed_mps: np.ndarray, *,
+             touchdown: bool = False,
+             slack: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Predict + update with one tick of wire path lengths [m] and speeds [m/s].
+
+        ``touchdown``: the controller's touchdown flag; its rising edge starts the
+        ``touchdown_downweight_s`` window for the retracting wires (a one-tick pulse and a
+        level "in contact" signal behave the same). ``slack``: (6,) bool, wires whose
+        measurement is inflated this tick. Returns (q_est (3,), q̇_est (3,)) as new arrays.
+        """
+        z = self._z
+        z[:N_WIRES] = wire_len_m
+        z[N_WIRES:] = wire_speed_mps
+        rdiag = self.measurement_variance(touchdown=touchdown, slack=slack)
+        if self.implementation == "filterpy":
+            return self._step_filterpy(z, rdiag)
+        return self._step_fast(z, rdiag)
+
+    def _step_fast(self, z: np.ndarray, rdiag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # predict
+        x = self.F @ self._x
+        P = self.F @ self._P @ self._FT + self.Q
+        # update, information form for diagonal R:  P⁺ = (I + P HᵀR⁻¹H)⁻¹ P
+        h, H = self._model(x)
+        HtRi = H.T / rdiag  # (6, 12)
+        P = np.linalg.solve(self._I6 + P @ (HtRi @ H), P)
+        P = 0.5 * (P + P.T)
+        x = x + P @ (HtRi @ (z - h))  # K = P⁺ Hᵀ R⁻¹
+        self._x = x
+        self._P = P
+        return x[:3].copy(), x[3:].copy()
+
+    def _step_filterpy(self, z: np.ndarray, rdiag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        kf = self._kf
+        kf.predict()
+        model = self._model
+        cache = {}
+
+        def hjac(x: np.ndarray) -> np.ndarray:
+            h, H = model(x)
+            cache["h"] = h
+            return H
+
+        def hx(x: np.ndarray) -> np.ndarray:  # filterpy calls it after hjac, same x
+            return cache["h"]
+
+        kf.update(z.copy(), HJacobian=hjac, Hx=hx, R=np.diag(rdiag))
+        x = kf.x
+        return x[:3].copy(), x[3:].copy()
+
+
