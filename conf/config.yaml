@@ -2,6 +2,7 @@
 defaults:
   - ramiel_schema
   - robot: ramiel
+  - estimator: default
   - backend: mujoco
   - trial: calibration
   - _self_

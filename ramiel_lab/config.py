@@ -23,6 +23,7 @@ class BodyConfig:
     com_m: list[float] = MISSING  # CoM in the body frame (origin = gimbal centre)
     half_size_m: list[float] = MISSING  # visual/collision box half extents
     box_center_m: list[float] = MISSING
+    imu_pos_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # IMU site, body frame
 
 
 @dataclass
@@ -34,6 +35,7 @@ class GimbalConfig:
     slide_damping_ns_per_m: float = 0.0
     slide_friction_n: float = 0.0  # Coulomb friction of the slide bearing
     ring_mass_kg: float = 1e-3  # the two gimbal rings, counted inside body.mass_kg
+    ring_radius_m: float = 0.04  # ring size, only for the rings' (tiny) inertia
 
 
 @dataclass
@@ -149,6 +151,7 @@ class RamielConfig:
     trial: Any = MISSING
     backend: Any = MISSING
     robot: RobotConfig = MISSING
+    estimator: Any = MISSING
     seed: int = 0  # trial RNG: sensor noise, disturbances
     results_dir: str = "runs"
     calibration: str = "latest"  # "latest" or a path to a calibration.json / its folder
@@ -162,3 +165,6 @@ def register_schemas() -> None:
     cs = ConfigStore.instance()
     cs.store(name="ramiel_schema", node=RamielConfig)
     cs.store(group="robot", name="base_robot", node=RobotConfig)
+    from .estimation import EstimatorConfig
+
+    cs.store(group="estimator", name="base_estimator", node=EstimatorConfig)

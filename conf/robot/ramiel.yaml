@@ -15,6 +15,7 @@ body:
   com_m: [0.0, 0.0, 0.0]
   half_size_m: [0.16, 0.16, 0.10]    # frame box for collision/visual
   box_center_m: [0.0, 0.0, 0.0]
+  imu_pos_m: [0.0, 0.0, 0.0]         # IMU at the gimbal centre
 
 gimbal:
   roll_range_rad: [-0.79, 0.79]      # Table I
@@ -24,6 +25,7 @@ gimbal:
   slide_damping_ns_per_m: 0.5
   slide_friction_n: 0.0
   ring_mass_kg: 0.001
+  ring_radius_m: 0.04
 
 leg:
   mass_kg: 0.5                       # Table I

@@ -37,7 +37,7 @@ class MujocoBackendConfig(BackendConfig):
     # jig (calibration): gimbal-centre height while the jig holds the robot in the air
     jig_height_m: float = 1.5
     jig_solref: list[float] = field(default_factory=lambda: [0.002, 1.0])
-    jig_solimp: list[float] = field(default_factory=lambda: [0.95, 0.99, 0.001])
+    jig_solimp: list[float] = field(default_factory=lambda: [0.95, 0.99, 0.001, 0.5, 2.0])
 
     # ---- sensor models (noise drawn from the trial rng) ---------------------------------
     encoder_quantise: bool = True  # round wound length to robot.motor.encoder_counts_per_rev

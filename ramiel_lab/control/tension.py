@@ -16,9 +16,9 @@ makes the minimiser unique (the ε → 0 limit is "nearest τ, then least ‖f�
     minimise   ‖W (−J_mᵀ f − τ)‖² + ε ‖f‖²
     subject to f_min ≤ f ≤ f_max
 
-W = diag(fallback_weights) is per unit of the residual: the defaults (100 per N·m
+W = diag(fallback_weights) is per unit of the residual: the defaults (1000 per N·m
 on roll and pitch, 1 per N on the slide) make one N·m of attitude error cost as
-much as 100 N of missing slide force, so the body attitude is kept while thrust
+much as 1000 N of missing slide force, so the body attitude is kept while thrust
 saturates. The solution is then ``feasible=False`` with status ``"fallback"``.
 
 The decision is made the same way for every solver (the template method
@@ -29,8 +29,10 @@ inside [f_min, f_max], whatever the input.
 
 Solvers, by name (:func:`make_tension_solver`):
 
-* ``"daqp"`` — hot path; the dual active-set solver DAQP (exact, warm-free, ≈ 5 µs
-  per QP call on the lab machines).
+* ``"daqp"`` — hot path; the dual active-set solver DAQP (exact; ≈ 5 µs per QP
+  call, ≈ 10 µs per solve() on the lab machines). Under heavy thrust saturation
+  (slide residual r_s) the quadratic trade leaves an attitude error of about
+  r_s·k/w_att² (k ≈ 6 N per N·m): ≤ 0.05 N·m at 3000 N requested with the defaults..
 * ``"cvxpy"`` — the reference: two parametrised (DPP) cvxpy problems built once and
   re-solved with Clarabel at tightened tolerances.
 """
@@ -38,6 +40,7 @@ Solvers, by name (:func:`make_tension_solver`):
 from __future__ import annotations
 
 import abc
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -70,10 +73,10 @@ class TensionQPConfig:
     # accept the equality QP only if max|−J_mᵀ f − τ| ≤ eq_tol  [N·m for roll/pitch, N for slide]
     eq_tol: float = 1e-6
     # fallback W = diag(roll [1/(N·m)], pitch [1/(N·m)], slide [1/N]): attitude above thrust
-    fallback_weights: list[float] = field(default_factory=lambda: [100.0, 100.0, 1.0])
+    fallback_weights: list[float] = field(default_factory=lambda: [1000.0, 1000.0, 1.0])
     # fallback ε [1/N²]: tension penalty that makes the fallback unique; biases the
-    # achieved τ by about ε·|f|/w (≈ 0.2 N of slide force at ε = 1e-3, f = 230 N)
-    fallback_reg: float = 1e-3
+    # achieved τ by about ε·|f|/w (≈ 0.02 N of slide force at the defaults)
+    fallback_reg: float = 1e-4
 
 
 class TensionSolverError(ConfigError, ValueError):
@@ -163,13 +166,13 @@ class TensionSolver(abc.ABC):
         # validated slow path.
         f = self._solve_equality(jac_m, tau)
         if f is not None:
-            np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)  # also NaN-safe
+            np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)  # NaN stays NaN: rejected below
             jf = jac_m.T @ f
             r = jf + tau  # = τ − τ_achieved
             if float(np.abs(r).max()) <= self.eq_tol:
                 return TensionSolution(f, np.negative(jf, out=jf), True, "optimal")
 
-        if not (np.isfinite(jac_m).all() and np.isfinite(tau).all()):
+        if not np.isfinite(float(jac_m.sum()) + float(tau.sum())):
             f = self._f_min_vec.copy()
             jac_ok = bool(np.isfinite(jac_m).all())
             tau_ach = -(jac_m.T @ f) if jac_ok else np.zeros(N_JOINTS)
@@ -180,7 +183,7 @@ class TensionSolver(abc.ABC):
         if f is None or not np.isfinite(f).all():
             f = self._last_resort(jac_m, tau)
             status = "fallback_clipped"
-        f = np.clip(f, self.f_min, self.f_max)
+        np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)
         return TensionSolution(f, -(jac_m.T @ f), False, status)
 
     def _last_resort(self, jac_m: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -243,7 +246,11 @@ class CvxpyTensionSolver(TensionSolver):
 
     name = "cvxpy"
     CLARABEL_SETTINGS: ClassVar[dict[str, Any]] = dict(
-        tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10,
+        tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14, tol_ktratio=1e-10,
+        tol_infeas_abs=1e-10, tol_infeas_rel=1e-10, max_iter=200,
+    )
+    CLARABEL_RETRY_SETTINGS: ClassVar[dict[str, Any]] = dict(
+        tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11, tol_ktratio=1e-9,
         tol_infeas_abs=1e-10, tol_infeas_rel=1e-10, max_iter=200,
     )
 
@@ -278,15 +285,31 @@ class CvxpyTensionSolver(TensionSolver):
         assert self._prob_eq.is_dpp() and self._prob_fb.is_dpp()
 
     def _run(self, prob, var) -> np.ndarray | None:
-        try:
-            prob.solve(solver=self._cp.CLARABEL, **self.CLARABEL_SETTINGS)
-        except self._cp.error.SolverError:
-            return None
-        if prob.status not in (self._cp.OPTIMAL, self._cp.OPTIMAL_INACCURATE):
-            return None
-        return None if var.value is None else np.array(var.value, dtype=float)
+        """Solve at the tight tolerances; if Clarabel only reaches "almost solved" there,
+        retry at the looser ones and keep the better (lower objective) of the two."""
+        cp = self._cp
+        best: tuple[float, np.ndarray] | None = None
+        for settings in (self.CLARABEL_SETTINGS, self.CLARABEL_RETRY_SETTINGS):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # "solution may be inaccurate"
+                    prob.solve(solver=cp.CLARABEL, **settings)
+            except cp.error.SolverError:
+                continue
+            if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or var.value is None:
+                continue
+            x = np.array(var.value, dtype=float)
+            if prob.status == cp.OPTIMAL and best is None:
+                return x
+            if best is None or float(prob.value) < best[0]:
+                best = (float(prob.value), x)
+            if prob.status == cp.OPTIMAL:
+                break
+        return None if best is None else best[1]
 
     def _solve_equality(self, jac_m, tau):
+        if not (np.isfinite(jac_m).all() and np.isfinite(tau).all()):
+            return None  # cvxpy rejects non-finite parameters; solve() reports it
         self._jac.value = jac_m
         self._tau.value = tau
         return self._run(self._prob_eq, self._f_eq)

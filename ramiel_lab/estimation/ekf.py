@@ -30,7 +30,9 @@ Two numerically equivalent implementations of one EKF step:
   information form for the diagonal R, ``P⁺ = (I + P Hᵀ R⁻¹ H)⁻¹ P``,
   ``K = P⁺ Hᵀ R⁻¹`` — one 6×6 solve instead of a 12×12 inverse, and no generic-code
   overhead. ``tests/test_estimation.py`` checks it against the filterpy path step for step
-  (same estimates to ~1e-12) over trajectories with touchdowns and slack wires.
+  (same estimates to ~1e-13) over trajectories with touchdowns and slack wires.
+  Per step (dev machine, ``benchmarks/bench_estimation.py``): fast ≈ 34 µs median, of which
+  ≈ 21 µs is h(x), H(x) (shared by both paths); filterpy ≈ 57-62 µs.
 
 Down-weighting: on the rising edge of ``touchdown`` the retracting wires
 (:data:`ramiel_lab.robot.RETRACT_WIRES`) get both their length and speed variances
@@ -45,6 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..robot import N_WIRES, RETRACT_WIRES
 
@@ -76,7 +79,7 @@ class EstimatorConfig:
         default_factory=lambda: [0.5, 0.5, 0.5])
     # ---- body attitude (Madgwick IMU filter) ----------------------------------------
     attitude_implementation: str = "lean"  # "lean" (tested equal to ahrs) or "ahrs"
-    madgwick_beta: float = 0.05  # gradient-step gain [1/s] (ahrs' ``gain``)
+    madgwick_beta: float = 0.04  # gradient-step gain [1/s] (ahrs' ``gain``)
 
 
 def _cfg_get(cfg: Any, name: str) -> Any:
@@ -129,28 +132,49 @@ class _MeasurementModel:
         r, p, s, rd, pd, sd = x.tolist()
         cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
         crcp, crsp, srcp, srsp = cr * cp, cr * sp, sr * cp, sr * sp
-        m00 = (cp, 0.0, sp, srsp, cr, -srcp, -crsp, sr, crcp)  # Rx Ry
-        m10 = (0.0, 0.0, 0.0, crsp, -sr, -crcp, srsp, cr, -srcp)  # Rx' Ry
-        m01 = (-sp, 0.0, cp, srcp, 0.0, srsp, -crcp, 0.0, -crsp)  # Rx Ry'
-        m20 = (0.0, 0.0, 0.0, -srsp, -cr, srcp, crsp, -sr, -crcp)  # Rx'' Ry
-        m11 = (0.0, 0.0, 0.0, crcp, 0.0, crsp, srcp, 0.0, srsp)  # Rx' Ry'
-        m02 = (-cp, 0.0, -sp, -srsp, 0.0, srcp, crsp, 0.0, -crcp)  # Rx Ry''
-        rows: list[float] = []
-        ext = rows.extend
-        for k in range(3):
-            i0, i1, i2 = 3 * k, 3 * k + 1, 3 * k + 2
-            e00, e10, e01 = -m00[i2], -m10[i2], -m01[i2]  # −M e_z: slide derivatives
-            ext((m00[i0], m00[i1], m00[i2], 0.0,
-                 m10[i0], m10[i1], m10[i2], 0.0,
-                 m01[i0], m01[i1], m01[i2], 0.0,
-                 0.0, 0.0, 0.0, e00,
-                 m10[i0] * rd + m01[i0] * pd, m10[i1] * rd + m01[i1] * pd,
-                 m10[i2] * rd + m01[i2] * pd, e00 * sd,
-                 m20[i0] * rd + m11[i0] * pd, m20[i1] * rd + m11[i1] * pd,
-                 m20[i2] * rd + m11[i2] * pd, e10 * sd,
-                 m11[i0] * rd + m02[i0] * pd, m11[i1] * rd + m02[i1] * pd,
-                 m11[i2] * rd + m02[i2] * pd, e01 * sd,
-                 0.0, 0.0, 0.0, e10 * rd + e01 * pd))
+        # The products Rx^(i) Ry^(j), row-major (for reading the table below):
+        #   Rx Ry   = (cp, 0, sp, srsp, cr, -srcp, -crsp, sr, crcp)
+        #   Rx' Ry  = (0, 0, 0, crsp, -sr, -crcp, srsp, cr, -srcp)
+        #   Rx Ry'  = (-sp, 0, cp, srcp, 0, srsp, -crcp, 0, -crsp)
+        #   Rx'' Ry = (0, 0, 0, -srsp, -cr, srcp, crsp, -sr, -crcp)
+        #   Rx' Ry' = (0, 0, 0, crcp, 0, crsp, srcp, 0, srsp)
+        #   Rx Ry'' = (-cp, 0, -sp, -srsp, 0, srcp, crsp, 0, -crcp)
+        # Row k of quantity m (4 entries: 3 on a − slide e_z, 1 constant):
+        #   p: (Rx Ry)_k | 0;  ∂p/∂r: (Rx'Ry)_k | 0;  ∂p/∂p: (Rx Ry')_k | 0;
+        #   ∂p/∂s: 0 | −(Rx Ry)_k3;  w: (Rx'Ry rd + Rx Ry' pd)_k | −(Rx Ry)_k3 sd;
+        #   ∂w/∂r: (Rx''Ry rd + Rx'Ry' pd)_k | −(Rx'Ry)_k3 sd;
+        #   ∂w/∂p: (Rx'Ry' rd + Rx Ry'' pd)_k | −(Rx Ry')_k3 sd;
+        #   ∂w/∂s: 0 | −(Rx'Ry)_k3 rd − (Rx Ry')_k3 pd.
+        # Unrolled (a loop with indexing costs ~3 µs more per call).
+        rows = (
+            # component x: p, dp/dr, dp/dp, dp/ds, w, dw/dr, dw/dp, dw/ds
+            cp, 0.0, sp, 0.0,
+            0.0, 0.0, 0.0, 0.0,
+            -sp, 0.0, cp, 0.0,
+            0.0, 0.0, 0.0, -sp,
+            -sp * pd, 0.0, cp * pd, -sp * sd,
+            0.0, 0.0, 0.0, 0.0,
+            -cp * pd, 0.0, -sp * pd, -cp * sd,
+            0.0, 0.0, 0.0, -cp * pd,
+            # component y: p, dp/dr, dp/dp, dp/ds, w, dw/dr, dw/dp, dw/ds
+            srsp, cr, -srcp, 0.0,
+            crsp, -sr, -crcp, 0.0,
+            srcp, 0.0, srsp, 0.0,
+            0.0, 0.0, 0.0, srcp,
+            crsp * rd + srcp * pd, -sr * rd, -crcp * rd + srsp * pd, srcp * sd,
+            -srsp * rd + crcp * pd, -cr * rd, srcp * rd + crsp * pd, crcp * sd,
+            crcp * rd - srsp * pd, 0.0, crsp * rd + srcp * pd, -srsp * sd,
+            0.0, 0.0, 0.0, crcp * rd - srsp * pd,
+            # component z: p, dp/dr, dp/dp, dp/ds, w, dw/dr, dw/dp, dw/ds
+            -crsp, sr, crcp, 0.0,
+            srsp, cr, -srcp, 0.0,
+            -crcp, 0.0, -crsp, 0.0,
+            0.0, 0.0, 0.0, -crcp,
+            srsp * rd - crcp * pd, cr * rd, -srcp * rd - crsp * pd, -crcp * sd,
+            crsp * rd + srcp * pd, -sr * rd, -crcp * rd + srsp * pd, srcp * sd,
+            srcp * rd + crsp * pd, 0.0, srsp * rd - crcp * pd, crsp * sd,
+            0.0, 0.0, 0.0, srcp * rd + crsp * pd,
+        )
         return np.array(rows).reshape(24, 4)
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,17 +186,17 @@ class _MeasurementModel:
         g = np.sqrt(np.einsum("wi,wi->w", d, d))
         u = d / g[:, None]
         # u · [∂p/∂q (3), w, ∂w/∂q (3)]  →  J_m (3), ġ, u·∂w/∂q (3)
-        U = np.einsum("wi,wim->wm", u, T[:, :, 1:])
+        U = (u[:, None, :] @ T[:, :, 1:]).reshape(self.n, 7)
         jac = U[:, 0:3]
-        gd = U[:, 3]
-        dpw = np.einsum("wik,wi->wk", T[:, :, 1:4], T[:, :, 4])  # ∂p/∂q_k · w
+        gd = U[:, 3:4]
+        dpw = (T[:, None, :, 4] @ T[:, :, 1:4]).reshape(self.n, 3)  # ∂p/∂q_k · w
         n = self.n
         h, H = self.h, self.H
         h[:n] = g
-        h[n:] = gd
+        h[n:] = gd[:, 0]
         H[:n, :3] = jac
         H[n:, 3:] = jac
-        H[n:, :3] = (dpw - jac * gd[:, None]) / g[:, None] + U[:, 4:7]
+        H[n:, :3] = (dpw - jac * gd) / g[:, None] + U[:, 4:7]
         return h, H
 
 
@@ -318,7 +342,9 @@ class JointEKF:
         # update, information form for diagonal R:  P⁺ = (I + P HᵀR⁻¹H)⁻¹ P
         h, H = self._model(x)
         HtRi = H.T / rdiag  # (6, 12)
-        P = np.linalg.solve(self._I6 + P @ (HtRi @ H), P)
+        _, _, P, info = _dgesv(self._I6 + P @ (HtRi @ H), P)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"JointEKF update: singular system (dgesv info={info})")
         P = 0.5 * (P + P.T)
         x = x + P @ (HtRi @ (z - h))  # K = P⁺ Hᵀ R⁻¹
         self._x = x

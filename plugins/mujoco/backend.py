@@ -1,0 +1,425 @@
+"""MuJoCo backend: RAMIEL in simulation, behind the :class:`ramiel_lab.backend.Backend` API.
+
+Per control tick ``step()`` runs ``physics_rate_hz / control_rate_hz`` physics steps. In
+each physics step the motor currents are clamped to the torque-speed limit of the drive
+at the *current* spool speed (``RobotParams.current_limits_a``) between ``mj_step1`` and
+``mj_step2``, so back-EMF is physics, not a clip of the command. After the last substep
+``mj_forward`` makes every derived quantity (tendon lengths, rope forces, sensors,
+contacts) consistent with the state that ``read()`` reports.
+
+Robot instance (one power-up): encoder zero offsets and initial wire slack are drawn from
+``robot.instance.seed`` alone (the same seed gives the same robot). Sensor noise comes from
+the ``rng`` the trial passes in.
+"""
+
+from __future__ import annotations
+
+import collections
+from typing import Any, Optional
+
+import mujoco
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from ramiel_lab.backend import (AppliedCommand, Backend, Command, CommandMode, SensorReading,
+                                SimTruth)
+from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
+from ramiel_lab.robot import N_WIRES, RobotParams
+
+from .config import MujocoBackendConfig
+from .model import ModelIndex, build_spec, model_hash
+
+_START_POSES = ("seated",)
+_SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settles
+
+
+def _plain_config(cfg: Any) -> MujocoBackendConfig:
+    """The backend config as a plain :class:`MujocoBackendConfig` instance."""
+    if isinstance(cfg, MujocoBackendConfig):
+        return cfg
+    if cfg is None:
+        return MujocoBackendConfig()
+    if isinstance(cfg, DictConfig):
+        obj = OmegaConf.to_object(cfg)
+        if isinstance(obj, MujocoBackendConfig):
+            return obj
+        cfg = obj
+    if isinstance(cfg, dict):
+        return MujocoBackendConfig(**cfg)
+    raise ConfigError(f"backend config of type {type(cfg).__name__} is not a mujoco config")
+
+
+class DriveLimits:
+    """``RobotParams.current_limits_a`` with the motor constants read once into floats
+    (the config-tree lookups cost ~150 us a call; this runs in every physics step).
+    Same formula; a test checks it against ``RobotParams.current_limits_a``."""
+
+    def __init__(self, robot: RobotParams) -> None:
+        m = robot.cfg.motor
+        r = float(m.winding_resistance_ohm)
+        self.i_max = float(m.current_limit_a)
+        self.i_volt = float(m.supply_voltage_v) / r  # current the supply drives at stall
+        self.i_per_mps = float(m.back_emf_v_s_per_rad) * robot.motor_rad_per_wire_m / r
+
+    def __call__(self, wire_speed_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        emf = self.i_per_mps * wire_speed_mps
+        hi = np.minimum(self.i_max, self.i_volt - emf)
+        lo = np.maximum(-self.i_max, -self.i_volt - emf)
+        return lo, hi
+
+
+class MujocoBackend(Backend):
+    name = "mujoco"
+    config_schema = MujocoBackendConfig
+    is_simulation = True
+
+    def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
+                 rng: np.random.Generator) -> None:
+        super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng)
+        cfg = self.cfg = _plain_config(cfg)  # attribute access on a DictConfig costs us
+        ratio = float(cfg.physics_rate_hz) / float(control_rate_hz)
+        n = int(round(ratio))
+        if n < 1 or abs(ratio - n) > 1e-9:
+            raise ConfigError(f"backend.physics_rate_hz ({cfg.physics_rate_hz}) must be an integer "
+                              f"multiple of control_rate_hz ({control_rate_hz})")
+        if cfg.start_pose not in _START_POSES:
+            raise ConfigError(f"backend.start_pose: {cfg.start_pose!r} not in {_START_POSES}")
+        self.n_substeps = n
+        self.current_limits_a = DriveLimits(robot)
+        self.gear = robot.wire_force_per_amp_n  # N of wire force per A
+        self.breaking_tension_n = float(robot.cfg.wire.breaking_tension_n)
+        m = robot.cfg.motor
+        self.encoder_resolution_m = (2.0 * np.pi / float(m.encoder_counts_per_rev)
+                                     / robot.motor_rad_per_wire_m)
+        # the instance: same robot.instance.seed -> same encoder offsets and slack
+        inst = robot.cfg.instance
+        irng = np.random.default_rng(int(inst.seed))
+        self.encoder_offset_m = irng.uniform(*inst.encoder_offset_range_m, size=N_WIRES)
+        self.initial_slack_m = irng.uniform(*inst.initial_slack_range_m, size=N_WIRES)
+        self.model: Optional[mujoco.MjModel] = None
+        self.data: Optional[mujoco.MjData] = None
+        self.idx: Optional[ModelIndex] = None
+        self.xml_hash = ""
+        self._cmd_current = np.zeros(N_WIRES)
+        self._applied_current = np.zeros(N_WIRES)
+        self._snapped = np.zeros(N_WIRES, bool)
+        self._faults: list[str] = []
+        self._jig = False
+        self._seated_qpos: Optional[np.ndarray] = None
+        self._vel_buffer: collections.deque = collections.deque()
+        self._acc_bias = np.zeros(3)
+        self._gyro_bias = np.zeros(3)
+        self._vel_bias = np.zeros(3)
+
+    # ------------------------------------------------------------------ lifecycle hooks
+    def _connect(self) -> None:
+        spec = build_spec(self.robot, self.cfg)
+        self.model = spec.compile()
+        self.xml_hash = model_hash(spec.to_xml())
+        self.data = mujoco.MjData(self.model)
+        self.idx = ModelIndex.of(self.model, self.robot)
+        c = self.cfg
+        self._acc_bias = self.rng.normal(0.0, c.imu_acc_bias_std_mps2, 3)
+        self._gyro_bias = self.rng.normal(0.0, c.imu_gyro_bias_std_radps, 3)
+        self._vel_bias = self.rng.normal(0.0, c.t265_vel_bias_std_mps, 3)
+        self.reset()
+
+    def _enable(self) -> None:
+        self._set_current(np.zeros(N_WIRES))
+
+    def _disable(self) -> None:
+        self._set_current(np.zeros(N_WIRES))
+        if self.data is not None:
+            self.data.ctrl[:] = 0.0
+
+    def _shutdown(self) -> None:
+        self._cmd_current[:] = 0.0
+        if self.data is not None:
+            self.data.ctrl[:] = 0.0
+            self.data.xfrc_applied[:] = 0.0
+
+    # ------------------------------------------------------------------ start pose
+    def reset(self) -> None:
+        """Back to the start pose: seated on the landing legs, settled, the leg resting on
+        its foot, every wire slack by its instance slack, t = 0, drives at zero."""
+        self._require_model()
+        m, d, ix, r = self.model, self.data, self.idx, self.robot
+        mujoco.mj_resetData(m, d)
+        d.eq_active[:] = 0
+        self._jig = False
+        self._cmd_current[:] = 0.0
+        self._applied_current[:] = 0.0
+        q0 = np.array([0.0, 0.0, float(r.cfg.seated_slide_m)])
+        d.qpos[ix.root_qpos:ix.root_qpos + 7] = [0.0, 0.0, float(r.cfg.seated_height_m),
+                                                 1.0, 0.0, 0.0, 0.0]
+        d.qpos[ix.joint_qpos] = q0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        self._set_slack(np.full(N_WIRES, _SETTLE_SLACK_M))
+        mujoco.mj_forward(m, d)
+        n_settle = int(round(float(self.cfg.settle_time_s) / m.opt.timestep))
+        for _ in range(n_settle):
+            mujoco.mj_step(m, d)
+        self._check_health("settling the seated start pose")
+        self._seated_qpos = d.qpos.copy()
+        d.qvel[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self._set_slack(self.initial_slack_m)
+        d.time = 0.0
+        mujoco.mj_forward(m, d)
+        self._reset_vel_buffer()
+
+    def _set_slack(self, slack_m: np.ndarray) -> None:
+        """Move the spools so that wire i has ``slack_m[i]`` of slack at the current pose
+        (needs tendon lengths of the current qpos: call after mj_forward/mj_tendon)."""
+        ix, d = self.idx, self.data
+        s = d.qpos[ix.spool_qpos]
+        path = d.ten_length[ix.tendon] - ix.d0_m - s
+        d.qpos[ix.spool_qpos] = ix.l_ref_m - path - np.asarray(slack_m)
+        d.qvel[ix.spool_dof] = 0.0
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_tendon(self.model, d)
+
+    # ------------------------------------------------------------------ jig
+    def attach_jig(self, q_jig: np.ndarray) -> None:
+        """Hold the robot in the air (body welded level at ``jig_height_m``) with roll,
+        pitch, slide fixed at ``q_jig``; nothing touches the floor. The limp spools are left
+        so every wire has its instance slack at the jig pose (calibration winds it taut)."""
+        self._require_model()
+        q_jig = np.asarray(q_jig, float).reshape(3)
+        if np.any(q_jig < self.robot.q_min - 1e-12) or np.any(q_jig > self.robot.q_max + 1e-12):
+            raise ValueError(f"jig pose {q_jig} outside the joint range")
+        m, d, ix = self.model, self.data, self.idx
+        pos = d.qpos[ix.root_qpos:ix.root_qpos + 3].copy()
+        pos[2] = float(self.cfg.jig_height_m)
+        quat = np.array([1.0, 0.0, 0.0, 0.0])
+        d.qpos[ix.root_qpos:ix.root_qpos + 7] = [*pos, *quat]
+        d.qpos[ix.joint_qpos] = q_jig
+        d.qpos[ix.landing_qpos] = 0.0
+        d.qvel[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        self._set_slack(self.initial_slack_m)
+        for k, e in enumerate(ix.eq_joint):
+            m.eq_data[e, 0] = q_jig[k]  # joint equality: q = polycoef[0]
+            m.eq_data[e, 1:5] = 0.0
+        # weld: relpose = pose of body2 (world) in body1 (the robot body) = inverse pose
+        m.eq_data[ix.eq_weld, 0:3] = 0.0
+        m.eq_data[ix.eq_weld, 3:6] = -pos
+        m.eq_data[ix.eq_weld, 6:10] = quat
+        m.eq_data[ix.eq_weld, 10] = 1.0
+        d.eq_active[ix.eq_joint] = 1
+        d.eq_active[ix.eq_weld] = 1
+        self._jig = True
+        mujoco.mj_forward(m, d)
+        self._reset_vel_buffer()
+
+    def release_jig(self, reseat: bool = True) -> None:
+        """Remove the jig. With ``reseat`` (default) the operator puts the robot back on
+        its landing legs: body and leg return to the settled seated pose; a limp spool
+        that the move would over-stretch pays wire out (it is left with 1 mm of slack)."""
+        self._require_model()
+        m, d, ix = self.model, self.data, self.idx
+        d.eq_active[ix.eq_joint] = 0
+        d.eq_active[ix.eq_weld] = 0
+        self._jig = False
+        if reseat and self._seated_qpos is not None:
+            s = d.qpos[ix.spool_qpos].copy()
+            d.qpos[:] = self._seated_qpos
+            d.qpos[ix.spool_qpos] = s
+            d.qvel[:] = 0.0
+            d.qacc_warmstart[:] = 0.0
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_tendon(m, d)
+            path = d.ten_length[ix.tendon] - ix.d0_m - s
+            d.qpos[ix.spool_qpos] = np.minimum(s, ix.l_ref_m - path - 1e-3)
+        mujoco.mj_forward(m, d)
+        self._reset_vel_buffer()
+
+    @property
+    def jig_attached(self) -> bool:
+        return self._jig
+
+    # ------------------------------------------------------------------ disturbances / faults
+    def set_external_wrench(self, force_n: Any = (0.0, 0.0, 0.0),
+                            torque_nm: Any = (0.0, 0.0, 0.0)) -> None:
+        """A push on the robot body (world frame, at the body CoM) held until changed."""
+        self._require_model()
+        self.data.xfrc_applied[self.idx.body, :3] = np.asarray(force_n, float).reshape(3)
+        self.data.xfrc_applied[self.idx.body, 3:] = np.asarray(torque_nm, float).reshape(3)
+
+    def clear_external_wrench(self) -> None:
+        self.set_external_wrench()
+
+    def cut_wire(self, i: int, reason: str = "cut") -> None:
+        """Make wire ``i`` limp for good (its rope limit is removed); the spool runs free."""
+        self._require_model()
+        if not self._snapped[i]:
+            self._snapped[i] = True
+            self.model.tendon_limited[self.idx.tendon[i]] = 0
+            self._faults.append(f"wire {i} {reason}")
+
+    @property
+    def faults(self) -> tuple[str, ...]:
+        return tuple(self._faults)
+
+    # ------------------------------------------------------------------ command / step
+    def _command(self, cmd: Command) -> AppliedCommand:
+        vals = np.asarray(cmd.values, float)
+        if not np.all(np.isfinite(vals)):
+            self._fault("non-finite command")
+        if cmd.mode is CommandMode.TENSION:
+            req = vals / self.gear
+        elif cmd.mode is CommandMode.CURRENT:
+            req = vals.copy()
+        else:  # pragma: no cover
+            raise ValueError(f"unknown command mode {cmd.mode}")
+        self._set_current(req)
+        lo, hi = self.current_limits_a(self.data.qvel[self.idx.spool_dof])
+        cur = np.clip(req, lo, hi)
+        return AppliedCommand(current_a=cur, tension_n=cur * self.gear,
+                              clipped=np.abs(cur - req) > 1e-9)
+
+    def _set_current(self, current_a: np.ndarray) -> None:
+        self._cmd_current = np.array(current_a, float)
+
+    def _step(self) -> None:
+        self._require_model()
+        self.physics_steps(self.n_substeps)
+        self._vel_buffer.append(self._body_vel_world())
+
+    def physics_steps(self, n: int) -> None:
+        """Advance ``n`` physics steps with the current command (the torque-speed clamp in
+        every step); leaves the data forward-consistent. Used by ``step()`` and tests."""
+        m, d, ix = self.model, self.data, self.idx
+        dof, tadr = ix.spool_dof, ix.tension_adr
+        req = self._cmd_current
+        limits = self.current_limits_a
+        cur = self._applied_current
+        for k in range(n):
+            lo, hi = limits(d.qvel[dof])
+            cur = np.minimum(np.maximum(req, lo), hi)
+            d.ctrl[:] = cur
+            mujoco.mj_step2(m, d)
+            ten = d.sensordata[tadr]
+            if ten.max() > self.breaking_tension_n:
+                for i in np.flatnonzero(ten > self.breaking_tension_n):
+                    self.cut_wire(int(i), reason="snapped")
+            if k + 1 < n:
+                mujoco.mj_step1(m, d)
+        self._applied_current = cur
+        mujoco.mj_forward(m, d)
+        self._check_health("physics step")
+
+    # ------------------------------------------------------------------ read
+    def _read(self) -> SensorReading:
+        self._require_model()
+        d, ix, c, rng = self.data, self.idx, self.cfg, self.rng
+        s = d.qpos[ix.spool_qpos].copy()
+        sd = d.qvel[ix.spool_dof].copy()
+        enc = s + self.encoder_offset_m
+        if c.encoder_quantise:
+            res = self.encoder_resolution_m
+            enc = np.round(enc / res) * res
+        if c.encoder_noise_m > 0:
+            enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
+        speed = sd + (rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
+                      if c.encoder_speed_noise_mps > 0 else 0.0)
+        cur = self._applied_current.copy()
+        if c.current_noise_a > 0:
+            cur = cur + rng.normal(0.0, c.current_noise_a, N_WIRES)
+        tension = d.sensordata[ix.tension_adr].copy()
+        acc = d.sensordata[ix.acc_adr:ix.acc_adr + 3] + self._acc_bias
+        gyro = d.sensordata[ix.gyro_adr:ix.gyro_adr + 3] + self._gyro_bias
+        acc = acc + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
+        gyro = gyro + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
+        vel = self._vel_buffer[0] + self._vel_bias + rng.normal(0.0, c.t265_vel_noise_std_mps, 3)
+        return SensorReading(
+            t_s=float(d.time), winding_m=enc, winding_speed_mps=speed, current_a=cur,
+            tension_meas_n=tension, imu_acc_mps2=acc, imu_gyro_radps=gyro, body_vel_mps=vel,
+            truth=self.truth(), faults=tuple(self._faults))
+
+    def truth(self) -> SimTruth:
+        """Ground truth at the current state (consistent: data is forward-fresh)."""
+        d, ix = self.data, self.idx
+        s = d.qpos[ix.spool_qpos].copy()
+        foot, body = self._contacts()
+        return SimTruth(
+            q=d.qpos[ix.joint_qpos].copy(), qd=d.qvel[ix.joint_dof].copy(), foot_contact=foot,
+            cog_m=d.subtree_com[ix.body].copy(), body_pos_m=d.xpos[ix.body].copy(),
+            body_quat=d.xquat[ix.body].copy(),
+            wire_tension_n=d.sensordata[ix.tension_adr].copy(),
+            wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s, winding_m=s, body_contact=body)
+
+    def _contacts(self) -> tuple[bool, bool]:
+        d, ix = self.data, self.idx
+        if d.ncon == 0:
+            return False, False
+        g = d.contact.geom[: d.ncon]
+        floor = (g == ix.floor_geom).any(axis=1)
+        other = np.where(g[:, 0] == ix.floor_geom, g[:, 1], g[:, 0])[floor]
+        foot = bool((other == ix.foot_geom).any())
+        body = bool((other != ix.foot_geom).any())
+        return foot, body
+
+    def _body_vel_world(self) -> np.ndarray:
+        d, ix = self.data, self.idx
+        v_site = d.sensordata[ix.vel_adr:ix.vel_adr + 3]
+        return d.site_xmat[ix.imu_site].reshape(3, 3) @ v_site
+
+    def _reset_vel_buffer(self) -> None:
+        n = int(round(float(self.cfg.t265_latency_s) / self.control_dt_s))
+        v = self._body_vel_world()
+        self._vel_buffer = collections.deque([v.copy() for _ in range(n + 1)], maxlen=n + 1)
+
+    # ------------------------------------------------------------------ health
+    def warning_counts(self) -> dict[str, int]:
+        """Non-zero MuJoCo warning counters of the data."""
+        out = {}
+        for name, w in mujoco.mjtWarning.__members__.items():
+            if name == "mjNWARNING":
+                continue
+            n = int(self.data.warning[int(w)].number)
+            if n:
+                out[name] = n
+        return out
+
+    def _check_health(self, what: str) -> None:
+        d = self.data
+        bad = None
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            bad = "non-finite state"
+        elif self.cfg.check_warnings and d.warning.number.any():
+            w = self.warning_counts()
+            if w:
+                bad = "MuJoCo warnings " + ", ".join(f"{k}={v}" for k, v in w.items())
+        if bad:
+            self._fault(f"simulation unstable during {what}: {bad}")
+
+    def _fault(self, msg: str) -> None:
+        self._cmd_current = np.zeros(N_WIRES)
+        if self.data is not None:
+            self.data.ctrl[:] = 0.0
+        self._faults.append(msg)
+        raise BackendFault(f"{self.name}: {msg}")
+
+    def _require_model(self) -> None:
+        if self.model is None:
+            raise BackendStateError(f"{self.name}: not connected")
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "backend": self.name, "mujoco_version": mujoco.__version__,
+            "model_hash": self.xml_hash, "physics_rate_hz": float(self.cfg.physics_rate_hz),
+            "control_rate_hz": 1.0 / self.control_dt_s, "substeps": self.n_substeps,
+            "integrator": str(self.cfg.integrator),
+            "instance_seed": int(self.robot.cfg.instance.seed),
+            "encoder_offset_m": [float(x) for x in self.encoder_offset_m],
+            "initial_slack_m": [float(x) for x in self.initial_slack_m],
+        }
