@@ -9,7 +9,15 @@ Layout of a trial folder ``RUN``::
       events.parquet        a row per hop (EVENT_COLUMNS first)      -- write_events()
       timeseries.parquet    one row per control tick, flat columns          -- at finish
       timeseries.parts/     while running: part-000001.parquet, part-000002.parquet, ...
-      .ramiel_lab.lock      held (flock) by the live recorder; tells a running trial
+      timeseries.corrupt/   only if recovery found an unreadable part (set aside)
+      .ramiel_lab.lock      flock held by the live recorder (removed by finish/recover)
+      .ramiel_lab.recover.lock   left by recover(); serialises concurrent recoveries
+
+Column types: timeseries ``float64`` for numbers, ``bool`` for flags, ``string`` for
+``phase`` and other text (fixed by the first logged row); summary ``seed`` and
+``hop_count`` ``int64`` (nullable; pandas reads them as ``Int64``), heights/times
+``float64``, ids/status ``string``; a missing summary value is a Parquet null (NaN
+in pandas).  events ``hop`` ``int64``, the rest ``float64``.
 
 Every Parquet file (parts too) carries the provenance and the resolved config in its
 key-value metadata, keys prefixed ``ramiel_lab.``: ``ramiel_lab.config`` (YAML text),
@@ -25,8 +33,9 @@ Crash safety
 :meth:`TrialRecorder.log` appends to an in-memory buffer; every ``flush_interval_s``
 of wall time (checked in ``log``; default 0.5 s, at most 1 s) and every ``flush_rows``
 rows the buffer is written as one complete Parquet part file (temp name in the same
-directory, fsync, ``os.replace``), so a trial killed even with SIGKILL leaves all rows
-up to the last flush as valid Parquet.  :meth:`TrialRecorder.finish` writes
+directory, fsync, ``os.replace``; by a background writer thread unless
+``background=False``), so a trial killed even with SIGKILL leaves all rows up to the
+last flush as valid Parquet.  :meth:`TrialRecorder.finish` writes
 ``summary.parquet`` (atomically), then concatenates the parts into
 ``timeseries.parquet`` (atomically) and removes the parts folder.
 
@@ -79,6 +88,7 @@ __all__ = [
     "TrialRecorder",
     "RecoveryReport",
     "TrialInProgressError",
+    "NotATrialFolderError",
     "recover",
     "is_incomplete",
     "is_running",
@@ -161,6 +171,10 @@ _EVENT_SCHEMA_FIXED = pa.schema(
 
 class TrialInProgressError(RamielError):
     """The trial folder is still being written by a live recorder."""
+
+
+class NotATrialFolderError(RamielError, FileNotFoundError):
+    """The folder holds no trial (no provenance.json, summary or timeseries)."""
 
 
 # --------------------------------------------------------------------------- helpers
@@ -937,10 +951,10 @@ class RecoveryReport:
     temp_files_removed: list[Path] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
-    def __str__(self) -> str:
+    def __str__(self) -> str:  # one line (plus warnings); callers prefix the folder
         if not self.was_incomplete and not self.summary_written:
-            return f"{self.run_dir}: complete, nothing to recover (status {self.status})"
-        bits = [f"{self.run_dir}: recovered {self.rows} timeseries rows from {self.parts_merged} part(s)"]
+            return f"complete, nothing to recover (status {self.status}, {self.rows} rows)"
+        bits = [f"recovered {self.rows} timeseries rows from {self.parts_merged} part(s)"]
         if self.summary_written:
             bits.append(f"wrote summary (status {self.status})")
         if self.temp_files_removed:
@@ -1047,11 +1061,11 @@ def recover(
       *without* ``summarize`` is redone when ``summarize`` is given.
 
     Raises :class:`TrialInProgressError` if a live recorder holds the folder,
-    ``FileNotFoundError`` if it is not a trial folder.
+    :class:`NotATrialFolderError` (a ``FileNotFoundError``) if it is not a trial folder.
     """
     d = Path(run_dir)
     if not d.is_dir() or not _is_trial_dir(d):
-        raise FileNotFoundError(f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)")
+        raise NotATrialFolderError(f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)")
     if is_running(d):
         raise TrialInProgressError(f"{d} is still being recorded (a live process holds {LOCK_FILE})")
     summary_path = d / SUMMARY_FILE

@@ -265,7 +265,8 @@ def _run_and_kill(run: Path, background: bool, kill_after_s: float = 1.5) -> int
     th = threading.Thread(target=reader, daemon=True)
     th.start()
     try:
-        assert ready.wait(30), proc.stderr.read() if proc.poll() is not None else "child never got ready"
+        if not ready.wait(30):
+            pytest.fail(f"child never got ready: {proc.stderr.read() if proc.poll() is not None else ''}")
         time.sleep(kill_after_s)
         assert is_running(run)
         proc.send_signal(signal.SIGKILL)
@@ -274,7 +275,9 @@ def _run_and_kill(run: Path, background: bool, kill_after_s: float = 1.5) -> int
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    th.join(5)
+        th.join(5)
+        proc.stdout.close()
+        proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     flushed = [int(x) for x in lines if x.isdigit()]
     assert flushed, f"child reported no flush: {lines!r}"
@@ -430,6 +433,12 @@ def test_crash_between_summary_and_consolidation_keeps_real_status(tmp_path, mon
     rep = recover(run)
     assert rep.rows == 300 and not rep.summary_written and rep.status == "completed"
     assert pq.read_table(run / "summary.parquet").column("hop_count").to_pylist() == [5]
+
+
+def test_recover_refuses_a_folder_that_is_not_a_trial(tmp_path):
+    with pytest.raises(results.NotATrialFolderError) as ei:
+        recover(tmp_path)
+    assert isinstance(ei.value, FileNotFoundError) and isinstance(ei.value, results.RamielError)
 
 
 def test_live_trial_is_not_recovered_but_readable(tmp_path):

@@ -217,6 +217,7 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
         b = body.add_body(name=f"spool{i}", pos=spool_pos[i])
         b.explicitinertial = True
         b.mass = spool_m
+        b.ipos = [0.0, 0.0, 0.0]  # (MjSpec.to_xml writes an <inertial> only with ipos set)
         b.inertia = [spool_i] * 3
         b.add_joint(name=f"spool{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=spool_dirs[i],
                     armature=robot.spool_armature_kg, frictionloss=float(mot.spool_friction_n),
@@ -231,6 +232,7 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
     roll = body.add_body(name="gimbal_roll")
     roll.explicitinertial = True
     roll.mass = ring_m
+    roll.ipos = [0.0, 0.0, 0.0]
     roll.inertia = ring_i
     roll.add_joint(name="roll", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1.0, 0.0, 0.0],
                    limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=list(gm.roll_range_rad),
@@ -238,6 +240,7 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
     pitch = roll.add_body(name="gimbal_pitch")
     pitch.explicitinertial = True
     pitch.mass = ring_m
+    pitch.ipos = [0.0, 0.0, 0.0]
     pitch.inertia = ring_i
     pitch.add_joint(name="pitch", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0],
                     limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=list(gm.pitch_range_rad),
@@ -381,3 +384,23 @@ class ModelIndex:
             eq_weld=model.equality("jig_weld").id,
             d0_m=d0, l_ref_m=model.tendon_range[tendons, 1] - d0,
         )
+
+
+def pose_wire_kinematics(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex,
+                         q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """g(q) (6,) and J_m(q) = dg/dq (6, 3) evaluated by MuJoCo: poses ``data`` (use a
+    scratch MjData, not the simulation's) at joint state q and reads the tendon lengths and
+    the tendon Jacobian columns of roll, pitch, slide. Matches
+    :class:`ramiel_lab.kinematics.WireKinematics` to ~1e-15 (tests/test_kinematics.py)."""
+    data.qpos[idx.joint_qpos] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_tendon(model, data)
+    g = data.ten_length[idx.tendon] - idx.d0_m - data.qpos[idx.spool_qpos]
+    if data.ten_J.ndim == 1:  # sparse (MuJoCo >= 4)
+        dense = np.zeros((model.ntendon, model.nv))
+        mujoco.mju_sparse2dense(dense, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr,
+                                model.ten_J_colind)
+    else:
+        dense = data.ten_J.reshape(model.ntendon, model.nv)
+    return g, dense[np.ix_(idx.tendon, idx.joint_dof)]

@@ -19,7 +19,10 @@ makes the minimiser unique (the ε → 0 limit is "nearest τ, then least ‖f�
 W = diag(fallback_weights) is per unit of the residual: the defaults (1000 per N·m
 on roll and pitch, 1 per N on the slide) make one N·m of attitude error cost as
 much as 1000 N of missing slide force, so the body attitude is kept while thrust
-saturates. The solution is then ``feasible=False`` with status ``"fallback"``.
+saturates: the quadratic trade leaves an attitude error of about r_s·k/w_att²
+(r_s the missing slide force, k ≈ 6 N of wire force per N·m), ≤ 0.05 N·m at 3000 N
+requested with the defaults. The solution is then ``feasible=False``, status
+``"fallback"``.
 
 The decision is made the same way for every solver (the template method
 :meth:`TensionSolver.solve`): the equality QP is accepted only if the solver
@@ -30,9 +33,7 @@ inside [f_min, f_max], whatever the input.
 Solvers, by name (:func:`make_tension_solver`):
 
 * ``"daqp"`` — hot path; the dual active-set solver DAQP (exact; ≈ 5 µs per QP
-  call, ≈ 10 µs per solve() on the lab machines). Under heavy thrust saturation
-  (slide residual r_s) the quadratic trade leaves an attitude error of about
-  r_s·k/w_att² (k ≈ 6 N per N·m): ≤ 0.05 N·m at 3000 N requested with the defaults..
+  call, ≈ 10 µs per solve() on the lab machines).
 * ``"cvxpy"`` — the reference: two parametrised (DPP) cvxpy problems built once and
   re-solved with Clarabel at tightened tolerances.
 """

@@ -1,0 +1,92 @@
+"""The per-tick pipeline every closed-loop trial shares, on every backend:
+
+    SensorReading ─ calibration ─▶ wire lengths l, l̇ ─ EKF ─▶ q, q̇
+                  └ IMU ─ Madgwick ─▶ body attitude          ┐
+                  └ T265-like body velocity ─────────────────┴▶ RobotState
+    controller(RobotState) ─▶ τ (roll, pitch torque, slide force)
+    τ ─ J_m(q̂) ─ tension QP ─▶ wire tensions f ─▶ Command.tensions(f)
+
+Nothing here reads :attr:`SensorReading.truth`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..calibration import STALE_RESIDUAL_M, Calibration
+from ..estimation import AttitudeEstimator, JointEKF
+from ..kinematics import WireKinematics
+from .tension import TensionQPConfig, TensionSolution, make_tension_solver
+
+
+@dataclass
+class RobotState:
+    """What the controller knows at one tick (estimates only)."""
+
+    t_s: float
+    q: np.ndarray  # (3,) roll [rad], pitch [rad], slide [m] — EKF
+    qd: np.ndarray  # (3,)
+    quat: np.ndarray  # (4,) body attitude w, x, y, z (body → world) — Madgwick
+    body_roll_rad: float
+    body_pitch_rad: float
+    body_rate_radps: np.ndarray  # (3,) gyro, body frame
+    body_vel_mps: np.ndarray  # (3,) world frame (T265)
+    wire_len_m: np.ndarray  # (6,) calibrated path lengths
+    wire_speed_mps: np.ndarray  # (6,)
+    slack: np.ndarray  # (6,) bool
+
+
+@dataclass
+class PipelineConfig:
+    qp: TensionQPConfig = field(default_factory=TensionQPConfig)
+    pretension_n: float = 5.0  # all wires, seated, before the estimator starts
+    pretension_s: float = 0.4
+    stale_residual_m: float = STALE_RESIDUAL_M  # RMS misfit of six lengths to one pose
+
+
+class StateEstimator:
+    """Calibration + EKF + Madgwick: SensorReading → RobotState."""
+
+    def __init__(self, kin: WireKinematics, calibration: Calibration, est_cfg: Any,
+                 dt_s: float, q0: np.ndarray) -> None:
+        self.kin = kin
+        self.cal = calibration
+        self.ekf = JointEKF(kin, est_cfg, dt_s, q0)
+        self.att = AttitudeEstimator(est_cfg, dt_s)
+
+    def step(self, reading: Any, *, touchdown: bool = False) -> RobotState:
+        lengths = self.cal.wire_lengths(reading.winding_m)
+        speeds = self.cal.wire_speeds(reading.winding_speed_mps)
+        slack = self.ekf.slack_from_tension(reading.tension_meas_n)
+        q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown, slack=slack)
+        quat = self.att.step(reading.imu_acc_mps2, reading.imu_gyro_radps)
+        roll, pitch = self.att.roll_pitch_rad(quat)
+        return RobotState(reading.t_s, q, qd, quat, roll, pitch, reading.imu_gyro_radps,
+                          reading.body_vel_mps, lengths, speeds, slack)
+
+
+class TensionAllocator:
+    """τ at the estimated pose → wire tensions, counting the ticks where τ was infeasible."""
+
+    def __init__(self, kin: WireKinematics, qp_cfg: Any) -> None:
+        self.kin = kin
+        self.solver = make_tension_solver(qp_cfg)
+        self.infeasible_ticks = 0
+
+    def __call__(self, q: np.ndarray, tau: np.ndarray) -> TensionSolution:
+        jac = self.kin.jacobian(q)
+        sol = self.solver.solve(jac, tau)
+        if not sol.feasible:
+            self.infeasible_ticks += 1
+        return sol
+
+
+def initial_pose(kin: WireKinematics, calibration: Calibration, winding_m: np.ndarray,
+                 q_guess: np.ndarray) -> tuple[np.ndarray, float]:
+    """Pose from six taut wire lengths (least squares) and the RMS misfit [m]. A large
+    misfit means the calibration does not fit this power-up of the robot (stale)."""
+    q, res = kin.solve_pose(calibration.wire_lengths(winding_m), q0=q_guess)
+    return q, float(np.sqrt(np.mean(res**2)))

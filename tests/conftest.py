@@ -1,0 +1,52 @@
+"""Shared fixtures: the composed config and the robot parameters (hydra compose)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_module
+
+from ramiel_lab.registry import register_all_configs
+from ramiel_lab.robot import RobotParams, robot_params
+
+
+def compose_config(overrides: list[str] | None = None):
+    """The full config (trial, backend=mujoco, robot) as ``ramiel-lab run`` composes it."""
+    register_all_configs()
+    with initialize_config_module("ramiel_lab_conf", version_base="1.3"):
+        return compose("config", overrides=list(overrides or []))
+
+
+@pytest.fixture(scope="session")
+def cfg():
+    return compose_config()
+
+
+@pytest.fixture(scope="session")
+def robot(cfg) -> RobotParams:
+    return robot_params(cfg.robot)
+
+
+@pytest.fixture(scope="session")
+def backend_cfg(cfg):
+    return cfg.backend
+
+
+@pytest.fixture
+def make_backend(backend_cfg, robot):
+    """Factory for connected MuJoCo backends (shut down after the test)."""
+    from ramiel_lab_plugins.mujoco import MujocoBackend
+
+    made = []
+
+    def make(bcfg=None, rbt=None, control_rate_hz=1000.0, seed=0):
+        be = MujocoBackend(bcfg if bcfg is not None else backend_cfg,
+                           rbt if rbt is not None else robot,
+                           control_rate_hz=control_rate_hz, rng=np.random.default_rng(seed))
+        be.connect()
+        made.append(be)
+        return be
+
+    yield make
+    for be in made:
+        be.shutdown()
