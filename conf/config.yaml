@@ -3,6 +3,7 @@ defaults:
   - ramiel_schema
   - robot: ramiel
   - estimator: default
+  - controller: default
   - backend: mujoco
   - trial: calibration
   - _self_

@@ -204,6 +204,10 @@ class Backend(ABC):
     def release_jig(self) -> None:
         raise NotImplementedError(f"backend {self.name!r} has no jig")
 
+    def move_jig(self, q_jig: np.ndarray) -> None:
+        """Move an attached jig (simulation only; a real jig holds one pose)."""
+        raise NotImplementedError(f"backend {self.name!r} cannot move its jig")
+
     def describe(self) -> dict[str, Any]:
         """Key facts for the result metadata (rates, model hash, bus, ...)."""
         return {"backend": self.name}

@@ -152,6 +152,7 @@ class RamielConfig:
     backend: Any = MISSING
     robot: RobotConfig = MISSING
     estimator: Any = MISSING
+    controller: Any = MISSING
     seed: int = 0  # trial RNG: sensor noise, disturbances
     results_dir: str = "runs"
     calibration: str = "latest"  # "latest" or a path to a calibration.json / its folder
@@ -168,3 +169,6 @@ def register_schemas() -> None:
     from .estimation import EstimatorConfig
 
     cs.store(group="estimator", name="base_estimator", node=EstimatorConfig)
+    from .control.config import register as register_controller
+
+    register_controller(cs)

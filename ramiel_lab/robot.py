@@ -21,6 +21,10 @@ class RobotParams:
     leg_anchors_m: np.ndarray  # (6, 3), leg frame
     q_min: np.ndarray  # (3,) roll, pitch [rad], slide [m]
     q_max: np.ndarray
+    # drive constants read once (the config tree is slow to walk in a physics step)
+    i_max_a: float = 0.0  # current limit
+    i_stall_a: float = 0.0  # supply voltage / winding resistance
+    i_emf_per_mps: float = 0.0  # back-EMF current per wire speed: Ke (rad/m) / R
 
     # ---- motor / drive, derived -------------------------------------------------
     @property
@@ -50,10 +54,9 @@ class RobotParams:
         can drive through the winding against the back-EMF:
         I in [max(-Imax, (-V - Ke w)/R), min(Imax, (V - Ke w)/R)],  w = motor rad/s.
         """
-        m = self.cfg.motor
-        emf = m.back_emf_v_s_per_rad * self.motor_rad_per_wire_m * np.asarray(wire_speed_mps)
-        hi = np.minimum(m.current_limit_a, (m.supply_voltage_v - emf) / m.winding_resistance_ohm)
-        lo = np.maximum(-m.current_limit_a, (-m.supply_voltage_v - emf) / m.winding_resistance_ohm)
+        i_emf = self.i_emf_per_mps * np.asarray(wire_speed_mps)
+        hi = np.minimum(self.i_max_a, self.i_stall_a - i_emf)
+        lo = np.maximum(-self.i_max_a, -self.i_stall_a - i_emf)
         return lo, hi
 
     def clip_joints(self, q: np.ndarray) -> np.ndarray:
@@ -73,10 +76,15 @@ def robot_params(robot_cfg: DictConfig | Any) -> RobotParams:
 
         raise ConfigError(f"robot.wires: expected {N_WIRES} wires, got {len(wires)}")
     g = cfg.gimbal
+    m = cfg.motor
+    r = float(m.winding_resistance_ohm)
     return RobotParams(
         cfg=cfg,
         body_anchors_m=np.array([w.body_anchor_m for w in wires], dtype=float),
         leg_anchors_m=np.array([w.leg_anchor_m for w in wires], dtype=float),
         q_min=np.array([g.roll_range_rad[0], g.pitch_range_rad[0], g.slide_range_m[0]], float),
         q_max=np.array([g.roll_range_rad[1], g.pitch_range_rad[1], g.slide_range_m[1]], float),
+        i_max_a=float(m.current_limit_a),
+        i_stall_a=float(m.supply_voltage_v) / r,
+        i_emf_per_mps=float(m.back_emf_v_s_per_rad) * float(m.reduction / m.pulley_radius_m) / r,
     )

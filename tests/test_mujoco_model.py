@@ -12,7 +12,6 @@ from ramiel_lab.backend import Command
 from ramiel_lab.errors import BackendFault, BackendStateError
 from ramiel_lab.robot import N_WIRES, robot_params
 from ramiel_lab_plugins.mujoco import MujocoBackend
-from ramiel_lab_plugins.mujoco.backend import DriveLimits
 from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, scene_xml
 
 from conftest import compose_config
@@ -118,12 +117,19 @@ def test_same_seed_same_instance(robot, backend_cfg):
     assert np.all((a.initial_slack_m >= lo) & (a.initial_slack_m <= hi))
 
 
-def test_drive_limits_are_robot_limits(robot):
+def test_drive_limits_follow_the_torque_speed_formula(robot):
+    """I in [max(-Imax, (-V - Ke w)/R), min(Imax, (V - Ke w)/R)], w = motor rad/s."""
+    m = robot.cfg.motor
     v = np.linspace(-20, 20, 81)
-    lo, hi = DriveLimits(robot)(v)
+    w = v * m.reduction / m.pulley_radius_m
+    hi = np.minimum(m.current_limit_a, (m.supply_voltage_v - m.back_emf_v_s_per_rad * w)
+                    / m.winding_resistance_ohm)
+    lo = np.maximum(-m.current_limit_a, (-m.supply_voltage_v - m.back_emf_v_s_per_rad * w)
+                    / m.winding_resistance_ohm)
     lo_r, hi_r = robot.current_limits_a(v)
-    np.testing.assert_allclose(lo, lo_r, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(hi, hi_r, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lo_r, lo, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(hi_r, hi, rtol=1e-12, atol=1e-12)
+    assert hi_r[v == 0] == m.current_limit_a and hi_r[-1] < 0  # no winding torque at 20 m/s
 
 
 def test_encoder_offset_and_quantisation(make_backend, robot):
@@ -163,6 +169,8 @@ def test_wire_snaps_beyond_breaking_tension(make_backend):
     r = be.read()
     assert r.faults == ("wire 1 snapped",)
     assert r.tension_meas_n[1] == 0.0 and r.winding_speed_mps[1] > 1.0  # limp, spool runs
+    be.reset()  # a new trial: wire replaced
+    assert be.read().faults == () and be.model.tendon_limited[be.idx.tendon[1]] == 1
 
 
 def test_lifecycle_and_instability(make_backend):
@@ -170,10 +178,15 @@ def test_lifecycle_and_instability(make_backend):
     with pytest.raises(BackendStateError):
         be.command(Command.zero())
     be.enable()
-    be.data.qvel[be.idx.joint_dof[0]] = np.nan
-    with pytest.raises(BackendFault):
+    be.command(Command.currents(np.full(N_WIRES, 1.0)))
+    # what MuJoCo does on a blow-up (NaN/huge qacc): count a warning and reset the data.
+    # Simulated through the counter, so the test leaves no MUJOCO_LOG.TXT behind.
+    be.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number = 1
+    with pytest.raises(BackendFault, match="unstable"):
         be.step()
     assert np.all(be.data.ctrl == 0.0)
+    with pytest.raises(BackendFault, match="non-finite command"):
+        be.command(Command.currents(np.full(N_WIRES, np.nan)))
 
 
 def test_push_moves_body(make_backend):

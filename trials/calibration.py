@@ -107,21 +107,24 @@ class CalibrationTrial(Trial):
                        "dwell_s": c.dwell_s, "wind_time_s": t_wind},
             trial_dir=str(ctx.run_dir))
         ctx.calibration = cal  # from here on the log has calibrated wire lengths
+        taut_cols = {f"taut_{i}": True for i in range(N_WIRES)}
 
         # ---- check at a second pose, tension held ---------------------------------------
         n_move = max(1, round(c.check_move_s / ctx.dt_s))
         for j in range(1, n_move + 1):
             s = 0.5 - 0.5 * math.cos(math.pi * j / n_move)
-            be.attach_jig(q_jig + s * (q_chk - q_jig))
+            be.move_jig(q_jig + s * (q_chk - q_jig))
             applied, reading = ctx.tick(wind)
-            ctx.log_tick(reading, applied, phase="check_move", tension_cmd_n=wind.values)
+            ctx.log_tick(reading, applied, phase="check_move", tension_cmd_n=wind.values,
+                         extra=taut_cols)
         n_settle = max(1, round(c.check_settle_s / ctx.dt_s))
         lengths = np.zeros(N_WIRES)
         for j in range(n_settle):
             applied, reading = ctx.tick(wind)
             if j >= n_settle // 2:
                 lengths += cal.wire_lengths(reading.winding_m)
-            ctx.log_tick(reading, applied, phase="check_hold", tension_cmd_n=wind.values)
+            ctx.log_tick(reading, applied, phase="check_hold", tension_cmd_n=wind.values,
+                         extra=taut_cols)
         lengths /= n_settle - n_settle // 2
         q_fit, residual = kin.solve_pose(lengths, q0=q_jig)
         cal.check_pose = q_chk.tolist()

@@ -27,7 +27,7 @@ from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
 from ramiel_lab.robot import N_WIRES, RobotParams
 
 from .config import MujocoBackendConfig
-from .model import ModelIndex, build_spec, model_hash
+from .model import ModelIndex, build_spec, model_hash, scene_xml
 
 _START_POSES = ("seated",)
 _SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settles
@@ -49,25 +49,6 @@ def _plain_config(cfg: Any) -> MujocoBackendConfig:
     raise ConfigError(f"backend config of type {type(cfg).__name__} is not a mujoco config")
 
 
-class DriveLimits:
-    """``RobotParams.current_limits_a`` with the motor constants read once into floats
-    (the config-tree lookups cost ~150 us a call; this runs in every physics step).
-    Same formula; a test checks it against ``RobotParams.current_limits_a``."""
-
-    def __init__(self, robot: RobotParams) -> None:
-        m = robot.cfg.motor
-        r = float(m.winding_resistance_ohm)
-        self.i_max = float(m.current_limit_a)
-        self.i_volt = float(m.supply_voltage_v) / r  # current the supply drives at stall
-        self.i_per_mps = float(m.back_emf_v_s_per_rad) * robot.motor_rad_per_wire_m / r
-
-    def __call__(self, wire_speed_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        emf = self.i_per_mps * wire_speed_mps
-        hi = np.minimum(self.i_max, self.i_volt - emf)
-        lo = np.maximum(-self.i_max, -self.i_volt - emf)
-        return lo, hi
-
-
 class MujocoBackend(Backend):
     name = "mujoco"
     config_schema = MujocoBackendConfig
@@ -85,7 +66,7 @@ class MujocoBackend(Backend):
         if cfg.start_pose not in _START_POSES:
             raise ConfigError(f"backend.start_pose: {cfg.start_pose!r} not in {_START_POSES}")
         self.n_substeps = n
-        self.current_limits_a = DriveLimits(robot)
+        self.current_limits_a = robot.current_limits_a
         self.gear = robot.wire_force_per_amp_n  # N of wire force per A
         self.breaking_tension_n = float(robot.cfg.wire.breaking_tension_n)
         m = robot.cfg.motor
@@ -141,11 +122,15 @@ class MujocoBackend(Backend):
     # ------------------------------------------------------------------ start pose
     def reset(self) -> None:
         """Back to the start pose: seated on the landing legs, settled, the leg resting on
-        its foot, every wire slack by its instance slack, t = 0, drives at zero."""
+        its foot, every wire slack by its instance slack, t = 0, drives at zero, no push,
+        every wire intact, faults cleared. ``connect()`` calls it."""
         self._require_model()
         m, d, ix, r = self.model, self.data, self.idx, self.robot
         mujoco.mj_resetData(m, d)
         d.eq_active[:] = 0
+        m.tendon_limited[ix.tendon] = 1  # reconnect cut/snapped wires
+        self._snapped[:] = False
+        self._faults = []
         self._jig = False
         self._cmd_current[:] = 0.0
         self._applied_current[:] = 0.0
@@ -218,6 +203,29 @@ class MujocoBackend(Backend):
         self._jig = True
         mujoco.mj_forward(m, d)
         self._reset_vel_buffer()
+
+    @classmethod
+    def export_model(cls, backend_cfg: Any, robot: RobotParams) -> str:
+        """The compiled scene (robot + floor) as MJCF, for ``ramiel-lab model export``."""
+        return scene_xml(robot, backend_cfg)
+
+    def move_jig(self, q_jig: np.ndarray) -> None:
+        """Move the attached jig's joint targets to ``q_jig`` (the joints follow through the
+        equality constraints; wires and spools are left as they are). Call every tick for
+        a smooth move."""
+        if not self._jig:
+            raise RuntimeError("move_jig() needs attach_jig() first")
+        q_jig = np.asarray(q_jig, float).reshape(3)
+        for k, e in enumerate(self.idx.eq_joint):
+            self.model.eq_data[e, 0] = q_jig[k]
+
+    def truth_initial_winding_m(self, q_jig: np.ndarray) -> np.ndarray:
+        """Simulation truth of a calibration: the encoder reading at which each wire is
+        exactly taut (rope at its rest length) with the joints at ``q_jig``."""
+        from ramiel_lab.kinematics import WireKinematics
+
+        path = WireKinematics(self.robot).lengths(np.asarray(q_jig, float))
+        return self.idx.l_ref_m - path + self.encoder_offset_m
 
     def release_jig(self, reseat: bool = True) -> None:
         """Remove the jig. With ``reseat`` (default) the operator puts the robot back on

@@ -27,7 +27,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -349,7 +349,7 @@ class ModelIndex:
     l_ref_m: np.ndarray  # (6,)
 
     @staticmethod
-    def of(model: mujoco.MjModel, robot: Optional[RobotParams] = None) -> "ModelIndex":
+    def of(model: mujoco.MjModel, robot: RobotParams) -> "ModelIndex":
         def jid(n):
             return model.joint(n).id
 
@@ -364,10 +364,7 @@ class ModelIndex:
         body = model.body("ramiel").id
         floor = model.geom("floor").id
         robot_geoms = np.array([g for g in range(model.ngeom) if g != floor])
-        if robot is not None:
-            d0 = float(robot.cfg.wire.spool_virtual_length_m)
-        else:  # from the geometry itself: spool site to transit site
-            raise ValueError("robot params needed for D0")
+        d0 = float(robot.cfg.wire.spool_virtual_length_m)
         root = jid("root")
         return ModelIndex(
             body=body, leg=model.body("leg").id,

@@ -11,15 +11,15 @@ Nothing here reads :attr:`SensorReading.truth`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..calibration import STALE_RESIDUAL_M, Calibration
+from ..calibration import Calibration
 from ..estimation import AttitudeEstimator, JointEKF
 from ..kinematics import WireKinematics
-from .tension import TensionQPConfig, TensionSolution, make_tension_solver
+from .tension import TensionSolution, make_tension_solver
 
 
 @dataclass
@@ -37,14 +37,6 @@ class RobotState:
     wire_len_m: np.ndarray  # (6,) calibrated path lengths
     wire_speed_mps: np.ndarray  # (6,)
     slack: np.ndarray  # (6,) bool
-
-
-@dataclass
-class PipelineConfig:
-    qp: TensionQPConfig = field(default_factory=TensionQPConfig)
-    pretension_n: float = 5.0  # all wires, seated, before the estimator starts
-    pretension_s: float = 0.4
-    stale_residual_m: float = STALE_RESIDUAL_M  # RMS misfit of six lengths to one pose
 
 
 class StateEstimator:

@@ -1,0 +1,17 @@
+# The controller (paper Sec. IV; DESIGN.md §2): one for every backend.
+defaults:
+  - base_controller
+  - optional stand: default   # TEMPORARY optional
+  - optional hop: default     # TEMPORARY optional
+  - _self_
+
+qp:
+  solver: daqp              # hot path; "cvxpy" = cvxpy + Clarabel reference (slow)
+  f_min_n: 5.0              # keep every wire taut
+  f_max_n: 230.0            # drive limit (50 A)
+  eq_tol: 1.0e-6
+  fallback_weights: [1000.0, 1000.0, 1.0]   # infeasible tau: keep attitude over thrust
+  fallback_reg: 1.0e-4
+pretension_n: 5.0
+pretension_s: 0.4
+stale_residual_m: 0.003

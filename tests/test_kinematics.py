@@ -1,0 +1,171 @@
+"""Wire kinematics g(q), J_m(q) against MuJoCo, finite differences, and positive spanning."""
+
+from __future__ import annotations
+
+import itertools
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from ramiel_lab.kinematics import WireKinematics
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
+
+G_TOL_M = 1e-12  # measured ~2e-15 m
+J_TOL = 1e-12  # MuJoCo ten_J vs analytic, measured ~2e-15
+FD_TOL = 1e-7
+
+
+@pytest.fixture(scope="module")
+def kin(robot):
+    return WireKinematics(robot)
+
+
+def _poses(robot, n=300, seed=1):
+    rng = np.random.default_rng(seed)
+    corners = np.array(list(itertools.product(*zip(robot.q_min, robot.q_max))))
+    return np.vstack([corners, rng.uniform(robot.q_min, robot.q_max, size=(n, 3))])
+
+
+def test_g_equals_mujoco_tendon_length(robot, backend_cfg, kin):
+    m = build_model(robot, backend_cfg)
+    d = mujoco.MjData(m)
+    ix = ModelIndex.of(m, robot)
+    rng = np.random.default_rng(2)
+    worst_g = worst_j = 0.0
+    for q in _poses(robot):
+        # anywhere in the world, any attitude, any spool position: lengths are intrinsic
+        d.qpos[ix.root_qpos:ix.root_qpos + 3] = rng.normal(size=3)
+        quat = rng.normal(size=4)
+        d.qpos[ix.root_qpos + 3:ix.root_qpos + 7] = quat / np.linalg.norm(quat)
+        d.qpos[ix.spool_qpos] = rng.uniform(-1.0, 1.0, 6)
+        mujoco.mj_fwdPosition(m, d)
+        s = d.qpos[ix.spool_qpos]
+        g, jac = kin.lengths_and_jacobian(q)
+        d.qpos[ix.joint_qpos] = q
+        mujoco.mj_fwdPosition(m, d)
+        g_mj = d.ten_length[ix.tendon] - (ix.d0_m + s)
+        g2, j_mj = pose_wire_kinematics(m, d, ix, q)
+        worst_g = max(worst_g, np.abs(g_mj - g).max(), np.abs(g2 - g).max())
+        worst_j = max(worst_j, np.abs(j_mj - jac).max())
+    print(f"\n|g - (ten_length - D0 - s)| max {worst_g:.2e} m; |J_m - ten_J| max {worst_j:.2e}")
+    assert worst_g < G_TOL_M and worst_j < J_TOL
+
+
+def test_jacobian_matches_central_differences(robot, kin):
+    h = 1e-6
+    worst = 0.0
+    for q in _poses(robot, n=200, seed=3):
+        jac = kin.jacobian(q)
+        fd = np.empty_like(jac)
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            fd[:, k] = (kin.lengths(q + e) - kin.lengths(q - e)) / (2 * h)
+        worst = max(worst, np.abs(fd - jac).max())
+    print(f"\n|J_m - central FD| max {worst:.2e}")
+    assert worst < FD_TOL
+
+
+def test_solve_pose_inverts_g(robot, kin):
+    for q in _poses(robot, n=20, seed=4):
+        q_hat, res = kin.solve_pose(kin.lengths(q))
+        np.testing.assert_allclose(q_hat, q, atol=1e-9)
+
+
+# ----------------------------------------------------------------------- spanning
+# Joint forces tau = -J_m^T f with 0 <= f <= f_max form a zonotope Z(q). Its facet normals
+# are +-(c_i x c_j) of pairs of generators c_i = -J_m[i]^T, its support h(n) =
+# f_max sum_i max(0, n.c_i). The largest ball about tau = 0 inside Z has radius
+# min_facets h(n) (> 0 iff the six wires positively span R^3); the largest joint force
+# along a direction d is min over facets with n.d > 0 of h(n) / n.d.
+
+
+def _facets(c):
+    ns = []
+    for i, j in itertools.combinations(range(c.shape[1]), 2):
+        n = np.cross(c[:, i], c[:, j])
+        nn = np.linalg.norm(n)
+        if nn > 1e-12:
+            ns += [n / nn, -n / nn]
+    return np.array(ns)
+
+
+def _zonotope(jac, f_max):
+    c = -jac.T  # (3, 6)
+    n = _facets(c)
+    h = f_max * np.maximum(0.0, n @ c).sum(axis=1)
+    return n, h
+
+
+def _reach(n, h, d):
+    nd = n @ d
+    return float(np.min(h[nd > 1e-12] / nd[nd > 1e-12]))
+
+
+def _reach_lp(jac, d, f_max):
+    a_eq = np.hstack([-jac.T, -d[:, None]])
+    cost = np.zeros(7)
+    cost[-1] = -1.0
+    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(3), bounds=[(0, f_max)] * 6 + [(0, None)],
+                  method="highs")
+    return res.x[-1]
+
+
+def _positive_null_margin(jac):
+    """max t such that J_m^T f = 0, sum f = 1, f >= t (t > 0: origin strictly inside)."""
+    a_eq = np.vstack([np.hstack([jac.T, np.zeros((3, 1))]), np.r_[np.ones(6), 0.0][None]])
+    a_ub = np.hstack([-np.eye(6), np.ones((6, 1))])
+    res = linprog(np.r_[np.zeros(6), -1.0], A_ub=a_ub, b_ub=np.zeros(6), A_eq=a_eq,
+                  b_eq=np.r_[0.0, 0.0, 0.0, 1.0], bounds=[(0, None)] * 7, method="highs")
+    assert res.status == 0
+    return res.x[-1]
+
+
+def test_closed_form_reach_equals_lp(robot, kin):
+    f_max = float(robot.cfg.wire.max_tension_n)
+    rng = np.random.default_rng(5)
+    for q in _poses(robot, n=10, seed=6):
+        jac = kin.jacobian(q)
+        n, h = _zonotope(jac, f_max)
+        for _ in range(3):
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            assert _reach(n, h, d) == pytest.approx(_reach_lp(jac, d, f_max), rel=1e-6)
+
+
+def test_wires_positively_span_joint_forces_everywhere(robot, kin):
+    f_max = float(robot.cfg.wire.max_tension_n)  # 230 N
+    axes = [np.linspace(-0.79, 0.79, 17), np.linspace(-0.79, 0.79, 17), np.linspace(0.0, 0.8, 17)]
+    names = ["+roll N m", "-roll N m", "+pitch N m", "-pitch N m",
+             "extend (+slide) N", "retract (-slide) N"]
+    worst = {"inradius": (np.inf, None), "null": (np.inf, None)}
+    worst.update({k: (np.inf, None) for k in names})
+    for q in itertools.product(*axes):
+        q = np.array(q)
+        jac = kin.jacobian(q)
+        assert np.linalg.matrix_rank(jac, tol=1e-9) == 3
+        n, h = _zonotope(jac, f_max)
+        vals = {"inradius": float(h.min())}
+        for k, (axis, sign) in enumerate(itertools.product(range(3), (1.0, -1.0))):
+            d = np.zeros(3)
+            d[axis] = sign
+            vals[names[k]] = _reach(n, h, d)
+        for key, v in vals.items():
+            if v < worst[key][0]:
+                worst[key] = (v, q)
+    coarse = [np.linspace(-0.79, 0.79, 7)] * 2 + [np.linspace(0.0, 0.8, 7)]
+    for q in itertools.product(*coarse):
+        v = _positive_null_margin(kin.jacobian(np.array(q)))
+        if v < worst["null"][0]:
+            worst["null"] = (v, np.array(q))
+    print("\npositive spanning, worst case over the joint range (0 <= f <= 230 N):")
+    for key, (v, q) in worst.items():
+        label = {"inradius": "ball of joint forces |(tau_r, tau_p, F_s)| reachable",
+                 "null": "min_i f_i of a strictly positive null-space f (sum f = 1)"}.get(key, key)
+        print(f"  {label:58s} {v:9.3f}  at q = {np.round(q, 3)}")
+    assert worst["inradius"][0] > 1.0  # every direction achievable: origin strictly inside
+    assert worst["null"][0] > 0.0
+    for key in names:
+        assert worst[key][0] > 5.0
