@@ -192,10 +192,17 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
 
     Reading a folder with the library (or `stats`) recovers it automatically too.
     """
+    from .registry import load_trial
+    from .results import read_provenance
     from .results import recover as _recover
 
     for d in run_dirs:
-        report = _recover(d)
+        summarize = None
+        try:  # the trial's own metrics (hop counts, heights) for what was recorded
+            summarize = load_trial(str(read_provenance(d)["trial"])).summarize
+        except Exception:  # noqa: BLE001 - recovery must work even if the plugin is gone
+            pass
+        report = _recover(d, summarize=summarize)
         click.echo(f"{d}: {report}")
 
 

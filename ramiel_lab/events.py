@@ -20,8 +20,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-EVENT_COLUMNS = ["hop", "liftoff_t", "touchdown_t", "takeoff_cog_height_m",
-                 "apex_cog_height_m", "cog_jump_height_m"]
+from .results import EVENT_COLUMNS  # one definition of the events.parquet contract
 
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,

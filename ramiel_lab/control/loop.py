@@ -1,0 +1,99 @@
+"""The closed loop every controlled trial shares (stand, high jump, continuous hop).
+
+:class:`ClosedLoopTrial` owns the per-tick pipeline (:mod:`ramiel_lab.control.pipeline`):
+estimate → controller τ → tension QP → command → tick → log. Subclasses write the
+phase logic in :meth:`run` by calling :meth:`start` once and :meth:`apply` every tick.
+No simulator truth enters the loop; it is only logged beside the estimate.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Mapping, Optional
+
+import numpy as np
+
+from ..backend import Command
+from ..estimation import roll_pitch_rad
+from ..robot import JOINT_NAMES, N_WIRES
+from ..trial import Trial
+from .pipeline import RobotState, StateEstimator, TensionAllocator, initial_pose
+
+_NAN = float("nan")
+
+
+class ClosedLoopTrial(Trial):
+    needs_calibration = True
+    #: extra time-series columns a subclass logs every tick, with their idle values
+    extra_columns: ClassVar[Mapping[str, Any]] = {}
+
+    state: RobotState
+
+    # ---- start ---------------------------------------------------------------------
+    def start(self) -> RobotState:
+        """Seated: pretension every wire, find the pose from the six lengths (warn if the
+        calibration does not fit), start the estimator. Returns the first state."""
+        ctx = self.ctx
+        ccfg = ctx.cfg.controller
+        self.alloc = TensionAllocator(ctx.kin, ccfg.qp)
+        f = np.full(N_WIRES, float(ccfg.pretension_n))
+        n = max(1, round(float(ccfg.pretension_s) / ctx.dt_s))
+        reading = ctx.backend.read()
+        for _ in range(n):
+            applied, reading = ctx.tick(Command.tensions(f))
+            self._log(reading, applied, "pretension", f, None, None, None, {})
+        q_guess = np.array([0.0, 0.0, float(ctx.robot.cfg.seated_slide_m)])
+        q0, rms = initial_pose(ctx.kin, ctx.calibration, reading.winding_m, q_guess)
+        self.initial_residual_m = rms
+        if rms > float(ccfg.stale_residual_m):
+            msg = (f"calibration {ctx.calibration.calibration_id} looks stale: the six wire "
+                   f"lengths fit no pose (residual {rms * 1e3:.1f} mm RMS > "
+                   f"{ccfg.stale_residual_m * 1e3:.1f} mm); re-run `ramiel-lab run "
+                   f"trial=calibration`")
+            ctx.log.warning(msg)
+            ctx.echo(f"warning: {msg}")
+        self.est = StateEstimator(ctx.kin, ctx.calibration, ctx.cfg.estimator, ctx.dt_s, q0)
+        self.state = self.est.step(reading)
+        return self.state
+
+    # ---- every tick ------------------------------------------------------------------
+    def apply(self, tau: np.ndarray, phase: str, *, touchdown: bool = False,
+              tension_extra_n: Optional[np.ndarray] = None,
+              extra: Optional[Mapping[str, Any]] = None) -> RobotState:
+        """τ at the estimated pose → tensions (+ optional per-wire extra tension, clipped
+        to the QP bounds) → one tick → new estimate. Returns the new state."""
+        sol = self.alloc(self.state.q, np.asarray(tau, float))
+        f = sol.tension_n
+        if tension_extra_n is not None:
+            s = self.alloc.solver
+            f = np.clip(f + tension_extra_n, s.f_min, s.f_max)
+        applied, reading = self.ctx.tick(Command.tensions(f))
+        self.state = self.est.step(reading, touchdown=touchdown)
+        self._log(reading, applied, phase, f, tau, sol, self.state, extra or {})
+        return self.state
+
+    def limp(self, phase: str = "limp") -> None:
+        """Zero current on every wire for one tick (what any failure ends with)."""
+        applied, reading = self.ctx.tick(Command.zero())
+        self._log(reading, applied, phase, np.zeros(N_WIRES), None, None, None, {})
+
+    # ---- logging ---------------------------------------------------------------------
+    def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
+        row: dict[str, Any] = {}
+        for j, n in enumerate(JOINT_NAMES):
+            row[f"tau_cmd_{n}"] = _NAN if tau is None else float(tau[j])
+        for j, n in enumerate(JOINT_NAMES):
+            row[f"tau_ach_{n}"] = _NAN if sol is None else float(sol.tau_achieved[j])
+        row["qp_feasible"] = True if sol is None else bool(sol.feasible)
+        row["qp_infeasible_count"] = float(getattr(self, "alloc", None).infeasible_ticks
+                                           if hasattr(self, "alloc") else 0)
+        row["body_roll_est"] = _NAN if state is None else float(state.body_roll_rad)
+        row["body_pitch_est"] = _NAN if state is None else float(state.body_pitch_rad)
+        if reading.truth is not None:
+            r, p = roll_pitch_rad(reading.truth.body_quat)
+            row["body_roll_true"], row["body_pitch_true"] = float(r), float(p)
+        row.update(self.extra_columns)
+        row.update(extra)
+        q = state.q if state is not None else np.full(3, _NAN)
+        qd = state.qd if state is not None else np.full(3, _NAN)
+        self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, q_est=q, qd_est=qd,
+                          extra=row)
