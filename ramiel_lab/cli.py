@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any, NoReturn, Optional
@@ -67,7 +68,7 @@ def _valid_keys(e: Any) -> list[str]:
     return []
 
 
-def _validate(argv: list[str]) -> Any:
+def _validate(argv: list[str], *, check_results: bool = True) -> Any:
     """Compose the first job of ``argv`` before Hydra runs, so that a config error is
     one line and exit 2 instead of Hydra's multi-line report."""
     from hydra._internal.utils import get_args_parser
@@ -91,9 +92,19 @@ def _validate(argv: list[str]) -> Any:
         else:
             first.append(o.input_line)
     try:
-        return compose_config(first)
+        cfg = compose_config(first)
     except Exception as e:  # noqa: BLE001
         _fail(describe_config_error(e))
+    if not check_results:
+        return cfg
+    results = Path(str(cfg.results_dir))
+    try:
+        results.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        _fail(f"results_dir={str(results)!r} cannot be created: {e.strerror or e}")
+    if not os.access(results, os.W_OK):
+        _fail(f"results_dir={str(results)!r} is not writable")
+    return cfg
 
 
 # --------------------------------------------------------------------------- commands
@@ -173,14 +184,17 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     from .registry import load_backend
     from .robot import robot_params
 
-    cfg = _validate(list(overrides))
+    cfg = _validate(list(overrides), check_results=False)
     backend_cls = load_backend(cfg.backend.name)
     export = getattr(backend_cls, "export_model", None)
     if export is None:
         _fail(f"backend {cfg.backend.name!r} has no model to export")
     xml = export(cfg.backend, robot_params(cfg.robot))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(xml)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(xml)
+    except OSError as e:
+        _fail(f"cannot write {path}: {e.strerror or e}")
     click.echo(f"wrote {path} ({len(xml)} bytes)")
 
 

@@ -65,6 +65,10 @@ def compose_config(overrides: list[str] = ()) -> DictConfig:
 
     register_all_configs()
     register_resolvers()
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():  # inside `ramiel-lab run` (hydra.main)
+        return compose("config", overrides=list(overrides))
     with initialize_config_module("ramiel_lab_conf", version_base="1.3"):
         return compose("config", overrides=list(overrides))
 

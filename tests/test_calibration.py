@@ -77,3 +77,14 @@ def test_malformed_calibration_names_the_file(tmp_path):
     cfg = compose_config([f"calibration={bad}", f"results_dir={tmp_path}"])
     with pytest.raises(CalibrationError, match="bad.json"):
         resolve_calibration(cfg, load_backend("mujoco"), robot_params(cfg.robot), echo=print)
+
+
+def test_real_robot_without_calibration_refuses_and_says_how(tmp_path):
+    class RealRobot:  # only what resolve_calibration looks at: a hardware backend class
+        name = "wire_modules"
+        is_simulation = False
+
+    cfg = compose_config([f"results_dir={tmp_path}"])
+    with pytest.raises(CalibrationError, match="trial=calibration backend=wire_modules"):
+        resolve_calibration(cfg, RealRobot, robot_params(cfg.robot), echo=print)
+    assert not (tmp_path / "calibrations").exists()

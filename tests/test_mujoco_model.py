@@ -97,7 +97,8 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend, robot):
         be.step()
     r = be.read()
     assert r.tension_meas_n[i] == pytest.approx(robot.wire_force_per_amp_n, rel=0.02)
-    assert abs(r.winding_speed_mps[i]) < 1e-6
+    # the spool has stopped (reading = truth + the configured speed noise)
+    assert abs(r.winding_speed_mps[i]) < 5 * be.cfg.encoder_speed_noise_mps + 1e-6
     others = np.delete(r.tension_meas_n, i)
     assert np.all(others == 0.0)
     stretch = r.truth.winding_m[i] + r.truth.wire_path_m[i] - be.idx.l_ref_m[i]

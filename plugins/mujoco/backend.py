@@ -118,6 +118,7 @@ class MujocoBackend(Backend):
         if self.data is not None:
             self.data.ctrl[:] = 0.0
             self.data.xfrc_applied[:] = 0.0
+        self.close_viewer()
 
     # ------------------------------------------------------------------ start pose
     def reset(self) -> None:
@@ -254,6 +255,44 @@ class MujocoBackend(Backend):
     def jig_attached(self) -> bool:
         return self._jig
 
+    # ------------------------------------------------------------------ body hold (tests)
+    def hold_body(self, pos: Any, quat: Any = (1.0, 0.0, 0.0, 0.0), *,
+                  place: bool = False) -> None:
+        """Hold the robot body at a world pose (pos (3,), quat w, x, y, z) with the jig's
+        weld, the gimbal joints left FREE (only the wires move the leg). Call every tick
+        to script a moving/tilting body (the weld follows with its ``jig_solref`` time
+        constant). ``place=True`` first puts the body exactly there at rest (velocities
+        zeroed; the wire geometry is relative to the body, so nothing stretches).
+        Simulation/test helper: a real robot has no such fixture."""
+        self._require_model()
+        m, d, ix = self.model, self.data, self.idx
+        pos = np.asarray(pos, float).reshape(3)
+        quat = np.asarray(quat, float).reshape(4)
+        quat = quat / np.linalg.norm(quat)
+        if place:
+            d.qpos[ix.root_qpos:ix.root_qpos + 7] = [*pos, *quat]
+            d.qvel[:] = 0.0
+            d.qacc_warmstart[:] = 0.0
+        # weld relpose = pose of the world in the body frame: (-R^T p, conj(quat))
+        conj = np.array([quat[0], -quat[1], -quat[2], -quat[3]])
+        rel = np.empty(3)
+        mujoco.mju_rotVecQuat(rel, -pos, conj)
+        m.eq_data[ix.eq_weld, 0:3] = 0.0
+        m.eq_data[ix.eq_weld, 3:6] = rel
+        m.eq_data[ix.eq_weld, 6:10] = conj
+        m.eq_data[ix.eq_weld, 10] = 1.0
+        d.eq_active[ix.eq_joint] = 0
+        d.eq_active[ix.eq_weld] = 1
+        self._jig = False
+        if place:
+            mujoco.mj_forward(m, d)
+            self._reset_vel_buffer()
+
+    def release_body(self) -> None:
+        """Let go of a :meth:`hold_body` hold (the robot falls freely from where it is)."""
+        self._require_model()
+        self.data.eq_active[self.idx.eq_weld] = 0
+
     # ------------------------------------------------------------------ disturbances / faults
     def set_external_wrench(self, force_n: Any = (0.0, 0.0, 0.0),
                             torque_nm: Any = (0.0, 0.0, 0.0)) -> None:
@@ -301,6 +340,60 @@ class MujocoBackend(Backend):
         self._require_model()
         self.physics_steps(self.n_substeps)
         self._vel_buffer.append(self._body_vel_world())
+        if getattr(self, "_viewer", None) is not None:
+            self._viewer_sync()
+
+    # ------------------------------------------------------------------ viewer (viewer=true)
+    def open_viewer(self) -> None:
+        """Open MuJoCo's passive viewer on this simulation (``ramiel-lab run … viewer=true``).
+
+        While it is open the simulation is paced to real time and the viewer is synced at
+        ~60 Hz; closing the window lets the trial run on at full speed. Needs a display:
+        without one (no ``DISPLAY``/``WAYLAND_DISPLAY`` on Linux) this raises
+        :class:`ConfigError` with a one-line message. Not used in CI."""
+        import os
+        import sys
+        import time
+
+        self._require_model()
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                     or os.environ.get("WAYLAND_DISPLAY")):
+            raise ConfigError("viewer=true needs a display, and neither DISPLAY nor "
+                              "WAYLAND_DISPLAY is set (run it in a desktop session or over "
+                              "`ssh -X`, or drop viewer=true)")
+        try:
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+        except Exception as e:  # noqa: BLE001 - GL/display problems vary by platform
+            raise ConfigError(f"viewer=true: MuJoCo's viewer could not open "
+                              f"({type(e).__name__}: {e})") from None
+        self._viewer_wall0 = time.monotonic() - float(self.data.time)
+        self._viewer_last = 0.0
+
+    def _viewer_sync(self) -> None:
+        import time
+
+        v = self._viewer
+        if not v.is_running():
+            self.close_viewer()
+            return
+        now = time.monotonic()
+        lag = (self._viewer_wall0 + float(self.data.time)) - now
+        if lag > 0:
+            time.sleep(lag)  # real-time pace while watching
+        if now - self._viewer_last > 1.0 / 60.0:
+            v.sync()
+            self._viewer_last = now
+
+    def close_viewer(self) -> None:
+        v = getattr(self, "_viewer", None)
+        self._viewer = None
+        if v is not None:
+            try:
+                v.close()
+            except Exception:  # noqa: BLE001
+                pass
 
     def physics_steps(self, n: int) -> None:
         """Advance ``n`` physics steps with the current command (the torque-speed clamp in

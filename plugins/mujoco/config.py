@@ -42,7 +42,9 @@ class MujocoBackendConfig(BackendConfig):
     # ---- sensor models (noise drawn from the trial rng) ---------------------------------
     encoder_quantise: bool = True  # round wound length to robot.motor.encoder_counts_per_rev
     encoder_noise_m: float = 0.0  # extra white noise on the wound length (std)
-    encoder_speed_noise_mps: float = 0.0  # white noise on the winding speed (std)
+    # winding speed from 1 kHz count differences: 1.53 µm/count per ms = 1.5 mm/s steps,
+    # ~0.45 mm/s RMS (uniform), so 0.5 mm/s white
+    encoder_speed_noise_mps: float = 0.0005  # white noise on the winding speed (std)
     current_noise_a: float = 0.0  # white noise on the measured motor current (std)
     imu_acc_noise_std_mps2: float = 0.05
     imu_gyro_noise_std_radps: float = 0.003

@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Mapping, Optional
 import numpy as np
 
 from ..backend import Command
-from ..estimation import roll_pitch_rad
+from ..estimation import quat_from_accel, roll_pitch_rad
 from ..robot import JOINT_NAMES, N_WIRES
 from ..trial import Trial
 from .pipeline import RobotState, StateEstimator, TensionAllocator, initial_pose
@@ -38,8 +38,10 @@ class ClosedLoopTrial(Trial):
         f = np.full(N_WIRES, float(ccfg.pretension_n))
         n = max(1, round(float(ccfg.pretension_s) / ctx.dt_s))
         reading = ctx.backend.read()
+        acc_sum = np.zeros(3)  # the robot sits still: the mean specific force is gravity
         for _ in range(n):
             applied, reading = ctx.tick(Command.tensions(f))
+            acc_sum += reading.imu_acc_mps2
             self._log(reading, applied, "pretension", f, None, None, None, {})
         q_guess = np.array([0.0, 0.0, float(ctx.robot.cfg.seated_slide_m)])
         q0, rms = initial_pose(ctx.kin, ctx.calibration, reading.winding_m, q_guess)
@@ -52,6 +54,8 @@ class ClosedLoopTrial(Trial):
             ctx.log.warning(msg)
             ctx.echo(f"warning: {msg}")
         self.est = StateEstimator(ctx.kin, ctx.calibration, ctx.cfg.estimator, ctx.dt_s, q0)
+        # start the attitude filter from the averaged accelerometer, not one noisy sample
+        self.est.att.reset(quat_from_accel(acc_sum / n))
         self.state = self.est.step(reading)
         return self.state
 
@@ -61,7 +65,7 @@ class ClosedLoopTrial(Trial):
               extra: Optional[Mapping[str, Any]] = None) -> RobotState:
         """τ at the estimated pose → tensions (+ optional per-wire extra tension, clipped
         to the QP bounds) → one tick → new estimate. Returns the new state."""
-        sol = self.alloc(self.state.q, np.asarray(tau, float))
+        sol = self.alloc(self.state.q, np.asarray(tau, float), self.state.jac_m)
         f = sol.tension_n
         if tension_extra_n is not None:
             s = self.alloc.solver
@@ -78,22 +82,62 @@ class ClosedLoopTrial(Trial):
 
     # ---- logging ---------------------------------------------------------------------
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
-        row: dict[str, Any] = {}
-        for j, n in enumerate(JOINT_NAMES):
-            row[f"tau_cmd_{n}"] = _NAN if tau is None else float(tau[j])
-        for j, n in enumerate(JOINT_NAMES):
-            row[f"tau_ach_{n}"] = _NAN if sol is None else float(sol.tau_achieved[j])
+        """One time-series row: the DESIGN.md §4 columns of :meth:`TrialContext.log_tick`
+        (same names, order and values; tests/test_stand.py checks it against log_tick),
+        then the loop's own columns. Built from one concatenated array and precomputed
+        keys: the per-column f-string dict of log_tick costs ~25 µs a tick."""
+        ctx = self.ctx
+        tr = reading.truth
+        cal = ctx.calibration
+        nan3, nan6 = _NAN3, _NAN6
+        if state is not None:  # the estimator's calibrated lengths of this same reading
+            lengths, speeds = state.wire_len_m, state.wire_speed_mps
+        elif cal is not None:
+            lengths = cal.wire_lengths(reading.winding_m)
+            speeds = -np.asarray(reading.winding_speed_mps)
+        else:
+            lengths = speeds = nan6
+        vals = np.concatenate((
+            state.q if state is not None else nan3, state.qd if state is not None else nan3,
+            *((tr.q, tr.qd) if tr is not None else ()),
+            lengths, speeds, reading.winding_m, f, reading.tension_meas_n, reading.current_a,
+            applied.current_a if applied is not None else nan6,
+            tr.cog_m if tr is not None else nan3, reading.imu_acc_mps2, reading.imu_gyro_radps,
+            reading.body_vel_mps,
+            tau if tau is not None else nan3,
+            sol.tau_achieved if sol is not None else nan3)).tolist()
+        row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
+        if tr is not None:
+            row.update(zip(_KEYS_TRUTH_A, vals[:12]))
+            row["foot_contact"] = bool(tr.foot_contact)
+            row["body_contact"] = bool(tr.body_contact)
+            row.update(zip(_KEYS_B, vals[12:]))
+        else:
+            row.update(zip(_KEYS_EST_A, vals[:6]))
+            row.update(zip(_KEYS_B, vals[6:]))
         row["qp_feasible"] = True if sol is None else bool(sol.feasible)
-        row["qp_infeasible_count"] = float(getattr(self, "alloc", None).infeasible_ticks
-                                           if hasattr(self, "alloc") else 0)
+        alloc = getattr(self, "alloc", None)
+        row["qp_infeasible_count"] = float(alloc.infeasible_ticks if alloc is not None else 0)
         row["body_roll_est"] = _NAN if state is None else float(state.body_roll_rad)
         row["body_pitch_est"] = _NAN if state is None else float(state.body_pitch_rad)
-        if reading.truth is not None:
-            r, p = roll_pitch_rad(reading.truth.body_quat)
+        if tr is not None:
+            r, p = roll_pitch_rad(tr.body_quat)
             row["body_roll_true"], row["body_pitch_true"] = float(r), float(p)
-        row.update(self.extra_columns)
-        row.update(extra)
-        q = state.q if state is not None else np.full(3, _NAN)
-        qd = state.qd if state is not None else np.full(3, _NAN)
-        self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, q_est=q, qd_est=qd,
-                          extra=row)
+        if self.extra_columns:
+            row.update(self.extra_columns)
+        if extra:
+            row.update(extra)
+        ctx.recorder.log(row)
+
+
+_NAN3 = np.full(3, _NAN)
+_NAN6 = np.full(N_WIRES, _NAN)
+_KEYS_EST_A = tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
+_KEYS_TRUTH_A = _KEYS_EST_A + tuple(f"{p}_{n}" for p in ("q_true", "qd_true")
+                                    for n in JOINT_NAMES)
+_KEYS_B = (tuple(f"{p}_{i}" for p in ("wire_len", "wire_speed", "winding", "tension_cmd",
+                                      "tension_meas", "current", "current_cmd")
+                 for i in range(N_WIRES))
+           + tuple(f"{p}_{a}" for p in ("cog", "imu_acc", "imu_gyro", "body_vel") for a in "xyz")
+           + tuple(f"tau_cmd_{n}" for n in JOINT_NAMES)
+           + tuple(f"tau_ach_{n}" for n in JOINT_NAMES))

@@ -12,13 +12,14 @@ Nothing here reads :attr:`SensorReading.truth`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
 from ..calibration import Calibration
 from ..estimation import AttitudeEstimator, JointEKF
 from ..kinematics import WireKinematics
+from ..robot import N_WIRES
 from .tension import TensionSolution, make_tension_solver
 
 
@@ -37,6 +38,10 @@ class RobotState:
     wire_len_m: np.ndarray  # (6,) calibrated path lengths
     wire_speed_mps: np.ndarray  # (6,)
     slack: np.ndarray  # (6,) bool
+    # J_m = ∂g/∂q (6, 3) the EKF evaluated this tick (at its predicted state, one tick
+    # before the update: differs from J_m(q̂) by ∂J_m/∂q·Δq, Δq ≈ the update ≲ 1e-4), so
+    # the tension QP need not recompute it; None → the allocator computes J_m(q̂)
+    jac_m: Optional[np.ndarray] = None
 
 
 class StateEstimator:
@@ -48,16 +53,24 @@ class StateEstimator:
         self.cal = calibration
         self.ekf = JointEKF(kin, est_cfg, dt_s, q0)
         self.att = AttitudeEstimator(est_cfg, dt_s)
+        # l = g(q_jig) − (w − w_jig) = (g(q_jig) + w_jig) − w: Calibration.wire_lengths with
+        # the constant part precomputed once (it converts two lists every call)
+        self._len0 = (np.asarray(calibration.wire_path_at_jig_m, float)
+                      + np.asarray(calibration.winding_at_jig_m, float))
+        self._slack_n = self.ekf.slack_tension_threshold_n
 
     def step(self, reading: Any, *, touchdown: bool = False) -> RobotState:
-        lengths = self.cal.wire_lengths(reading.winding_m)
-        speeds = self.cal.wire_speeds(reading.winding_speed_mps)
-        slack = self.ekf.slack_from_tension(reading.tension_meas_n)
-        q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown, slack=slack)
+        lengths = self._len0 - reading.winding_m
+        speeds = -reading.winding_speed_mps
+        slack = reading.tension_meas_n < self._slack_n  # = ekf.slack_from_tension
+        # no slack wire → slack=None: the same R, without the per-tick mask work
+        q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown,
+                              slack=slack if slack.any() else None)
+        jac = self.ekf._model.H[:N_WIRES, :3].copy()  # the EKF's measurement Jacobian block
         quat = self.att.step(reading.imu_acc_mps2, reading.imu_gyro_radps)
         roll, pitch = self.att.roll_pitch_rad(quat)
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, reading.imu_gyro_radps,
-                          reading.body_vel_mps, lengths, speeds, slack)
+                          reading.body_vel_mps, lengths, speeds, slack, jac)
 
 
 class TensionAllocator:
@@ -68,8 +81,11 @@ class TensionAllocator:
         self.solver = make_tension_solver(qp_cfg)
         self.infeasible_ticks = 0
 
-    def __call__(self, q: np.ndarray, tau: np.ndarray) -> TensionSolution:
-        jac = self.kin.jacobian(q)
+    def __call__(self, q: np.ndarray, tau: np.ndarray,
+                 jac_m: Optional[np.ndarray] = None) -> TensionSolution:
+        """``jac_m``: J_m already evaluated near q (e.g. :attr:`RobotState.jac_m`);
+        None → computed here at q."""
+        jac = self.kin.jacobian(q) if jac_m is None else jac_m
         sol = self.solver.solve(jac, tau)
         if not sol.feasible:
             self.infeasible_ticks += 1

@@ -1,0 +1,466 @@
+"""The hopping controller (paper Sec. IV; DESIGN.md §2): one implementation, every backend.
+
+It reads only :class:`ramiel_lab.control.pipeline.RobotState` (EKF joint estimate,
+Madgwick attitude, gyro, T265-like body velocity, calibrated wire lengths/speeds) and
+returns the joint forces τ = (roll torque, pitch torque, slide force), the phase name
+that goes into the log, the touchdown flag for the EKF and a per-wire extra tension.
+It never sees simulator truth (contacts, true state).
+
+Phases (the ``phase`` column of the time series):
+
+``align``   seated start: the gimbal PD turns the leg vertical (world) with the foot
+            almost unloaded, so that the push goes straight up (``align_time_s``).
+``push``    seated start: a constant slide force ``push_force_n`` for ``push_time_s``.
+``stance``  foot on the ground. Roll/pitch: PD that keeps the *body* level
+            (τ = kp·θ_body + kd·ω_body on the gimbal). Slide: feed-forward F_F plus the
+            energy-shaping feedback F_B = k_E (E_des − E(x, ẋ)) ẋ (below).
+``flight``  foot in the air. Slide: PD holding x₀. Roll/pitch: PD of the gimbal to the
+            angles that put the foot at p₀ = k·v_H (+ a small position loop, below)
+            relative to the gimbal centre, v_H the T265 horizontal body velocity.
+``land``    after the last hop: a large D gain along the slide, F = −D (ẋ + v_sink)
+            (≥ ``land_min_force_n``, body level), decelerates the body and lets it sink
+            at v_sink back onto its landing legs.
+``sit``     seated again (slide near the seated position, at rest): held for
+            ``sit_time_s``, then the trial ends (limp).
+
+Phase detection is the paper's: from the *estimated* slide x̂ against x₀ and a threshold.
+Flight when x̂ > x₀ − ``phase_threshold_m`` (the leg extended to within the threshold of
+x₀, or beyond: right after take-off the leg overshoots x₀ while it is stopped); stance
+again when x̂ < x₀ − ``touchdown_threshold_m`` (the held leg is pushed in by the ground;
+a smaller threshold than the lift-off one: the flight PD brakes the body until touchdown
+is declared, which would waste hop energy). Two guards stop flicker: a stance must first extend to the threshold *while
+moving out* (ẋ > 0) before it counts as lift-off, and after a lift-off a touchdown is
+not accepted for ``min_flight_s``. The first tick of each stance is passed to the EKF as
+``touchdown=True`` (it weights the retracting wires down, DESIGN.md §2).
+
+Energy shaping (paper eq. (3), written for x = slide extension). Along the slide, with
+the foot on the ground, the body obeys m_eff ẍ = F − m_B g, m_eff = m_B + the spool
+inertia the slide drags (robot armature × Σ J_is², from the kinematics at the slide
+estimate). With the constant F_F alone the energy
+
+    E(x, ẋ) = ½ m_eff ẋ² − (F_F − m_B g)(x − x_lo)
+
+is conserved; x_lo = x₀ − threshold is where stance ends, so E is the kinetic energy the
+body will have at lift-off. F_B = k_E (E_des − E) ẋ makes dE/dt = k_E (E_des − E) ẋ² —
+E converges to E_des = ½ m_eff ẋ_des² whenever the slide moves (the paper's form; its x is
+the compression, hence its signs). ẋ_des comes from the target CoG hop height h:
+the foot (leg mass m_L) still rests on the ground when the slide reaches x_lo and is
+picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α / M
+(DESIGN.md §5 'Thrust'):
+
+    ẋ_des = √(2 g h) · (M / m_B) / cos α,   α = leg tilt from the vertical (estimate).
+
+Take-off and the end stop: once flight is declared the slide PD (kd_slide) stops the leg
+relative to the body; with the leg's and spools' inertia that takes ≈ 0.1 m at the
+retraction force limit, so x₀ + overshoot must stay below the 0.8 m stroke; an extra
+``endstop_guard_m`` term brakes harder when x̂ gets close to ``slide_max_m``.
+
+Wire-level speed tracking (DESIGN.md §5 'a spool can coast and snap a wire'): a wire
+whose calibrated length exceeds its path g(x̂) by more than ``slack_deadband_m`` is slack
+(the retracting wires while the leg compresses at touchdown: at f_min their spools
+accelerate at only f_min/armature). Its motor gets the extra tension
+``k_wire_ns_per_m · (w_des − w)`` (≥ 0, ≤ ``wire_extra_max_n``), w the winding speed,
+w_des = −J_i q̇ (keep up with the path) + min(k_slack·slack, slack_close_max): the spool
+follows its wire and closes the slack slowly, so the rope never snaps taut against a
+spool that runs the wrong way or far too fast (788 N peaks at a 1 m landing without it).
+
+Position loop (DESIGN.md §5: without one the robot drifts 0.4–1.9 m): the controller
+integrates the T265 velocity to a position estimate p̂ (what a T265 reports anyway), asks
+for v_des = −k_pos (p̂ − p_start) (|v_des| ≤ v_des_max) and places the foot at
+p₀ = k v_H + k_v (v_H − v_des) (Raibert's form).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from ..robot import RobotParams
+
+G = 9.81
+
+__all__ = ["HopGains", "HopController", "HopCommand", "physics_bound", "PhysicsBound"]
+
+
+@dataclass
+class HopGains:
+    """Schema of ``conf/controller/hop/*.yaml`` (every gain of the hopping controller)."""
+
+    # ---- phase detection (estimated slide against x0) --------------------------------
+    x0_m: float = 0.72  # slide held in flight (leg length at touchdown)
+    phase_threshold_m: float = 0.02  # flight when x̂ > x0 − this (lift-off) …
+    touchdown_threshold_m: float = 0.01  # … stance again when x̂ < x0 − this (touchdown)
+    min_flight_s: float = 0.06  # a touchdown is not accepted this soon after lift-off
+    min_stance_s: float = 0.03  # a lift-off is not accepted this soon after touchdown
+    liftoff_min_speed_mps: float = 0.3  # lift-off only while extending at least this fast
+    # ---- stance ------------------------------------------------------------------
+    kp_att_nm_per_rad: float = 60.0  # body levelling PD on roll/pitch
+    kd_att_nms_per_rad: float = 10.0
+    ff_force_n: float = 250.0  # F_F along the slide
+    k_energy: float = 2.0  # k_E [1/(m/s · J) · N] = N / (J · m/s)
+    f_slide_max_n: float = 2000.0  # |slide force| clip before the QP (the QP saturates)
+    stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
+    use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
+    # ---- flight ------------------------------------------------------------------
+    kp_slide_n_per_m: float = 4000.0  # hold x0
+    kd_slide_ns_per_m: float = 150.0
+    kp_leg_nm_per_rad: float = 60.0  # gimbal PD to the foot-placement angles
+    kd_leg_nms_per_rad: float = 3.0
+    k_foot_s: float = 0.12  # p0 = k · v_H
+    k_vel_s: float = 0.08  # + k_v (v_H − v_des)
+    k_pos_per_s: float = 1.0  # v_des = −k_pos (p̂ − p_start)
+    v_des_max_mps: float = 0.2
+    max_foot_angle_rad: float = 0.35  # clip of the foot-placement leg angle (world)
+    # ---- start (seated) ------------------------------------------------------------
+    align_time_s: float = 0.25  # seated: turn the leg vertical (world) before the push
+    align_slide_force_n: float = -3.0  # … with the foot almost unloaded
+    push_force_n: float = 450.0
+    push_time_s: float = 0.06
+    # ---- end (onto the landing legs) -------------------------------------------------
+    land_kd_ns_per_m: float = 3000.0  # the paper's large D gain …
+    land_descent_mps: float = 0.6  # … towards this sinking speed onto the landing legs
+    land_min_force_n: float = 15.0  # keep the foot pressed (no bounce off the ground)
+    land_leg_hold_m: float = 0.1  # below seated slide + this: gimbal only damped
+    land_level: bool = True  # keep the body level while landing
+    seated_slide_tol_m: float = 0.06  # seated: x̂ < seated slide + this …
+    seated_speed_mps: float = 0.05  # … and |ẋ| below this …
+    seated_hold_s: float = 0.3  # … for this long
+    sit_time_s: float = 0.5  # then hold this long before the trial ends
+    seated_slide_m: float = 0.161  # the slide when seated on the landing legs, foot down
+    # ---- end stop and wires -----------------------------------------------------------
+    slide_max_m: float = 0.8
+    endstop_guard_m: float = 0.08  # extra braking within this of the stroke end
+    endstop_k_n_per_m: float = 20000.0
+    k_wire_ns_per_m: float = 50.0  # slack wire: extra tension per m/s of spool lag
+    k_slack_per_s: float = 5.0  # close the slack at k·slack …
+    slack_close_max_mps: float = 0.3  # … at most this fast relative to the path
+    slack_deadband_m: float = 0.003  # calibration / stretch: below this a wire is taut
+    wire_extra_max_n: float = 150.0
+
+
+@dataclass
+class HopCommand:
+    tau: np.ndarray
+    phase: str
+    touchdown: bool
+    tension_extra_n: Optional[np.ndarray]
+    log: dict
+
+
+@dataclass
+class PhysicsBound:
+    """How high the motors could throw the CoG (see :func:`physics_bound`)."""
+
+    motor_speed_bound_m: float  # the paper's way: take-off at the 50 A wire speed
+    stroke_force_bound_m: float  # full drive (torque-speed curve) over the stroke, spool inertia
+    takeoff_slide_speed_mps: float  # at x_lo, full drive from seated
+    peak_wire_speed_mps: float
+    bound_m: float  # min of the two
+    how: str
+
+
+def _spool_sum_j2(kin: Any, slide_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Σ_i J_is² and the lifting-wire J_is (i 0..2, > 0 length rate per slide) along the
+    slide at zero roll/pitch."""
+    s2 = np.empty(len(slide_m))
+    jl = np.empty((len(slide_m), 3))
+    for k, s in enumerate(slide_m):
+        jac = kin.jacobian(np.array([0.0, 0.0, float(s)]))
+        s2[k] = float(np.sum(jac[:, 2] ** 2))
+        jl[k] = jac[:3, 2]
+    return s2, jl
+
+
+def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: float,
+                  f_min_n: float = 5.0, dt_s: float = 1e-4) -> PhysicsBound:
+    """The highest CoG jump the motors can make, from robot parameters only.
+
+    1. *Motor speed* (the paper's 5.8 m): at 50 A a wire runs at most
+       v_w = (V − R·I_max)/(Ke·N/r) (10.7 m/s). The paper takes v_w as the vertical
+       take-off speed; with this geometry a lifting wire shortens |J_s| m per m of slide
+       and the leg mass stays on the ground, so the CoG leaves at
+       v = (m_B/M)·v_w/|J_s(x_lo)| — h = v²/2g.
+    2. *Stroke and force*: integrate the slide from the seated slide ``x_start_m`` to
+       lift-off ``x_lo_m`` with every lifting wire at its full drive force
+       min(f_max, gear·(V − Ke ω)/R) at its own wire speed (torque–speed limit), the
+       retracting wires at f_min, gravity, and the spools' reflected inertia
+       (m_eff = m_B + armature·Σ J_is²): (m_eff ẍ = Σ f_i |J_is| − m_B g). Then
+       h = ((m_B/M)·ẋ(x_lo))²/2g.
+    The bound is the smaller of the two. Attitude torques, wire friction and the
+    controller's margin all lower what is really reachable.
+    """
+    cfg = robot.cfg
+    m_b = float(cfg.body.mass_kg)
+    m_tot = robot.total_mass_kg
+    gear = robot.wire_force_per_amp_n
+    f_max = float(cfg.wire.max_tension_n)
+    arm = robot.spool_armature_kg
+    v_supply = float(cfg.motor.supply_voltage_v)
+    r_ohm = float(cfg.motor.winding_resistance_ohm)
+    ke = float(cfg.motor.back_emf_v_s_per_rad)
+    rad_per_m = robot.motor_rad_per_wire_m
+    i_max = float(cfg.motor.current_limit_a)
+    v_wire_50a = (v_supply - r_ohm * i_max) / (ke * rad_per_m)
+    grid = np.linspace(min(x_start_m, x_lo_m) - 0.01, x_lo_m + 0.01, 80)
+    s2, jl = _spool_sum_j2(kin, grid)
+    j_lo = float(np.mean(np.abs(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))))
+    v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
+    h_motor = v_motor**2 / (2 * G)
+    # integrate the stroke with the torque-speed curve
+    x, v, peak_w = float(x_start_m), 0.0, 0.0
+    for _ in range(int(5.0 / dt_s)):
+        if x >= x_lo_m:
+            break
+        jabs = np.abs(np.array([np.interp(x, grid, jl[:, i]) for i in range(3)]))
+        w = jabs * v  # wire speeds (winding in)
+        peak_w = max(peak_w, float(w.max()))
+        i_lim = np.minimum(i_max, (v_supply - ke * rad_per_m * w) / r_ohm)
+        f = np.clip(gear * i_lim, 0.0, f_max)
+        m_eff = m_b + arm * float(np.interp(x, grid, s2))
+        j_ret = 0.0  # retracting wires at f_min oppose the extension a little
+        force = float(f @ jabs) - m_b * G - 3 * f_min_n * 0.8 + j_ret
+        a = force / m_eff
+        v = max(0.0, v + a * dt_s)
+        x += v * dt_s
+    v_cog = (m_b / m_tot) * v
+    h_stroke = v_cog**2 / (2 * G)
+    bound = min(h_motor, h_stroke)
+    how = (f"wire force {f_max:.0f} N over the {x_start_m:.2f}-{x_lo_m:.2f} m stroke with "
+           f"{arm:.2f} kg spool inertia: {h_stroke:.2f} m; torque-speed limit "
+           f"({v_wire_50a:.1f} m/s at {i_max:.0f} A): {h_motor:.2f} m")
+    return PhysicsBound(h_motor, h_stroke, v, peak_w, bound, how)
+
+
+def as_gains(cfg: Any) -> HopGains:
+    """A plain :class:`HopGains` from a DictConfig/dict/HopGains (attribute access on a
+    DictConfig costs ~5 µs; the controller reads ~40 gains per tick)."""
+    if isinstance(cfg, HopGains):
+        return cfg
+    if cfg is None:
+        return HopGains()
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        obj = OmegaConf.to_object(cfg)
+        if isinstance(obj, HopGains):
+            return obj
+        cfg = obj
+    known = set(HopGains.__dataclass_fields__)
+    return HopGains(**{k: v for k, v in dict(cfg).items() if k in known})
+
+
+def _quat_to_rot(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = (float(v) for v in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+#: time-series columns the hop controller adds (idle values for the other phases)
+LOG_COLUMNS = {"energy_j": float("nan"), "energy_des_j": float("nan"),
+               "slide_speed_des_mps": float("nan"), "foot_target_x_m": float("nan"),
+               "foot_target_y_m": float("nan"), "hop_index": 0.0, "pos_est_x_m": 0.0,
+               "pos_est_y_m": 0.0}
+
+
+class HopController:
+    """The phase machine and the control laws. One instance per trial.
+
+    ``hops``: number of lift-offs before the landing (``None`` = hop until told).
+    ``height_m``: the target CoG jump height of each hop (the first from seated too).
+    """
+
+    def __init__(self, gains: Any, robot: RobotParams, kin: Any, dt_s: float, *,
+                 height_m: float, hops: Optional[int]) -> None:
+        self.g = gains = as_gains(gains)
+        self.robot = robot
+        self.kin = kin
+        self.dt = float(dt_s)
+        self.height_m = float(height_m)
+        self.hops_target = hops
+        cfg = robot.cfg
+        self.m_b = float(cfg.body.mass_kg)
+        self.m_tot = robot.total_mass_kg
+        self.arm = robot.spool_armature_kg
+        self.foot_z = float(cfg.leg.foot_z_m)  # leg frame (negative)
+        self.x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
+        grid = np.linspace(0.0, 0.8, 41)
+        s2, _ = _spool_sum_j2(kin, grid)
+        self._grid, self._s2 = grid, s2
+        self.mode = "align"
+        self.t_mode = 0.0  # time in the current mode
+        self.t_start: Optional[float] = None
+        self.hops = 0  # lift-offs so far
+        self.finishing = False
+        self.done = False
+        self.p_est = np.zeros(2)
+        self._seated_t = 0.0
+        self._prev_slack: Optional[np.ndarray] = None
+        self._touchdown_pending = False
+
+    # ---- helpers ---------------------------------------------------------------------
+    def m_eff(self, x: float) -> float:
+        if not self.g.use_spool_mass:
+            return self.m_b
+        return self.m_b + self.arm * float(np.interp(x, self._grid, self._s2))
+
+    def desired_slide_speed(self, cos_alpha: float) -> float:
+        v_cog = math.sqrt(2.0 * G * max(self.height_m, 0.0))
+        return v_cog * (self.m_tot / self.m_b) / max(cos_alpha, 0.5)
+
+    def energy(self, x: float, xd: float) -> float:
+        return 0.5 * self.m_eff(x) * xd * xd - (self.g.ff_force_n - self.m_b * G) * (x - self.x_lo)
+
+    def stop(self) -> None:
+        """Land after the current hop (at the next touchdown; now if on the ground)."""
+        self.finishing = True
+
+    @staticmethod
+    def _leg_world(rot: np.ndarray, q: np.ndarray) -> np.ndarray:
+        r, p = float(q[0]), float(q[1])
+        d_b = np.array([-math.sin(p), math.sin(r) * math.cos(p), -math.cos(r) * math.cos(p)])
+        return rot @ d_b
+
+    # ---- one tick ----------------------------------------------------------------------
+    def step(self, st: Any) -> HopCommand:
+        g = self.g
+        t = float(st.t_s)
+        if self.t_start is None:
+            self.t_start = t
+            self._t_mode0 = t
+        q, qd = st.q, st.qd
+        x, xd = float(q[2]), float(qd[2])
+        rot = _quat_to_rot(st.quat)
+        vel = np.asarray(st.body_vel_mps, float)
+        self.p_est += vel[:2] * self.dt
+        leg_w = self._leg_world(rot, q)
+        cos_a = max(-float(leg_w[2]), 1e-3)
+        t_in = t - self._t_mode0
+        touchdown = False
+        log: dict[str, Any] = {}
+
+        # ---- phase transitions (estimated slide against x0) ------------------------
+        if self.mode == "align":
+            if t_in >= g.align_time_s:
+                self._set_mode("push", t)
+        elif self.mode == "push":
+            if t_in >= g.push_time_s:
+                self._set_mode("stance", t)
+        elif self.mode == "stance":
+            if (x > self.x_lo and xd > g.liftoff_min_speed_mps and t_in >= g.min_stance_s):
+                self.hops += 1
+                self._set_mode("flight", t)
+            elif self.finishing and self.hops == 0:
+                self._set_mode("land", t)
+        elif self.mode == "flight":
+            if x < g.x0_m - g.touchdown_threshold_m and t_in >= g.min_flight_s:
+                touchdown = True
+                if self.finishing or (self.hops_target is not None
+                                      and self.hops >= self.hops_target):
+                    self._set_mode("land", t)
+                else:
+                    self._set_mode("stance", t)
+        elif self.mode == "land":
+            if x < g.seated_slide_m + g.seated_slide_tol_m and abs(xd) < g.seated_speed_mps:
+                self._seated_t += self.dt
+                if self._seated_t >= g.seated_hold_s:
+                    self._set_mode("sit", t)
+            else:
+                self._seated_t = 0.0
+        elif self.mode == "sit":
+            if t_in >= g.sit_time_s:
+                self.done = True
+        t_in = t - self._t_mode0
+        mode = self.mode
+
+        # ---- control laws ---------------------------------------------------------------
+        tau = np.zeros(3)
+        roll_b, pitch_b = float(st.body_roll_rad), float(st.body_pitch_rad)
+        w_b = np.asarray(st.body_rate_radps, float)
+        level = np.array([g.kp_att_nm_per_rad * roll_b + g.kd_att_nms_per_rad * w_b[0],
+                          g.kp_att_nm_per_rad * pitch_b + g.kd_att_nms_per_rad * w_b[1]])
+        if mode == "align":
+            # seated, body on the landing legs: gimbal PD to a vertical leg (world)
+            q_des = self._gimbal_for_leg(rot, np.zeros(2))
+            tau[0] = g.kp_leg_nm_per_rad * (q_des[0] - q[0]) - g.kd_leg_nms_per_rad * qd[0]
+            tau[1] = g.kp_leg_nm_per_rad * (q_des[1] - q[1]) - g.kd_leg_nms_per_rad * qd[1]
+            tau[2] = g.align_slide_force_n
+        elif mode == "push":
+            tau[:2] = level
+            tau[2] = g.push_force_n
+        elif mode == "stance":
+            tau[:2] = level
+            vdes = self.desired_slide_speed(cos_a)
+            e_des = 0.5 * self.m_eff(self.x_lo) * vdes * vdes
+            e = self.energy(x, xd)
+            f_b = g.k_energy * (e_des - e) * xd
+            tau[2] = max(g.ff_force_n + f_b, g.stance_min_force_n)
+            log.update(energy_j=e, energy_des_j=e_des, slide_speed_des_mps=vdes)
+        elif mode == "flight":
+            # foot placement p0 = k v_H + k_v (v_H - v_des), v_des from the position loop
+            v_h = vel[:2]
+            v_des = -g.k_pos_per_s * self.p_est
+            n = float(np.linalg.norm(v_des))
+            if n > g.v_des_max_mps:
+                v_des *= g.v_des_max_mps / n
+            p0 = g.k_foot_s * v_h + g.k_vel_s * (v_h - v_des)
+            length = x - self.foot_z
+            q_des = self._gimbal_for_leg(rot, p0 / length)
+            tau[0] = g.kp_leg_nm_per_rad * (q_des[0] - q[0]) - g.kd_leg_nms_per_rad * qd[0]
+            tau[1] = g.kp_leg_nm_per_rad * (q_des[1] - q[1]) - g.kd_leg_nms_per_rad * qd[1]
+            tau[2] = g.kp_slide_n_per_m * (g.x0_m - x) - g.kd_slide_ns_per_m * xd
+            log.update(foot_target_x_m=float(p0[0]), foot_target_y_m=float(p0[1]))
+        elif mode in ("land", "sit"):
+            if x > g.seated_slide_m + g.land_leg_hold_m:
+                tau[:2] = level if g.land_level else 0.0
+            else:  # nearly seated: the landing legs carry the body; let the gimbal go
+                tau[:2] = -g.kd_leg_nms_per_rad * qd[:2]
+            tau[2] = max(g.land_min_force_n, -g.land_kd_ns_per_m * (xd + g.land_descent_mps))
+        # end-stop guard (any phase): brake hard near the end of the stroke
+        room = g.slide_max_m - x
+        if room < g.endstop_guard_m and xd > 0:
+            tau[2] = min(tau[2], -g.endstop_k_n_per_m * (g.endstop_guard_m - room)
+                         - g.kd_slide_ns_per_m * xd)
+        tau[2] = float(np.clip(tau[2], -g.f_slide_max_n, g.f_slide_max_n))
+
+        # ---- wire-level speed tracking (slack wires) ---------------------------------
+        extra = None
+        # only while a wire reads slack (measured tension below the EKF's threshold)
+        if g.k_wire_ns_per_m > 0 and bool(np.any(st.slack)):
+            jac = getattr(st, "jac_m", None)
+            if jac is None:
+                path, jac = self.kin.lengths_and_jacobian(q)
+            else:  # the EKF's J_m of this tick (pipeline.RobotState.jac_m)
+                path = self.kin.lengths(q)
+            slack = np.asarray(st.wire_len_m) - path  # > 0: more wire out than the path
+            # winding speed that keeps up with the path, plus a slow close of the slack
+            w_des = -(jac @ qd) + np.clip(g.k_slack_per_s * (slack - g.slack_deadband_m),
+                                          0.0, g.slack_close_max_mps)
+            w = -np.asarray(st.wire_speed_mps)  # winding speed (+ = winding in)
+            extra = np.where(slack > g.slack_deadband_m,
+                             np.clip(g.k_wire_ns_per_m * (w_des - w), 0.0,
+                                     g.wire_extra_max_n), 0.0)
+        log.update(hop_index=float(self.hops), pos_est_x_m=float(self.p_est[0]),
+                   pos_est_y_m=float(self.p_est[1]))
+        return HopCommand(tau, mode, touchdown, extra, log)
+
+    def _gimbal_for_leg(self, rot: np.ndarray, s_xy: np.ndarray) -> np.ndarray:
+        """Gimbal (roll, pitch) that points the leg (down) at horizontal direction
+        sine ``s_xy`` in the world, given the body attitude ``rot``."""
+        lim = math.sin(self.g.max_foot_angle_rad)
+        sx = float(np.clip(s_xy[0], -lim, lim))
+        sy = float(np.clip(s_xy[1], -lim, lim))
+        d_w = np.array([sx, sy, -math.sqrt(max(1.0 - sx * sx - sy * sy, 0.0))])
+        d_b = rot.T @ d_w
+        p_des = math.asin(float(np.clip(-d_b[0], -1.0, 1.0)))
+        r_des = math.atan2(float(d_b[1]), float(-d_b[2]))
+        return np.array([r_des, p_des])
+
+    def _set_mode(self, mode: str, t: float) -> None:
+        self.mode = mode
+        self._t_mode0 = t
+        self._seated_t = 0.0

@@ -1,0 +1,276 @@
+"""``trial=high_jump`` and ``trial=continuous_hop``: the paper's two experiments (Sec. V).
+
+Both run the hopping controller (:mod:`ramiel_lab.control.hopping`, gains in
+``conf/controller/hop/``) in the shared closed loop (:class:`ClosedLoopTrial`: EKF +
+Madgwick estimate → τ → tension QP → command → tick → log), from seated on the landing
+legs back to seated.
+
+* ``high_jump``: one jump of ``trial.commanded_height`` (CoG jump height, m), land, sit.
+  A height beyond the physics bound (:func:`ramiel_lab.control.hopping.physics_bound`,
+  computed from the robot parameters: the motors' torque–speed limit, the wire force
+  limit over the stroke, the spools' inertia) is refused before anything moves
+  (``trial.beyond_bound=refuse``, status ``aborted``) or saturated to the bound
+  (``beyond_bound=saturate``), with the reason in ``status_reason``.
+* ``continuous_hop``: ``trial.hops`` hops (lift-offs) in place at ``trial.hop_height_m``,
+  then land and sit.
+
+Status: ``completed`` (seated again); ``fell`` (estimated body tilt beyond
+``trial.tilt_limit_rad``, a joint at its range, the body touching the ground while
+hopping [sim truth], or not seated at the end); ``aborted`` (refused, time limit, Ctrl-C);
+``fault`` (the backend reported one, e.g. a snapped wire).
+
+Events and metrics come from the logged time series through :mod:`ramiel_lab.events`
+(``summarize``, also used to recover a killed trial): in simulation from the foot-contact
+truth, and always from the controller's phase detector (``hop_count_detector``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from ramiel_lab import events as ev
+from ramiel_lab.config import TrialConfig
+from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
+from ramiel_lab.control.loop import ClosedLoopTrial
+from ramiel_lab.errors import ConfigError
+from ramiel_lab.estimation import tilt_rad
+from ramiel_lab.trial import TrialOutcome
+
+
+@dataclass
+class HopTrialConfig(TrialConfig):
+    max_duration_s: float = 30.0
+    tilt_limit_rad: float = 0.6  # |body tilt| (estimate) beyond this = fell
+    joint_margin_rad: float = 0.02  # gimbal within this of its range = joint range exceeded
+    fall_height_m: float = 0.22  # sim truth: gimbal centre below this = body on the ground
+    seated_tilt_rad: float = 0.2  # seated at the end: level within this …
+    seated_height_tol_m: float = 0.06  # … and (sim truth) gimbal height near the seated one
+    # a push on the body while hopping (simulation backends with set_external_wrench)
+    push_force_n: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    push_at_hop: int = 2  # starts at this lift-off …
+    push_duration_s: float = 0.1  # … and lasts this long
+
+
+@dataclass
+class HighJumpConfig(HopTrialConfig):
+    name: str = "high_jump"
+    commanded_height: float = 1.0  # CoG jump height [m]
+    beyond_bound: str = "refuse"  # refuse | saturate a height beyond the physics bound
+    bound_margin: float = 1.0  # allowed: commanded ≤ margin × bound
+
+
+@dataclass
+class ContinuousHopConfig(HopTrialConfig):
+    name: str = "continuous_hop"
+    hops: int = 7
+    hop_height_m: float = 0.4  # CoG jump height of each hop [m]
+
+
+def _plain(cfg: Any) -> Any:
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_object(cfg)
+    return cfg
+
+
+_STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
+
+
+class _HopTrial(ClosedLoopTrial):
+    extra_columns = _STATIC_COLUMNS
+
+    def _maybe_viewer(self) -> None:
+        """``viewer=true``: open the backend's viewer (MuJoCo's passive viewer); a clear
+        one-line ConfigError where there is no display or the backend has no viewer."""
+        if not bool(self.ctx.cfg.get("viewer", False)):
+            return
+        opener = getattr(self.ctx.backend, "open_viewer", None)
+        if opener is None:
+            raise ConfigError(f"viewer=true: backend {self.ctx.backend.name!r} has no viewer")
+        opener()
+
+    # ---- the loop ------------------------------------------------------------------
+    def _run_hops(self, height_m: float, hops: int, commanded_m: float) -> TrialOutcome:
+        ctx = self.ctx
+        c = _plain(self.cfg)  # read every tick: a DictConfig attribute costs µs
+        robot = ctx.robot
+        self.extra_columns = {**_STATIC_COLUMNS, "commanded_cog_height_m": float(commanded_m)}
+        state = self.start()
+        ctrl = HopController(ctx.cfg.controller.hop, robot, ctx.kin, ctx.dt_s,
+                             height_m=height_m, hops=hops)
+        self.ctrl = ctrl
+        be = ctx.backend
+        can_push = hasattr(be, "set_external_wrench") and any(float(f) for f in c.push_force_n)
+        push_t0 = None
+        t0 = state.t_s
+        q_lo = robot.q_min[:2] + float(c.joint_margin_rad)
+        q_hi = robot.q_max[:2] - float(c.joint_margin_rad)
+        seated_z = float(robot.cfg.seated_height_m)
+        while not ctrl.done:
+            cmd = ctrl.step(state)
+            state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
+                               tension_extra_n=cmd.tension_extra_n, extra=cmd.log)
+            t = state.t_s
+            # ---- disturbance (simulation only) ----
+            if can_push:
+                if push_t0 is None and ctrl.hops >= int(c.push_at_hop):
+                    push_t0 = t
+                    be.set_external_wrench(force_n=list(c.push_force_n))
+                elif push_t0 is not None and push_t0 >= 0 and t - push_t0 > c.push_duration_s:
+                    be.clear_external_wrench()
+                    push_t0 = -1.0
+            # ---- fell? (estimates; sim truth where the backend has it) ----
+            tilt = tilt_rad(state.quat)
+            reason = None
+            if tilt > c.tilt_limit_rad:
+                reason = f"body tilt {tilt:.2f} rad > trial.tilt_limit_rad={c.tilt_limit_rad}"
+            elif np.any(state.q[:2] < q_lo) or np.any(state.q[:2] > q_hi):
+                reason = (f"joint range exceeded: roll {state.q[0]:+.2f}, pitch "
+                          f"{state.q[1]:+.2f} rad (range ±{robot.q_max[0]:.2f})")
+            else:
+                tr = getattr(self, "_last_truth", None)
+                if tr is not None and tr.body_pos_m[2] < c.fall_height_m:
+                    reason = (f"body on the ground (gimbal {tr.body_pos_m[2]:.2f} m < "
+                              f"{c.fall_height_m} m)")
+                elif (tr is not None and tr.body_contact and cmd.phase in ("stance", "flight")
+                      and ctrl.hops > 0 and tr.body_pos_m[2] < seated_z + c.seated_height_tol_m):
+                    # body_contact also counts the leg pipe (a hard landing presses the
+                    # foot sphere into the floor); near seated height it is the body or
+                    # a landing leg
+                    reason = "body touched the ground while hopping"
+            if reason:
+                self.limp("fell")
+                return self._finish("fell", f"{reason} at t={t:.2f} s (mode {cmd.phase})")
+            if t - t0 > c.max_duration_s:
+                self.limp("timeout")
+                return self._finish("aborted", f"time limit trial.max_duration_s="
+                                    f"{c.max_duration_s} s reached (mode {ctrl.mode})")
+        # ---- seated at the end? ----
+        tilt = tilt_rad(state.quat)
+        tr = getattr(self, "_last_truth", None)
+        self.limp("done")
+        if tilt > c.seated_tilt_rad:
+            return self._finish("fell", f"not seated at the end: body tilt {tilt:.2f} rad")
+        if tr is not None and abs(tr.body_pos_m[2] - seated_z) > c.seated_height_tol_m:
+            return self._finish("fell", f"not seated at the end: gimbal at "
+                                f"{tr.body_pos_m[2]:.3f} m (seated {seated_z:.3f} m)")
+        return self._finish("completed", "")
+
+    def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
+        tr = self._last_truth = reading.truth
+        # what summarize() needs, kept in memory (the recorder streams to disk)
+        mem = self.__dict__.setdefault("_mem", {"t": [], "phase": [], "foot_contact": [],
+                                                "cog_x": [], "cog_y": [], "cog_z": []})
+        mem["t"].append(float(reading.t_s))
+        mem["phase"].append(phase)
+        mem["foot_contact"].append(bool(tr.foot_contact) if tr is not None else None)
+        cog = tr.cog_m if tr is not None else (np.nan, np.nan, np.nan)
+        mem["cog_x"].append(float(cog[0]))
+        mem["cog_y"].append(float(cog[1]))
+        mem["cog_z"].append(float(cog[2]))
+        super()._log(reading, applied, phase, f, tau, sol, state, extra)
+
+    def _finish(self, status: str, reason: str) -> TrialOutcome:
+        ts = self._timeseries()
+        summary, events = summarize_hops(ts)
+        summary.update(self._extra_summary())
+        prefix = getattr(self, "_reason_prefix", "")
+        if prefix:
+            reason = f"{prefix}; {reason}" if reason else prefix
+        return TrialOutcome(status, reason, summary, events)
+
+    def _extra_summary(self) -> dict[str, Any]:
+        return {}
+
+    def _timeseries(self) -> pd.DataFrame:
+        mem = dict(self.__dict__.get("_mem", {}))
+        if mem and all(v is None for v in mem["foot_contact"]):
+            del mem["foot_contact"]  # hardware: no contact truth
+        ts = pd.DataFrame(mem)
+        ts["commanded_cog_height_m"] = self.extra_columns.get("commanded_cog_height_m",
+                                                               float("nan"))
+        return ts
+
+    @classmethod
+    def summarize(cls, timeseries: Any, provenance: Mapping[str, Any]) -> dict[str, Any]:
+        return summarize_hops(timeseries)[0]
+
+
+def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
+    """Summary fields and the events table from a (possibly partial) time series."""
+    has_truth = "foot_contact" in ts and ts["foot_contact"].notna().any()
+    det = ev.detect_hops(ts, "detector")
+    events = ev.detect_hops(ts, "contact") if has_truth else det
+    out = ev.hop_summary(events)
+    out["event_source"] = "contact" if has_truth else "detector"
+    out["hop_count_detector"] = int(len(det))
+    if has_truth:
+        out["hop_count_contact"] = int(len(events))
+        lag = ev.compare_events(events, det)
+        out["detector_liftoff_lag_ms"] = lag["liftoff_lag_ms"]
+        out["detector_touchdown_lag_ms"] = lag["touchdown_lag_ms"]
+    cmd = ts["commanded_cog_height_m"].dropna() if "commanded_cog_height_m" in ts else []
+    out["commanded_cog_height_m"] = float(cmd.iloc[-1]) if len(cmd) else None
+    out["drift_m"] = ev.drift_m(ts)
+    return out, events
+
+
+class HighJumpTrial(_HopTrial):
+    name = "high_jump"
+    config_schema = HighJumpConfig
+
+    def run(self) -> TrialOutcome:
+        c, ctx = self.cfg, self.ctx
+        self._maybe_viewer()
+        gains = ctx.cfg.controller.hop
+        h = float(c.commanded_height)
+        x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
+        b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(gains.seated_slide_m),
+                          x_lo_m=x_lo, f_min_n=float(ctx.cfg.controller.qp.f_min_n))
+        self.bound = b
+        limit = float(c.bound_margin) * b.bound_m
+        if not (h > 0 and math.isfinite(h)):
+            return TrialOutcome("aborted", f"refused: trial.commanded_height={h} must be > 0 m",
+                                self._extra_summary() | {"commanded_cog_height_m": h})
+        target = h
+        if h > limit:
+            msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
+                   f"physics bound {b.bound_m:.2f} m ({b.how})")
+            if c.beyond_bound == "saturate":
+                target = limit
+                self._reason_prefix = f"saturated to {limit:.2f} m: {msg}"
+                ctx.echo(f"high_jump: {self._reason_prefix}")
+            else:
+                ctx.echo(f"high_jump: refused: {msg}")
+                return TrialOutcome("aborted", f"refused: {msg}; use a height ≤ {limit:.2f} m "
+                                    "or trial.beyond_bound=saturate",
+                                    self._extra_summary() | {"commanded_cog_height_m": h,
+                                                             "hop_count": 0})
+        ctx.echo(f"high_jump: commanded CoG jump {h:.2f} m (physics bound {b.bound_m:.2f} m)")
+        return self._run_hops(target, 1, h)
+
+    def _extra_summary(self) -> dict[str, Any]:
+        b = getattr(self, "bound", None)
+        if b is None:
+            return {}
+        return {"physics_bound_m": b.bound_m, "motor_speed_bound_m": b.motor_speed_bound_m,
+                "stroke_force_bound_m": b.stroke_force_bound_m}
+
+
+class ContinuousHopTrial(_HopTrial):
+    name = "continuous_hop"
+    config_schema = ContinuousHopConfig
+
+    def run(self) -> TrialOutcome:
+        c = self.cfg
+        self._maybe_viewer()
+        if int(c.hops) < 1:
+            return TrialOutcome("aborted", f"refused: trial.hops={c.hops} must be ≥ 1")
+        self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m")
+        return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m))
