@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/ramiel-lab run trial=calibration
+	$(BIN)/ramiel-lab run trial=continuous_hop
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -26,7 +26,8 @@ def _fail(msg: str, code: int = USAGE_ERROR) -> NoReturn:
 def describe_config_error(exc: BaseException) -> str:
     """One line for a Hydra/OmegaConf composition error: the bad key and valid choices."""
     from hydra.errors import MissingConfigException, OverrideParseException
-    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
+    from omegaconf.errors import (ConfigAttributeError, ConfigKeyError, OmegaConfBaseException,
+                                  ValidationError)
 
     chain = []
     e: Optional[BaseException] = exc
@@ -41,7 +42,7 @@ def describe_config_error(exc: BaseException) -> str:
                 return f"unknown {group} {name!r}; valid choices: {opts or 'none'}"
             return f"config {name!r} not found"
     for e in chain:
-        if isinstance(e, ConfigKeyError) and getattr(e, "full_key", None):
+        if isinstance(e, (ConfigKeyError, ConfigAttributeError)) and getattr(e, "full_key", None):
             valid = _valid_keys(e)
             hint = f" (valid keys: {', '.join(valid)})" if valid else ""
             return f"unknown config key {e.full_key!r}{hint}"

@@ -172,3 +172,26 @@ def register_schemas() -> None:
     from .control.config import register as register_controller
 
     register_controller(cs)
+
+
+def as_dataclass(cfg: Any, cls: type) -> Any:
+    """A plain ``cls`` instance from a composed node (DictConfig), a dict, None (defaults) or
+    an instance. Hot loops read their settings from this: attribute access on a DictConfig
+    costs microseconds."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, cls):
+        return cfg
+    if cfg is None:
+        return cls()
+    if isinstance(cfg, DictConfig):
+        obj = OmegaConf.to_object(cfg)
+        if isinstance(obj, cls):
+            return obj
+        cfg = obj
+    if isinstance(cfg, dict):
+        known = set(cls.__dataclass_fields__)
+        return cls(**{k: v for k, v in cfg.items() if k in known})
+    from .errors import ConfigError
+
+    raise ConfigError(f"expected a {cls.__name__} config, got {type(cfg).__name__}")

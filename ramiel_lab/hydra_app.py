@@ -46,5 +46,7 @@ def hydra_main(cfg: DictConfig) -> None:
         click.echo(f"ramiel-lab: error: {e}", err=True)
         sys.exit(e.exit_code)
     print_result(result)
-    if result.status == "aborted":  # Ctrl-C also ends a series
+    if result.interrupted:  # Ctrl-C also ends a series
         sys.exit(130)
+    if result.refused:
+        sys.exit(2)

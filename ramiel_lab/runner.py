@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
-import os
 import signal
 import socket
 import time
@@ -21,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import calibration as calib
 from .backend import instance_key
-from .errors import BackendFault, CalibrationError, RamielError
+from .errors import BackendFault, CalibrationError, ConfigError, RamielError
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
@@ -34,6 +33,8 @@ log = logging.getLogger("ramiel_lab")
 class TrialResult:
     run_dir: Path
     summary: dict[str, Any]
+    interrupted: bool = False  # Ctrl-C / SIGTERM (status aborted)
+    refused: bool = False  # the trial refused its request before moving (usage error)
 
     @property
     def status(self) -> str:
@@ -181,6 +182,10 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
             except BackendFault as e:
                 be.disable()
                 outcome = TrialOutcome("fault", str(e))
+            except ConfigError as e:  # the user's setting, found mid-trial: stop, say it
+                be.disable()
+                crash = e
+                outcome = TrialOutcome("aborted", f"configuration: {e}")
             except Exception as e:  # a bug: go limp, keep the data, record it, re-raise
                 be.disable()
                 crash = e
@@ -203,4 +208,4 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
         raise crash
     if interrupted:
         echo(f"aborted: {outcome.status_reason}; data kept in {run_dir}")
-    return TrialResult(run_dir, summary)
+    return TrialResult(run_dir, summary, interrupted, outcome.refused)

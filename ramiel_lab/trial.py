@@ -32,6 +32,7 @@ class TrialOutcome:
     status_reason: str = ""
     summary: dict[str, Any] = field(default_factory=dict)  # extra / metric columns
     events: Optional[Any] = None  # pandas DataFrame of events.parquet rows, if any
+    refused: bool = False  # the request itself was invalid (nothing moved): exit code 2
 
 
 @dataclass

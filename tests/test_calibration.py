@@ -42,14 +42,14 @@ def test_calibration_accuracy_over_seeds(tmp_path, instance_seed):
 def test_latest_pointer_per_instance_and_stale_warning(tmp_path):
     a = _calibrate(tmp_path, 1)
     b = _calibrate(tmp_path, 2)
-    cfg1 = compose_config([f"robot.instance.seed=1", f"results_dir={tmp_path}"])
+    cfg1 = compose_config(["robot.instance.seed=1", f"results_dir={tmp_path}"])
     be = load_backend("mujoco")
     robot1 = robot_params(cfg1.robot)
     msgs: list[str] = []
     cal = resolve_calibration(cfg1, be, robot1, echo=msgs.append)
     assert cal.calibration_id == a.run_dir.name and not msgs
     # instance 2's record used for instance 1: warned
-    cfg_wrong = compose_config([f"robot.instance.seed=1", f"results_dir={tmp_path}",
+    cfg_wrong = compose_config(["robot.instance.seed=1", f"results_dir={tmp_path}",
                                 f"calibration={b.run_dir / 'calibration.json'}"])
     cal = resolve_calibration(cfg_wrong, be, robot1, echo=msgs.append)
     assert cal.calibration_id == b.run_dir.name
@@ -57,7 +57,7 @@ def test_latest_pointer_per_instance_and_stale_warning(tmp_path):
 
 
 def test_missing_instance_calibrates_first_in_simulation(tmp_path):
-    cfg = compose_config([f"robot.instance.seed=7", f"results_dir={tmp_path}"])
+    cfg = compose_config(["robot.instance.seed=7", f"results_dir={tmp_path}"])
     msgs: list[str] = []
     cal = resolve_calibration(cfg, load_backend("mujoco"), robot_params(cfg.robot),
                               echo=msgs.append)

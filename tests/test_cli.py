@@ -101,3 +101,13 @@ def test_run_calibration_writes_plain_parquet(tmp_path):
     meta = pq.read_schema(d / "timeseries.parquet").metadata
     assert b"ramiel_lab.config" in meta and b"ramiel_lab.git_commit" in meta
     assert len(list((tmp_path / "runs" / "calibrations").glob("latest-*.json"))) == 1
+
+
+def test_refused_height_exits_2_and_keeps_the_record(tmp_path):
+    r = cli("run", "trial=high_jump", "trial.commanded_height=5.8", cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "physics bound" in r.stdout and "Traceback" not in r.stderr
+    (d,) = [p for p in (tmp_path / "runs").iterdir() if p.name.endswith("high_jump-s0")]
+    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
+    assert s["status"] == "aborted" and s["status_reason"].startswith("refused")
+    assert s["commanded_cog_height_m"] == 5.8

@@ -79,7 +79,7 @@ def test_gimbal_really_reaches_079_rad(make_backend):
     """The degrees trap: push the leg over in the jig-free gimbal and see where it stops."""
     be = make_backend()
     be.attach_jig(np.zeros(3))
-    m, d, ix = be.model, be.data, be.idx
+    d, ix = be.data, be.idx
     d.eq_active[ix.eq_joint] = 0  # body still welded, gimbal and slide free
     d.qfrc_applied[ix.joint_dof[0]] = 20.0  # N m about roll
     d.qfrc_applied[ix.joint_dof[1]] = -20.0

@@ -237,7 +237,7 @@ class HighJumpTrial(_HopTrial):
         limit = float(c.bound_margin) * b.bound_m
         if not (h > 0 and math.isfinite(h)):
             return TrialOutcome("aborted", f"refused: trial.commanded_height={h} must be > 0 m",
-                                self._extra_summary() | {"commanded_cog_height_m": h})
+                                self._extra_summary() | {"commanded_cog_height_m": h}, refused=True)
         target = h
         if h > limit:
             msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
@@ -251,7 +251,8 @@ class HighJumpTrial(_HopTrial):
                 return TrialOutcome("aborted", f"refused: {msg}; use a height ≤ {limit:.2f} m "
                                     "or trial.beyond_bound=saturate",
                                     self._extra_summary() | {"commanded_cog_height_m": h,
-                                                             "hop_count": 0})
+                                                             "hop_count": 0},
+                                    refused=True)
         ctx.echo(f"high_jump: commanded CoG jump {h:.2f} m (physics bound {b.bound_m:.2f} m)")
         return self._run_hops(target, 1, h)
 
@@ -271,6 +272,7 @@ class ContinuousHopTrial(_HopTrial):
         c = self.cfg
         self._maybe_viewer()
         if int(c.hops) < 1:
-            return TrialOutcome("aborted", f"refused: trial.hops={c.hops} must be ≥ 1")
+            return TrialOutcome("aborted", f"refused: trial.hops={c.hops} must be ≥ 1",
+                                refused=True)
         self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m")
         return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m))

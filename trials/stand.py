@@ -86,7 +86,6 @@ class StandTrial(ClosedLoopTrial):
         beta_seated = self.est.att.beta
         beta_stand = float(gains.madgwick_beta_standing)
         self._last_clearance = -math.inf  # seated
-        t_start = state.t_s
         dt = ctx.dt_s
         ctx.echo(f"stand: seated at slide {x_seat:.3f} m; rising to {x0:.3f} m in {c.rise_s} s")
         ramp = max(float(gains.slide_ff_ramp_s), dt)

@@ -1,8 +1,8 @@
 # The controller (paper Sec. IV; DESIGN.md §2): one for every backend.
 defaults:
   - base_controller
-  - optional stand: default   # TEMPORARY optional
-  - optional hop: default     # TEMPORARY optional
+  - stand: default
+  - hop: default
   - _self_
 
 qp:

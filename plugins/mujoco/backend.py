@@ -19,10 +19,10 @@ from typing import Any, Optional
 
 import mujoco
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
 from ramiel_lab.backend import (AppliedCommand, Backend, Command, CommandMode, SensorReading,
                                 SimTruth)
+from ramiel_lab.config import as_dataclass
 from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
 from ramiel_lab.robot import N_WIRES, RobotParams
 
@@ -35,18 +35,7 @@ _SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settle
 
 def _plain_config(cfg: Any) -> MujocoBackendConfig:
     """The backend config as a plain :class:`MujocoBackendConfig` instance."""
-    if isinstance(cfg, MujocoBackendConfig):
-        return cfg
-    if cfg is None:
-        return MujocoBackendConfig()
-    if isinstance(cfg, DictConfig):
-        obj = OmegaConf.to_object(cfg)
-        if isinstance(obj, MujocoBackendConfig):
-            return obj
-        cfg = obj
-    if isinstance(cfg, dict):
-        return MujocoBackendConfig(**cfg)
-    raise ConfigError(f"backend config of type {type(cfg).__name__} is not a mujoco config")
+    return as_dataclass(cfg, MujocoBackendConfig)
 
 
 class MujocoBackend(Backend):

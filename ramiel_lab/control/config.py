@@ -29,13 +29,8 @@ class ControllerConfig:
 
 def register(cs: Any) -> None:
     cs.store(group="controller", name="base_controller", node=ControllerConfig)
-    # phase controllers register their own gain schemas
-    import importlib
+    from .hopping import HopGains
+    from .stand import StandGains
 
-    for group, module, cls in (("controller/stand", "ramiel_lab.control.stand", "StandGains"),
-                               ("controller/hop", "ramiel_lab.control.hopping", "HopGains")):
-        try:
-            schema = getattr(importlib.import_module(module), cls)
-        except (ImportError, AttributeError):  # TEMPORARY while these modules are written
-            continue
-        cs.store(group=group, name=f"base_{group.rsplit('/', 1)[1]}", node=schema)
+    cs.store(group="controller/stand", name="base_stand", node=StandGains)
+    cs.store(group="controller/hop", name="base_hop", node=HopGains)

@@ -73,10 +73,12 @@ p₀ = k v_H + k_v (v_H − v_des) (Raibert's form).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
+
+from ..config import as_dataclass
 
 from ..robot import RobotParams
 
@@ -235,21 +237,8 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
 
 
 def as_gains(cfg: Any) -> HopGains:
-    """A plain :class:`HopGains` from a DictConfig/dict/HopGains (attribute access on a
-    DictConfig costs ~5 µs; the controller reads ~40 gains per tick)."""
-    if isinstance(cfg, HopGains):
-        return cfg
-    if cfg is None:
-        return HopGains()
-    from omegaconf import DictConfig, OmegaConf
-
-    if isinstance(cfg, DictConfig):
-        obj = OmegaConf.to_object(cfg)
-        if isinstance(obj, HopGains):
-            return obj
-        cfg = obj
-    known = set(HopGains.__dataclass_fields__)
-    return HopGains(**{k: v for k, v in dict(cfg).items() if k in known})
+    """A plain :class:`HopGains` (the controller reads ~40 gains per tick)."""
+    return as_dataclass(cfg, HopGains)
 
 
 def _quat_to_rot(q: np.ndarray) -> np.ndarray:
