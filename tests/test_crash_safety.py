@@ -67,3 +67,30 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "fault" and "recovered" in s["status_reason"]
     assert b"ramiel_lab.config" in pq.read_schema(d / "timeseries.parquet").metadata
+
+
+def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
+    runs = tmp_path / "runs"
+    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", "trial.hops=30",
+                          "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 120
+    d = None
+    while time.monotonic() < t_end:  # wait until ~4 s of hopping are on disk
+        dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
+        if dirs and (dirs[0] / "timeseries.parts").is_dir():
+            parts = list((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
+            if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
+                d = dirs[0]
+                break
+        time.sleep(0.1)
+    assert d is not None, "the hop trial never got going"
+    os.kill(p.pid, signal.SIGKILL)
+    p.communicate(timeout=30)
+    r = subprocess.run([EXE, "recover", str(d)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ts = pq.read_table(d / "timeseries.parquet")
+    assert ts.num_rows > 4000 and "phase" in ts.column_names
+    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
+    assert s["status"] == "fault" and "recovered" in s["status_reason"]
+    assert s["trial"] == "continuous_hop" and 0 < s["hop_count"] < 30  # hops so far
