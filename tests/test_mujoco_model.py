@@ -102,7 +102,9 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend, robot):
     others = np.delete(r.tension_meas_n, i)
     assert np.all(others == 0.0)
     stretch = r.truth.winding_m[i] + r.truth.wire_path_m[i] - be.idx.l_ref_m[i]
-    assert 0.0 < stretch < 1e-4
+    w = robot.cfg.wire  # a taut rope stretches, but only by a rope's amount (Table I: ~1 %)
+    rope = w.elongation_at_max_tension * r.truth.wire_path_m[i] * 4.6 / w.max_tension_n
+    assert 0.0 < stretch < 2 * rope
 
 
 def test_same_seed_same_instance(robot, backend_cfg):

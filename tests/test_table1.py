@@ -96,7 +96,7 @@ def test_50A_on_held_leg_gives_230N(make_backend, robot):
     be.attach_jig(np.array([0.0, 0.0, 0.4]))
     be.enable()
     cur = np.zeros(N_WIRES)
-    measured = []
+    measured, elongation = [], []
     for i in range(N_WIRES):
         cur[:] = 0.0
         cur[i] = 1.0  # take up the slack gently (a 50 A jerk on a slack rope snaps it)
@@ -112,11 +112,18 @@ def test_50A_on_held_leg_gives_230N(make_backend, robot):
         r = be.read()
         measured.append(r.tension_meas_n[i])
         assert r.current_a[i] == pytest.approx(50.0)
+        path = r.truth.wire_path_m[i]
+        elongation.append((r.truth.winding_m[i] + path - be.idx.l_ref_m[i]) / path)
         be.command(Command.zero())
         for _ in range(50):
             be.step()
-    print(f"\n50 A on a held leg: rope tension {np.round(measured, 3)} N")
+    print(f"\n50 A on a held leg: rope tension {np.round(measured, 3)} N, "
+          f"elongation {np.round(np.asarray(elongation) * 100, 2)} %")
     np.testing.assert_allclose(measured, 230.0, rtol=0.03)
+    # Table I: ~1 % elongation at 230 N. The model's rope is stiffer (0.06-0.1 %, see
+    # plugins/mujoco/README.md); it must stretch, and never more than the real wire.
+    el = np.asarray(elongation)
+    assert np.all((el > 0.0) & (el < robot.cfg.wire.elongation_at_max_tension * 1.5))
     assert be.faults == ()
 
 

@@ -68,7 +68,7 @@ wire:
   max_tension_n: 230.0               # Table I: 230 N at 50 A
   breaking_tension_n: 1000.0
   elongation_at_max_tension: 0.01    # ~1 % at 230 N
-  solreflimit_timeconst_s: 0.003     # 231 N stretches ~0.6 mm (measured, DESIGN.md §5)
+  solreflimit_timeconst_s: 0.003     # 230 N stretches 0.5-0.6 mm (0.06-0.1 %): stiffer than Table I (~1 %), see plugins/mujoco/README.md
   solreflimit_dampratio: 1.0
   spool_virtual_length_m: 1.5
 
