@@ -38,7 +38,7 @@ hydra:
       Hydra's own flags: ramiel-lab run --hydra-help
     template: |
       ${hydra.help.header}
-      == Config groups (pick one option each: group=option) ==
+      == Config groups (pick one option each: group=option; base_* are the schemas the options inherit, not choices) ==
       $APP_CONFIG_GROUPS
       == Config (override any key: key=value) ==
       $CONFIG
