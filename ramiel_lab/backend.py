@@ -146,7 +146,11 @@ class Backend(ABC):
     def enable(self) -> None:
         self._require(_State.CONNECTED, _State.ENABLED, what="enable()")
         if self._state is _State.CONNECTED:
-            self._enable()
+            try:
+                self._enable()
+            except BaseException:
+                self._disable()  # a half-enabled drive must not stay powered
+                raise
             self._state = _State.ENABLED
 
     def read(self) -> SensorReading:
@@ -164,19 +168,21 @@ class Backend(ABC):
         self._step()
 
     def disable(self) -> None:
-        """Drives limp (zero current). Safe to call in any state."""
+        """Drives limp (zero current). Safe to call in any state; if it raises, the backend
+        stays enabled so that the next disable()/shutdown() tries again."""
         if self._state is _State.ENABLED:
-            try:
-                self._disable()
-            finally:
-                self._state = _State.CONNECTED
+            self._disable()
+            self._state = _State.CONNECTED
 
     def shutdown(self) -> None:
         """Disable and release everything. Idempotent."""
         if self._state is _State.SHUT_DOWN:
             return
         try:
-            self.disable()
+            try:
+                self.disable()
+            except BaseException:
+                self.disable()  # one retry before the connection is released
         finally:
             try:
                 if self._state is not _State.NEW:

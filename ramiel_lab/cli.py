@@ -10,13 +10,17 @@ from typing import Any, NoReturn, Optional
 import click
 
 from . import __version__
-from .errors import ConfigError, RamielError
+from .errors import RamielError
 
 USAGE_ERROR = 2
 
 
+def one_line(msg: str) -> str:
+    return "; ".join(part.strip() for part in str(msg).splitlines() if part.strip())
+
+
 def _fail(msg: str, code: int = USAGE_ERROR) -> NoReturn:
-    click.echo(f"ramiel-lab: error: {msg}", err=True)
+    click.echo(f"ramiel-lab: error: {one_line(msg)}", err=True)
     sys.exit(code)
 
 
@@ -75,25 +79,34 @@ def _validate(argv: list[str], *, check_results: bool = True) -> Any:
     from hydra._internal.utils import get_args_parser
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from .runner import compose_config
+    from .runner import compose_config, validate_config
 
     args = get_args_parser().parse_args(argv)
     try:
         parsed = OverridesParser.create().parse_overrides(args.overrides)
     except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
         _fail(describe_config_error(e))
-    first = []
+    first, group_sweeps = [], []
     for o in parsed:
         if o.get_key_element().lstrip("+~").startswith("hydra"):
             continue
         if o.is_sweep_override():
             if not args.multirun:
                 _fail(f"{o.input_line!r} is a sweep; add -m to run a series")
-            first.append(f"{o.get_key_element()}={next(iter(o.sweep_string_iterator()))}")
+            values = list(o.sweep_string_iterator())
+            first.append(f"{o.get_key_element()}={values[0]}")
+            if "." not in o.get_key_element():  # a group choice: every option must exist
+                group_sweeps.append((len(first) - 1, o.get_key_element(), values[1:]))
         else:
             first.append(o.input_line)
     try:
         cfg = compose_config(first)
+        validate_config(cfg)
+        for i, key, values in group_sweeps:
+            for v in values:
+                validate_config(compose_config([*first[:i], f"{key}={v}", *first[i + 1:]]))
+    except RamielError as e:
+        _fail(str(e), e.exit_code)
     except Exception as e:  # noqa: BLE001
         _fail(describe_config_error(e))
     if not check_results:
@@ -141,7 +154,10 @@ def run(hydra_args: tuple[str, ...]) -> None:
     """
     argv = list(hydra_args)
     if not any(a in ("--shell-completion", "-sc") for a in argv):
-        _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")])
+        inspect_only = any(a in ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i")
+                           for a in argv)
+        _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
+                  check_results=not inspect_only)
     from .hydra_app import hydra_main
 
     sys.argv = ["ramiel-lab run", *argv]
@@ -211,21 +227,27 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
     from .results import read_provenance
     from .results import recover as _recover
 
-    for d in run_dirs:
+    failed = 0
+    for d in run_dirs:  # one bad folder must not keep the others from being recovered
         summarize = None
         try:  # the trial's own metrics (hop counts, heights) for what was recorded
             summarize = load_trial(str(read_provenance(d)["trial"])).summarize
         except Exception:  # noqa: BLE001 - recovery must work even if the plugin is gone
             pass
-        report = _recover(d, summarize=summarize)
+        try:
+            report = _recover(d, summarize=summarize)
+        except RamielError as e:
+            failed += 1
+            click.echo(f"ramiel-lab: error: {d}: {e}", err=True)
+            continue
         click.echo(f"{d}: {report}")
+    if failed:
+        sys.exit(USAGE_ERROR)
 
 
 def main() -> None:
     try:
         cli(standalone_mode=True)
-    except ConfigError as e:
-        _fail(str(e), e.exit_code)
     except RamielError as e:
         _fail(str(e), e.exit_code)
 

@@ -4,6 +4,7 @@
 ├── ``ConfigError``        bad user input: config key, value, override, file  → exit 2
 │   └── ``CalibrationError``  missing, malformed or mismatched calibration
 ├── ``PluginError``        a backend/trial plugin cannot be found or loaded    → exit 2
+├── ``Interrupted``        Ctrl-C outside a trial loop                          → exit 130
 └── ``BackendError``       anything the robot (or simulator) side reports
     ├── ``BackendStateError``  lifecycle misuse (command before enable, ...)
     └── ``BackendFault``       hardware/simulation fault: the robot was made limp
@@ -26,6 +27,12 @@ class ConfigError(RamielError):
 
 class CalibrationError(ConfigError):
     """A calibration record is missing, malformed or does not fit the robot."""
+
+
+class Interrupted(RamielError):
+    """The operator stopped the run (Ctrl-C / SIGTERM) outside a trial's own loop."""
+
+    exit_code = 130
 
 
 class PluginError(RamielError):

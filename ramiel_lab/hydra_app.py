@@ -11,6 +11,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
+from .cli import _fail
 from .errors import RamielError
 from .registry import register_all_configs
 from .runner import register_resolvers, run_trial
@@ -43,8 +44,7 @@ def hydra_main(cfg: DictConfig) -> None:
     try:
         result = run_trial(cfg, run_dir, echo=click.echo)
     except RamielError as e:
-        click.echo(f"ramiel-lab: error: {e}", err=True)
-        sys.exit(e.exit_code)
+        _fail(str(e), e.exit_code)
     print_result(result)
     if result.interrupted:  # Ctrl-C also ends a series
         sys.exit(130)

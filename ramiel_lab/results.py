@@ -176,6 +176,8 @@ class TrialInProgressError(RamielError):
 class NotATrialFolderError(RamielError, FileNotFoundError):
     """The folder holds no trial (no provenance.json, summary or timeseries)."""
 
+    exit_code = 2  # the user named the wrong folder
+
 
 # --------------------------------------------------------------------------- helpers
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import datetime as _dt
 import logging
 import signal
-import socket
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -20,11 +19,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import calibration as calib
 from .backend import instance_key
-from .errors import BackendFault, CalibrationError, ConfigError, RamielError
+from .errors import BackendFault, CalibrationError, ConfigError, Interrupted, RamielError
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
-from .trial import TrialContext, TrialOutcome
+from .trial import TrialContext, TrialOutcome, TrialTimeout
 
 log = logging.getLogger("ramiel_lab")
 
@@ -112,6 +111,9 @@ def resolve_calibration(cfg: DictConfig, backend_cls: type, robot, *,
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
     echo(f"no calibration for robot instance {key}: running the jig routine first")
     result = run_trial(cfg_with_trial(cfg, "calibration"), None, echo=echo)
+    if result.interrupted:
+        raise Interrupted(f"interrupted during the automatic calibration; data kept in "
+                          f"{result.run_dir}")
     if result.status != "completed":
         raise CalibrationError(f"automatic calibration failed ({result.summary['status_reason']}); "
                                f"see {result.run_dir}")
@@ -131,6 +133,16 @@ def cfg_with_trial(cfg: DictConfig, trial: str) -> DictConfig:
     return sub
 
 
+def validate_config(cfg: DictConfig) -> None:
+    """Checks the schemas cannot express (ranges); raises ConfigError naming the key."""
+    if not float(cfg.control_rate_hz) > 0:
+        raise ConfigError(f"control_rate_hz={cfg.control_rate_hz} must be > 0")
+    if int(cfg.seed) < 0:
+        raise ConfigError(f"seed={cfg.seed} must be >= 0")
+    if not float(cfg.trial.max_duration_s) > 0:
+        raise ConfigError(f"trial.max_duration_s={cfg.trial.max_duration_s} must be > 0")
+
+
 def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
               echo: Callable[[str], None] = print) -> TrialResult:
     """Run the trial ``cfg`` describes and record it in ``run_dir`` (default: a new folder
@@ -138,6 +150,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
     from .provenance import base_provenance
     from .results import TrialRecorder
 
+    validate_config(cfg)
     trial_cls = load_trial(cfg.trial.name)
     backend_cls = load_backend(cfg.backend.name)
     robot = robot_params(cfg.robot)
@@ -154,7 +167,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
     prov = base_provenance(
         trial_id=trial_id, trial=cfg.trial.name, backend=cfg.backend.name, seed=int(cfg.seed),
         series_id=cfg.series_id, calibration_id=cal.calibration_id if cal else None,
-        robot_instance=instance_key(backend_cls, robot), hostname=socket.gethostname())
+        robot_instance=instance_key(backend_cls, robot))
     base = {"trial_id": trial_id, "trial": cfg.trial.name, "backend": cfg.backend.name,
             "seed": int(cfg.seed), "series_id": cfg.series_id,
             "calibration_id": cal.calibration_id if cal else None}
@@ -163,49 +176,97 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
     rng = np.random.default_rng(int(cfg.seed))
     outcome: TrialOutcome
     interrupted = False
+    partial = False  # the trial did not return its own outcome: summarise what was logged
     crash: Optional[BaseException] = None
-    with TrialRecorder(run_dir, prov, resolved_yaml) as rec, _sigterm_as_interrupt():
-        duration_s = float("nan")
-        with backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz,
-                         rng=rng) as be:
+    try:  # a backend that cannot be built from this config is a config error, not a trial
+        backend = backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz, rng=rng)
+        backend.connect()
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"backend {cfg.backend.name!r} cannot be built from this config: "
+                          f"{e}") from e
+    with backend as be, _sigterm_as_interrupt():
+        prov["backend_info"] = be.describe()
+        with TrialRecorder(run_dir, prov, resolved_yaml) as rec:
+            duration_s = float("nan")
             ctx = TrialContext(cfg=cfg, robot=robot, kin=kin, backend=be, recorder=rec,
                                rng=rng, run_dir=run_dir, calibration=cal, log=log,
-                               echo=echo)
+                               echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
             trial = trial_cls(cfg.trial, ctx)
             try:
                 be.enable()
                 outcome = trial.run()
             except KeyboardInterrupt:
-                be.disable()  # limp first, then bookkeeping
-                interrupted = True
+                interrupted = partial = True
                 outcome = TrialOutcome("aborted", "interrupted by the operator (Ctrl-C/SIGTERM)")
+            except TrialTimeout as e:
+                partial = True
+                outcome = TrialOutcome("aborted", str(e))
             except BackendFault as e:
-                be.disable()
+                partial = True
                 outcome = TrialOutcome("fault", str(e))
             except ConfigError as e:  # the user's setting, found mid-trial: stop, say it
-                be.disable()
-                crash = e
+                crash, partial = e, True
                 outcome = TrialOutcome("aborted", f"configuration: {e}")
             except Exception as e:  # a bug: go limp, keep the data, record it, re-raise
-                be.disable()
-                crash = e
+                crash, partial = e, True
                 outcome = TrialOutcome("fault", f"internal error: {type(e).__name__}: {e}")
             finally:
+                if partial and be.enabled:
+                    try:
+                        trial.on_stop()
+                    except BaseException as e:  # noqa: BLE001 - never delay going limp
+                        log.warning("trial stop hook failed: %s", e)
+                limp_error = _limp(be)  # limp first, then bookkeeping
                 try:
                     duration_s = float(be.read().t_s)
-                except RamielError:
+                except Exception:  # noqa: BLE001 - a dead bus must not lose the record
                     duration_s = float("nan")
-        summary = {**base, "status": outcome.status, "status_reason": outcome.status_reason,
-                   "hop_count": None, "commanded_cog_height_m": None,
-                   "takeoff_cog_height_m": None, "apex_cog_height_m": None,
-                   "cog_jump_height_m": None, "duration_s": duration_s,
-                   "wall_time_s": time.monotonic() - t_wall0}
-        summary.update(outcome.summary)
-        if outcome.events is not None:
-            rec.write_events(outcome.events)
-        rec.finish(summary)
+            if limp_error:
+                outcome.status_reason += f"; disabling the drives failed: {limp_error}"
+                if outcome.status == "completed":
+                    outcome.status = "fault"
+            summary = {**base, "status": outcome.status,
+                       "status_reason": outcome.status_reason,
+                       "hop_count": None, "commanded_cog_height_m": None,
+                       "takeoff_cog_height_m": None, "apex_cog_height_m": None,
+                       "cog_jump_height_m": None, "duration_s": duration_s,
+                       "wall_time_s": time.monotonic() - t_wall0}
+            if partial:
+                summary.update(_summarize_partial(trial_cls, rec, run_dir, prov))
+            summary.update(outcome.summary)
+            if outcome.events is not None:
+                rec.write_events(outcome.events)
+            rec.finish(summary)
     if crash is not None:
         raise crash
     if interrupted:
         echo(f"aborted: {outcome.status_reason}; data kept in {run_dir}")
     return TrialResult(run_dir, summary, interrupted, outcome.refused)
+
+
+def _limp(be: Any) -> str:
+    """Disable the drives; never raises (the record must still be written). Returns the
+    error text if disabling failed."""
+    try:
+        be.disable()
+    except Exception as e:  # noqa: BLE001
+        log.error("disabling the drives failed: %s", e)
+        return f"{type(e).__name__}: {e}"
+    return ""
+
+
+def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,
+                       prov: dict[str, Any]) -> dict[str, Any]:
+    """The trial's metrics from what was logged (a stopped trial keeps its hops so far)."""
+    from .results import read_timeseries
+
+    try:
+        rec.flush()
+        ts = read_timeseries(run_dir)  # our own live folder: the flushed rows, read-only
+        out = dict(trial_cls.summarize(ts, prov)) if len(ts) else {}
+    except Exception as e:  # noqa: BLE001 - metrics are a bonus; the record is not
+        log.warning("could not summarise the partial time series: %s", e)
+        return {}
+    out.pop("status", None)
+    out.pop("status_reason", None)
+    return out

@@ -35,6 +35,10 @@ class TrialOutcome:
     refused: bool = False  # the request itself was invalid (nothing moved): exit code 2
 
 
+class TrialTimeout(Exception):
+    """The trial ran past ``trial.max_duration_s`` (raised by :meth:`TrialContext.tick`)."""
+
+
 @dataclass
 class TrialContext:
     cfg: Any  # the whole composed config
@@ -47,6 +51,7 @@ class TrialContext:
     calibration: Optional[Calibration]
     log: logging.Logger
     echo: Any = print  # user-facing progress lines
+    max_duration_s: float = float("inf")  # trial time limit, enforced in tick()
 
     @property
     def dt_s(self) -> float:
@@ -59,6 +64,9 @@ class TrialContext:
         reading = self.backend.read()
         if reading.faults:
             raise BackendFault("; ".join(reading.faults))
+        if reading.t_s > self.max_duration_s:
+            raise TrialTimeout(f"time limit trial.max_duration_s={self.max_duration_s:g} s "
+                               "reached")
         return applied, reading
 
     def log_tick(self, reading: SensorReading, applied: Optional[AppliedCommand], *,
@@ -131,6 +139,10 @@ class Trial(ABC):
     @abstractmethod
     def run(self) -> TrialOutcome:
         """Run the procedure; raise KeyboardInterrupt/BackendFault through to the runner."""
+
+    def on_stop(self) -> None:
+        """Called when the trial was stopped from outside (Ctrl-C, fault, time limit, bug),
+        before the runner disables the drives: e.g. log one zero-current tick. Default: none."""
 
     @classmethod
     def summarize(cls, timeseries: Any, provenance: Mapping[str, Any]) -> dict[str, Any]:

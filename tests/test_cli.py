@@ -40,15 +40,34 @@ def test_version_and_help(tmp_path):
     ("seed=not_a_number", "seed"),
     ("robot.leg.mass_kg=heavy", "robot.leg.mass_kg"),
     ("seed=[1", "seed=[1"),
+    ("seed=-1", "seed=-1 must be >= 0"),
+    ("robot.leg.mass_kg=-1", "cannot be built"),
+    ("trial.jig_pose=[5,0,0.4]", "outside the joint range"),
 ])
 def test_bad_override_is_one_line_exit_2(tmp_path, override, needle):
     r = cli("run", override, cwd=tmp_path)
     assert r.returncode == 2, r
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    if not lines:  # a request the trial refuses: its reason is on the summary line
+        lines = [ln for ln in r.stdout.splitlines() if "refused" in ln][:1]
     assert len(lines) == 1, r.stderr
     assert needle in lines[0]
     assert "Traceback" not in r.stderr + r.stdout
+    if "refused" not in r.stdout:  # config errors leave no trial record behind
+        assert not list(tmp_path.rglob("provenance.json"))
+        assert not list(tmp_path.rglob("*.parquet"))
+
+
+def test_series_with_a_bad_option_fails_before_running(tmp_path):
+    r = cli("run", "-m", "trial=calibration,bogus", cwd=tmp_path)
+    assert r.returncode == 2 and "unknown trial 'bogus'" in r.stderr
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_recover_names_a_folder_that_is_no_trial(tmp_path):
+    r = cli("recover", str(tmp_path), cwd=tmp_path)
+    assert r.returncode == 2 and "not a trial folder" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
 
 
 def test_unknown_trial_lists_choices(tmp_path):

@@ -94,3 +94,30 @@ def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "fault" and "recovered" in s["status_reason"]
     assert s["trial"] == "continuous_hop" and 0 < s["hop_count"] < 30  # hops so far
+
+
+def test_ctrl_c_mid_continuous_hop_keeps_the_hops_so_far(tmp_path):
+    runs = tmp_path / "runs"
+    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", "trial.hops=30",
+                          "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 120
+    d = None
+    while time.monotonic() < t_end:  # ~4 s of hopping on disk
+        dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
+        if dirs and (dirs[0] / "timeseries.parts").is_dir():
+            parts = list((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
+            if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
+                d = dirs[0]
+                break
+        time.sleep(0.1)
+    assert d is not None
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130, (out, err)
+    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
+    assert s["status"] == "aborted" and 0 < s["hop_count"] < 30
+    assert s["cog_jump_height_m"] > 0.2
+    # the robot was made limp: the last logged applied currents are zero
+    ts = pq.read_table(d / "timeseries.parquet").to_pandas()
+    assert (ts[[f"current_cmd_{i}" for i in range(6)]].iloc[-1] == 0).all()

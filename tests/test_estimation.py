@@ -303,6 +303,29 @@ def test_lean_madgwick_equals_ahrs():
     assert worst <= 1e-12
 
 
+def test_setting_beta_reaches_both_implementations():
+    """``est.beta = …`` (trials/stand.py's standing gain) changes the ahrs filter's gain
+    too: after the switch lean and ahrs still agree, and both differ from the old gain."""
+    t, quats, acc, gyro = _rotating_body(1.0, seed=7)
+    cfg = EstimatorConfig()
+    ests = {impl: AttitudeEstimator(EstimatorConfig(attitude_implementation=impl), DT,
+                                    quat0=quats[0]) for impl in ("lean", "ahrs")}
+    keep = AttitudeEstimator(cfg, DT, quat0=quats[0])  # never switched
+    beta_new = 10.0 * cfg.madgwick_beta
+    worst, moved = 0.0, 0.0
+    for i in range(len(t)):
+        if i == len(t) // 2:
+            for e in ests.values():
+                e.beta = beta_new
+            assert ests["ahrs"].beta == ests["ahrs"]._ahrs.gain == beta_new
+        a, b = (e.step(acc[i], gyro[i]) for e in ests.values())
+        c = keep.step(acc[i], gyro[i])
+        worst = max(worst, float(np.abs(a - b).max()))
+        moved = max(moved, float(np.abs(b - c).max()))
+    assert worst <= 1e-12
+    assert moved > 1e-6  # the new gain did change the ahrs path's estimate
+
+
 def test_attitude_helpers():
     for r, p in [(0.0, 0.0), (0.3, -0.2), (-0.7, 0.6), (1.2, -1.0)]:
         q = quat_from_roll_pitch(r, p, 0.9)

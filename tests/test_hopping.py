@@ -13,6 +13,7 @@ Runtime: one trial is 3–8 s of simulated time, ≈ 2–6 s of wall time. Seed 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -22,6 +23,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from omegaconf import OmegaConf
 
 from ramiel_lab import events as ev
 from ramiel_lab.control.hopping import HopGains, as_gains, physics_bound
@@ -65,20 +67,28 @@ def test_gains_schema_matches_yaml():
     g = as_gains(cfg.controller.hop)
     assert isinstance(g, HopGains)
     assert set(cfg.controller.hop.keys()) == set(HopGains.__dataclass_fields__)
-    assert 0.6 < g.x0_m - g.phase_threshold_m < g.slide_max_m - 0.05  # stop room left
+    # the dataclass defaults are the YAML's values (one set of default gains)
+    yaml_values = OmegaConf.to_container(cfg.controller.hop)
+    assert dataclasses.asdict(HopGains()) == yaml_values
+    # physical numbers come from the robot config, not the gains
+    assert "seated_slide_m" not in yaml_values and "slide_max_m" not in yaml_values
+    robot = robot_params(cfg.robot)
+    assert 0.6 < g.x0_m - g.phase_threshold_m < robot.q_max[2] - 0.05  # stop room left
 
 
 def test_physics_bound_from_robot_parameters():
     cfg = compose_config([])
     robot = robot_params(cfg.robot)
-    b = physics_bound(robot, WireKinematics(robot), x_start_m=0.161, x_lo_m=0.70)
+    seated = float(cfg.robot.seated_slide_m)
+    assert seated == pytest.approx(0.161)  # the settled seated slide (robot config)
+    b = physics_bound(robot, WireKinematics(robot), x_start_m=seated, x_lo_m=0.70)
     # stroke and force bind, not the torque-speed limit (DESIGN.md §5: peak wire 5-7 m/s)
     assert 1.9 < b.stroke_force_bound_m < 2.3
     assert b.motor_speed_bound_m > 5.8 > b.bound_m == b.stroke_force_bound_m
     assert b.peak_wire_speed_mps < 10.7
     # a heavier rotor lowers it (DESIGN.md §5: armature 1.0 kg -> 1.85 m at the prototype)
     heavy = robot_params(compose_config(["robot.motor.rotor_inertia_kgm2=1.6e-5"]).robot)
-    assert physics_bound(heavy, WireKinematics(heavy), x_start_m=0.161,
+    assert physics_bound(heavy, WireKinematics(heavy), x_start_m=seated,
                          x_lo_m=0.70).bound_m < b.bound_m - 0.1
 
 

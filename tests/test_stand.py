@@ -72,7 +72,13 @@ def test_stand_completes_and_holds_level(stand_run):
     # seated again at the end, limp
     end = ts.iloc[-1]
     assert end["phase"] == "limp" and end["body_contact"]
-    assert (ts[ts["phase"] == "limp"][[f"tension_cmd_{i}" for i in range(6)]] == 0).all().all()
+    # limp really applied zero current (tension_cmd_* is logged as zeros there regardless):
+    # the applied current per tick and the measured current
+    limp = ts[ts["phase"] == "limp"]
+    assert len(limp) > 0
+    assert (limp[[f"current_cmd_{i}" for i in range(6)]] == 0).all().all()
+    assert (limp[[f"current_{i}" for i in range(6)]].abs() < 1e-9).all().all(), \
+        limp[[f"current_{i}" for i in range(6)]]
     # provenance in the Parquet key-value metadata
     md = pq.read_schema(run / "timeseries.parquet").metadata
     assert b"ramiel_lab.config" in md and b"slide_target_m" in md[b"ramiel_lab.config"]

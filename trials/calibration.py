@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ramiel_lab import calibration as calib
-from ramiel_lab.backend import Command, instance_key
+from ramiel_lab.backend import Backend, Command, instance_key
 from ramiel_lab.config import TrialConfig
 from ramiel_lab.robot import N_WIRES
 from ramiel_lab.trial import Trial, TrialOutcome
@@ -57,9 +57,16 @@ class CalibrationTrial(Trial):
         q_jig = np.asarray(c.jig_pose, float)
         q_chk = np.asarray(c.check_pose, float)
         for name, q in (("jig_pose", q_jig), ("check_pose", q_chk)):
-            if np.any(q < kin.q_min) or np.any(q > kin.q_max):
-                return TrialOutcome("fault", f"trial.{name}={q.tolist()} is outside the joint "
-                                    f"range {kin.q_min.tolist()}..{kin.q_max.tolist()}")
+            if q.shape != (3,) or np.any(q < kin.q_min) or np.any(q > kin.q_max):
+                return TrialOutcome("aborted", f"refused: trial.{name}={q.tolist()} is outside "
+                                    f"the joint range {kin.q_min.tolist()}..{kin.q_max.tolist()}",
+                                    refused=True)
+        for name in ("winding_tension_n", "taut_speed_threshold_mps", "dwell_s", "timeout_s",
+                     "check_move_s", "check_settle_s"):
+            if not float(getattr(c, name)) > 0:
+                return TrialOutcome("aborted", f"refused: trial.{name}={getattr(c, name)} must "
+                                    "be > 0", refused=True)
+        can_move_jig = type(be).move_jig is not Backend.move_jig
         be.attach_jig(q_jig)
         ctx.echo(f"calibration: jig at roll={q_jig[0]:+.3f} rad pitch={q_jig[1]:+.3f} rad "
                  f"slide={q_jig[2]:.3f} m; winding every wire at {c.winding_tension_n} N")
@@ -108,6 +115,16 @@ class CalibrationTrial(Trial):
             trial_dir=str(ctx.run_dir))
         ctx.calibration = cal  # from here on the log has calibrated wire lengths
         taut_cols = {f"taut_{i}": True for i in range(N_WIRES)}
+
+        if not can_move_jig:  # a real jig holds one pose: record, say so, no check
+            be.disable()
+            be.release_jig()
+            path = calib.save(cal, ctx.cfg.results_dir)
+            (ctx.run_dir / "calibration.json").write_text(cal.to_json())
+            ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; saved {path} "
+                     f"(no check pose: backend {be.name} cannot move its jig)")
+            return TrialOutcome("completed", "no check pose on this backend",
+                                {"calibration_id": cal.calibration_id})
 
         # ---- check at a second pose, tension held ---------------------------------------
         n_move = max(1, round(c.check_move_s / ctx.dt_s))

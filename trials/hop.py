@@ -15,9 +15,13 @@ legs back to seated.
   then land and sit.
 
 Status: ``completed`` (seated again); ``fell`` (estimated body tilt beyond
-``trial.tilt_limit_rad``, a joint at its range, the body touching the ground while
-hopping [sim truth], or not seated at the end); ``aborted`` (refused, time limit, Ctrl-C);
-``fault`` (the backend reported one, e.g. a snapped wire).
+``trial.tilt_limit_rad`` or a joint at its range — these make the robot go limp — or not
+seated at the end); ``aborted`` (refused, time limit, Ctrl-C); ``fault`` (the backend
+reported one, e.g. a snapped wire). Only the estimates decide what the robot does. Where
+the backend has simulator truth, the body on the ground (gimbal below
+``trial.fall_height_m``) or touching the ground while hopping is only recorded (first
+time and reason) and, after the trial has ended normally, makes the status ``fell`` with
+the reason prefixed ``truth:``.
 
 Events and metrics come from the logged time series through :mod:`ramiel_lab.events`
 (``summarize``, also used to recover a killed trial): in simulation from the foot-contact
@@ -47,7 +51,7 @@ class HopTrialConfig(TrialConfig):
     max_duration_s: float = 30.0
     tilt_limit_rad: float = 0.6  # |body tilt| (estimate) beyond this = fell
     joint_margin_rad: float = 0.02  # gimbal within this of its range = joint range exceeded
-    fall_height_m: float = 0.22  # sim truth: gimbal centre below this = body on the ground
+    fall_height_m: float = 0.22  # sim truth (final status only): gimbal below this = body down
     seated_tilt_rad: float = 0.2  # seated at the end: level within this …
     seated_height_tol_m: float = 0.06  # … and (sim truth) gimbal height near the seated one
     # a push on the body while hopping (simulation backends with set_external_wrench)
@@ -112,6 +116,7 @@ class _HopTrial(ClosedLoopTrial):
         q_lo = robot.q_min[:2] + float(c.joint_margin_rad)
         q_hi = robot.q_max[:2] - float(c.joint_margin_rad)
         seated_z = float(robot.cfg.seated_height_m)
+        truth_fall = ""  # first truth-based fall (simulation), for the final status
         while not ctrl.done:
             cmd = ctrl.step(state)
             state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
@@ -125,7 +130,7 @@ class _HopTrial(ClosedLoopTrial):
                 elif push_t0 is not None and push_t0 >= 0 and t - push_t0 > c.push_duration_s:
                     be.clear_external_wrench()
                     push_t0 = -1.0
-            # ---- fell? (estimates; sim truth where the backend has it) ----
+            # ---- fell? (estimates decide; sim truth is only recorded) ----
             tilt = tilt_rad(state.quat)
             reason = None
             if tilt > c.tilt_limit_rad:
@@ -133,17 +138,23 @@ class _HopTrial(ClosedLoopTrial):
             elif np.any(state.q[:2] < q_lo) or np.any(state.q[:2] > q_hi):
                 reason = (f"joint range exceeded: roll {state.q[0]:+.2f}, pitch "
                           f"{state.q[1]:+.2f} rad (range ±{robot.q_max[0]:.2f})")
-            else:
-                tr = getattr(self, "_last_truth", None)
-                if tr is not None and tr.body_pos_m[2] < c.fall_height_m:
-                    reason = (f"body on the ground (gimbal {tr.body_pos_m[2]:.2f} m < "
-                              f"{c.fall_height_m} m)")
-                elif (tr is not None and tr.body_contact and cmd.phase in ("stance", "flight")
-                      and ctrl.hops > 0 and tr.body_pos_m[2] < seated_z + c.seated_height_tol_m):
+            tr = getattr(self, "_last_truth", None)
+            if tr is not None and not truth_fall:
+                # simulator truth: recorded (first time, reason) for the final status only;
+                # it never changes the commands
+                why = None
+                if tr.body_pos_m[2] < c.fall_height_m:
+                    why = (f"body on the ground (gimbal {tr.body_pos_m[2]:.2f} m < "
+                           f"{c.fall_height_m} m)")
+                elif (tr.body_contact and cmd.phase in ("stance", "flight") and ctrl.hops > 0
+                      and tr.body_pos_m[2] < seated_z + c.seated_height_tol_m):
                     # body_contact also counts the leg pipe (a hard landing presses the
                     # foot sphere into the floor); near seated height it is the body or
                     # a landing leg
-                    reason = "body touched the ground while hopping"
+                    why = "body touched the ground while hopping"
+                if why:
+                    truth_fall = f"truth: {why} at t={t:.2f} s (mode {cmd.phase})"
+                    ctx.log.info("hop: %s", truth_fall)
             if reason:
                 self.limp("fell")
                 return self._finish("fell", f"{reason} at t={t:.2f} s (mode {cmd.phase})")
@@ -157,8 +168,10 @@ class _HopTrial(ClosedLoopTrial):
         self.limp("done")
         if tilt > c.seated_tilt_rad:
             return self._finish("fell", f"not seated at the end: body tilt {tilt:.2f} rad")
+        if truth_fall:
+            return self._finish("fell", truth_fall)
         if tr is not None and abs(tr.body_pos_m[2] - seated_z) > c.seated_height_tol_m:
-            return self._finish("fell", f"not seated at the end: gimbal at "
+            return self._finish("fell", f"truth: not seated at the end: gimbal at "
                                 f"{tr.body_pos_m[2]:.3f} m (seated {seated_z:.3f} m)")
         return self._finish("completed", "")
 
@@ -231,7 +244,7 @@ class HighJumpTrial(_HopTrial):
         gains = ctx.cfg.controller.hop
         h = float(c.commanded_height)
         x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
-        b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(gains.seated_slide_m),
+        b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(ctx.robot.cfg.seated_slide_m),
                           x_lo_m=x_lo, f_min_n=float(ctx.cfg.controller.qp.f_min_n))
         self.bound = b
         limit = float(c.bound_margin) * b.bound_m

@@ -96,6 +96,7 @@ class StandTrial(ClosedLoopTrial):
             st = self.state
             # the accelerometer cannot see the lean of a balancing pendulum (see stand.py):
             # from the start of the rise until seated again the attitude is mostly gyro
+            # (AttitudeEstimator.beta is a property: it also sets the ahrs filter's gain)
             self.est.att.beta = beta_seated if phase in ("align", "release") else beta_stand
             tau = ctrl(st, x_ref, xd, xdd, ff_scale=ff, balance=balance, integrate=integrate)
             h = ctrl.body_height_m(st)
@@ -112,29 +113,34 @@ class StandTrial(ClosedLoopTrial):
         acc, n_acc = np.zeros(3), 0
         for i in range(1, n + 1):
             s, _, _ = min_jerk(min(1.0, 3.0 * i / n))  # lift in the first third, then hold
-            tick("align", x_seat + (x_lift - x_seat) * s, 0.0, 0.0, ff=0.0, balance=False)
+            why = tick("align", x_seat + (x_lift - x_seat) * s, 0.0, 0.0, ff=0.0,
+                       balance=False)
+            if why:
+                break
             if 2 * i > n:  # the last half: the body sits still on its landing legs
                 acc += self._last_acc
                 n_acc += 1
         # the level reference for standing: the averaged accelerometer, seated and still
         # (from here until seated again the attitude is mostly gyro, see stand.py)
-        self.est.att.reset(quat_from_accel(acc / max(n_acc, 1)))
+        if not why:
+            self.est.att.reset(quat_from_accel(acc / max(n_acc, 1)))
         # ---- rise ---------------------------------------------------------------------
-        n = max(1, round(c.rise_s / dt))
         x_seat_ = x_seat
         x_seat = x_lift
-        span = x0 - x_seat
-        balance = False  # the landing legs carry the body until it is lifted off them
-        for i in range(1, n + 1):
-            s, ds, dds = min_jerk(i / n)
-            ff = min(1.0, i * dt / ramp)
-            if not balance and self._last_clearance > c.liftoff_clearance_m:
-                balance = True
-                ctx.log.info("stand: off the landing legs at t=%.3f s", self.state.t_s)
-            why = tick("rise", x_seat + span * s, span * ds / c.rise_s,
-                       span * dds / c.rise_s**2, ff=ff, balance=balance)
-            if why:
-                break
+        if not why:
+            n = max(1, round(c.rise_s / dt))
+            span = x0 - x_seat
+            balance = False  # the landing legs carry the body until it is lifted off them
+            for i in range(1, n + 1):
+                s, ds, dds = min_jerk(i / n)
+                ff = min(1.0, i * dt / ramp)
+                if not balance and self._last_clearance > c.liftoff_clearance_m:
+                    balance = True
+                    ctx.log.info("stand: off the landing legs at t=%.3f s", self.state.t_s)
+                why = tick("rise", x_seat + span * s, span * ds / c.rise_s,
+                           span * dds / c.rise_s**2, ff=ff, balance=balance)
+                if why:
+                    break
         # ---- hold ---------------------------------------------------------------------
         if not why:
             ctrl.reset_integrators()
@@ -159,7 +165,9 @@ class StandTrial(ClosedLoopTrial):
         if not why:
             n = max(1, round(c.release_s / dt))
             for i in range(1, n + 1):
-                tick("release", x_seat, 0.0, 0.0, ff=1.0 - i / n, balance=False)
+                why = tick("release", x_seat, 0.0, 0.0, ff=1.0 - i / n, balance=False)
+                if why:
+                    break
         self.limp()
 
         summary = self._summary(x0)

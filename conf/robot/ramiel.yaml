@@ -96,4 +96,4 @@ instance:
   initial_slack_range_m: [0.005, 0.04]
 
 seated_height_m: 0.35                # gimbal height when resting on the landing legs
-seated_slide_m: 0.0
+seated_slide_m: 0.161                # settled seated slide (measured in the model)

@@ -52,8 +52,10 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 
 Take-off and the end stop: once flight is declared the slide PD (kd_slide) stops the leg
 relative to the body; with the leg's and spools' inertia that takes ≈ 0.1 m at the
-retraction force limit, so x₀ + overshoot must stay below the 0.8 m stroke; an extra
-``endstop_guard_m`` term brakes harder when x̂ gets close to ``slide_max_m``.
+retraction force limit, so x₀ + overshoot must stay below the stroke end (the robot's
+``geometry.slide_range_m`` upper limit, 0.8 m); an extra ``endstop_guard_m`` term brakes
+harder when x̂ gets close to it. The seated slide (``land``/``sit``) is the robot's
+``seated_slide_m`` (conf/robot), not a gain.
 
 Wire-level speed tracking (DESIGN.md §5 'a spool can coast and snap a wire'): a wire
 whose calibrated length exceeds its path g(x̂) by more than ``slack_deadband_m`` is slack
@@ -101,16 +103,16 @@ class HopGains:
     # ---- stance ------------------------------------------------------------------
     kp_att_nm_per_rad: float = 60.0  # body levelling PD on roll/pitch
     kd_att_nms_per_rad: float = 10.0
-    ff_force_n: float = 250.0  # F_F along the slide
-    k_energy: float = 2.0  # k_E [1/(m/s · J) · N] = N / (J · m/s)
+    ff_force_n: float = 450.0  # F_F along the slide
+    k_energy: float = 8.0  # k_E [1/(m/s · J) · N] = N / (J · m/s)
     f_slide_max_n: float = 2000.0  # |slide force| clip before the QP (the QP saturates)
     stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
     use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
     # ---- flight ------------------------------------------------------------------
     kp_slide_n_per_m: float = 4000.0  # hold x0
     kd_slide_ns_per_m: float = 150.0
-    kp_leg_nm_per_rad: float = 60.0  # gimbal PD to the foot-placement angles
-    kd_leg_nms_per_rad: float = 3.0
+    kp_leg_nm_per_rad: float = 150.0  # gimbal PD to the foot-placement angles
+    kd_leg_nms_per_rad: float = 6.0
     k_foot_s: float = 0.12  # p0 = k · v_H
     k_vel_s: float = 0.08  # + k_v (v_H − v_des)
     k_pos_per_s: float = 1.0  # v_des = −k_pos (p̂ − p_start)
@@ -123,7 +125,7 @@ class HopGains:
     push_time_s: float = 0.06
     # ---- end (onto the landing legs) -------------------------------------------------
     land_kd_ns_per_m: float = 3000.0  # the paper's large D gain …
-    land_descent_mps: float = 0.6  # … towards this sinking speed onto the landing legs
+    land_descent_mps: float = 1.0  # … towards this sinking speed onto the landing legs
     land_min_force_n: float = 15.0  # keep the foot pressed (no bounce off the ground)
     land_leg_hold_m: float = 0.1  # below seated slide + this: gimbal only damped
     land_level: bool = True  # keep the body level while landing
@@ -131,9 +133,8 @@ class HopGains:
     seated_speed_mps: float = 0.05  # … and |ẋ| below this …
     seated_hold_s: float = 0.3  # … for this long
     sit_time_s: float = 0.5  # then hold this long before the trial ends
-    seated_slide_m: float = 0.161  # the slide when seated on the landing legs, foot down
+    # (the seated slide is robot.seated_slide_m, the stroke end robot.q_max[2])
     # ---- end stop and wires -----------------------------------------------------------
-    slide_max_m: float = 0.8
     endstop_guard_m: float = 0.08  # extra braking within this of the stroke end
     endstop_k_n_per_m: float = 20000.0
     k_wire_ns_per_m: float = 50.0  # slack wire: extra tension per m/s of spool lag
@@ -165,15 +166,11 @@ class PhysicsBound:
 
 
 def _spool_sum_j2(kin: Any, slide_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Σ_i J_is² and the lifting-wire J_is (i 0..2, > 0 length rate per slide) along the
-    slide at zero roll/pitch."""
-    s2 = np.empty(len(slide_m))
-    jl = np.empty((len(slide_m), 3))
-    for k, s in enumerate(slide_m):
-        jac = kin.jacobian(np.array([0.0, 0.0, float(s)]))
-        s2[k] = float(np.sum(jac[:, 2] ** 2))
-        jl[k] = jac[:3, 2]
-    return s2, jl
+    """Σ_i J_is² and the slide column J_is of every wire (length rate per slide: < 0 for
+    the lifting wires 0..2, > 0 for the retracting wires 3..5) along the slide at zero
+    roll/pitch."""
+    js = np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
+    return np.sum(js**2, axis=1), js
 
 
 def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: float,
@@ -207,7 +204,8 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
     i_max = float(cfg.motor.current_limit_a)
     v_wire_50a = (v_supply - r_ohm * i_max) / (ke * rad_per_m)
     grid = np.linspace(min(x_start_m, x_lo_m) - 0.01, x_lo_m + 0.01, 80)
-    s2, jl = _spool_sum_j2(kin, grid)
+    s2, js = _spool_sum_j2(kin, grid)
+    jl, jr = js[:, :3], js[:, 3:]  # lifting, retracting wires
     j_lo = float(np.mean(np.abs(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))))
     v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
     h_motor = v_motor**2 / (2 * G)
@@ -222,8 +220,9 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
         i_lim = np.minimum(i_max, (v_supply - ke * rad_per_m * w) / r_ohm)
         f = np.clip(gear * i_lim, 0.0, f_max)
         m_eff = m_b + arm * float(np.interp(x, grid, s2))
-        j_ret = 0.0  # retracting wires at f_min oppose the extension a little
-        force = float(f @ jabs) - m_b * G - 3 * f_min_n * 0.8 + j_ret
+        # the retracting wires at f_min oppose the extension (J_is > 0: they lengthen)
+        j_ret = sum(float(np.interp(x, grid, jr[:, i])) for i in range(jr.shape[1]))
+        force = float(f @ jabs) - m_b * G - f_min_n * j_ret
         a = force / m_eff
         v = max(0.0, v + a * dt_s)
         x += v * dt_s
@@ -277,7 +276,9 @@ class HopController:
         self.arm = robot.spool_armature_kg
         self.foot_z = float(cfg.leg.foot_z_m)  # leg frame (negative)
         self.x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
-        grid = np.linspace(0.0, 0.8, 41)
+        self.seated_slide = float(cfg.seated_slide_m)  # robot config: settled seated slide
+        self.slide_max = float(robot.q_max[2])  # end of the stroke
+        grid = np.linspace(float(robot.q_min[2]), float(robot.q_max[2]), 41)
         s2, _ = _spool_sum_j2(kin, grid)
         self._grid, self._s2 = grid, s2
         self.mode = "align"
@@ -354,7 +355,7 @@ class HopController:
                 else:
                     self._set_mode("stance", t)
         elif self.mode == "land":
-            if x < g.seated_slide_m + g.seated_slide_tol_m and abs(xd) < g.seated_speed_mps:
+            if x < self.seated_slide + g.seated_slide_tol_m and abs(xd) < g.seated_speed_mps:
                 self._seated_t += self.dt
                 if self._seated_t >= g.seated_hold_s:
                     self._set_mode("sit", t)
@@ -404,13 +405,13 @@ class HopController:
             tau[2] = g.kp_slide_n_per_m * (g.x0_m - x) - g.kd_slide_ns_per_m * xd
             log.update(foot_target_x_m=float(p0[0]), foot_target_y_m=float(p0[1]))
         elif mode in ("land", "sit"):
-            if x > g.seated_slide_m + g.land_leg_hold_m:
+            if x > self.seated_slide + g.land_leg_hold_m:
                 tau[:2] = level if g.land_level else 0.0
             else:  # nearly seated: the landing legs carry the body; let the gimbal go
                 tau[:2] = -g.kd_leg_nms_per_rad * qd[:2]
             tau[2] = max(g.land_min_force_n, -g.land_kd_ns_per_m * (xd + g.land_descent_mps))
         # end-stop guard (any phase): brake hard near the end of the stroke
-        room = g.slide_max_m - x
+        room = self.slide_max - x
         if room < g.endstop_guard_m and xd > 0:
             tau[2] = min(tau[2], -g.endstop_k_n_per_m * (g.endstop_guard_m - room)
                          - g.kd_slide_ns_per_m * xd)

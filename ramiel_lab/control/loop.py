@@ -8,6 +8,7 @@ No simulator truth enters the loop; it is only logged beside the estimate.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, ClassVar, Mapping, Optional
 
 import numpy as np
@@ -69,11 +70,20 @@ class ClosedLoopTrial(Trial):
         f = sol.tension_n
         if tension_extra_n is not None:
             s = self.alloc.solver
-            f = np.clip(f + tension_extra_n, s.f_min, s.f_max)
+            extra_n = np.nan_to_num(np.asarray(tension_extra_n, float), nan=0.0,
+                                    posinf=0.0, neginf=0.0)  # commands stay finite
+            f = np.clip(f + extra_n, s.f_min, s.f_max)
+            jac = self.state.jac_m if self.state.jac_m is not None \
+                else self.ctx.kin.jacobian(self.state.q)
+            sol = replace(sol, tension_n=f, tau_achieved=-(jac.T @ f))  # log what was sent
         applied, reading = self.ctx.tick(Command.tensions(f))
         self.state = self.est.step(reading, touchdown=touchdown)
         self._log(reading, applied, phase, f, tau, sol, self.state, extra or {})
         return self.state
+
+    def on_stop(self) -> None:
+        if hasattr(self, "est"):  # started: record the zero-current tick that ends it
+            self.limp("stopped")
 
     def limp(self, phase: str = "limp") -> None:
         """Zero current on every wire for one tick (what any failure ends with)."""

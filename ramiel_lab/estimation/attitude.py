@@ -131,7 +131,7 @@ class AttitudeEstimator:
         from .ekf import _cfg_get
 
         self.dt_s = float(dt_s)
-        self.beta = float(_cfg_get(cfg, "madgwick_beta"))
+        self._beta = float(_cfg_get(cfg, "madgwick_beta"))
         impl = str(_cfg_get(cfg, "attitude_implementation"))
         if impl not in ("lean", "ahrs"):
             raise ValueError(f"estimator.attitude_implementation: 'lean' or 'ahrs', got {impl!r}")
@@ -139,8 +139,19 @@ class AttitudeEstimator:
         if impl == "ahrs":
             from ahrs.filters import Madgwick
 
-            self._ahrs = Madgwick(gain=self.beta, Dt=self.dt_s)
+            self._ahrs = Madgwick(gain=self._beta, Dt=self.dt_s)
         self.reset(quat0)
+
+    @property
+    def beta(self) -> float:
+        """Madgwick gain β; settable at any time (also updates the ``ahrs`` filter's gain)."""
+        return self._beta
+
+    @beta.setter
+    def beta(self, value: float) -> None:
+        self._beta = float(value)
+        if self.implementation == "ahrs":
+            self._ahrs.gain = self._beta  # ahrs.filters.Madgwick reads .gain in every update
 
     def reset(self, quat0: Any = None) -> None:
         """Restart at ``quat0`` (w, x, y, z), or (None) from the next accelerometer reading."""

@@ -45,9 +45,9 @@ seated_slide_tol_m: 0.06
 seated_speed_mps: 0.05
 seated_hold_s: 0.3
 sit_time_s: 0.5
-seated_slide_m: 0.161
+# (the seated slide and the stroke end come from the robot: conf/robot seated_slide_m,
+#  geometry.slide_range_m)
 # ---- end stop, wire-level slack take-up ----
-slide_max_m: 0.8
 endstop_guard_m: 0.08
 endstop_k_n_per_m: 20000.0
 k_wire_ns_per_m: 50.0
