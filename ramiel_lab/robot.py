@@ -59,9 +59,6 @@ class RobotParams:
         lo = np.maximum(-self.i_max_a, -self.i_stall_a - i_emf)
         return lo, hi
 
-    def clip_joints(self, q: np.ndarray) -> np.ndarray:
-        return np.clip(q, self.q_min, self.q_max)
-
 
 def robot_params(robot_cfg: DictConfig | Any) -> RobotParams:
     """Build :class:`RobotParams` from the composed ``robot`` config node."""
