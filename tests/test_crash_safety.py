@@ -69,22 +69,26 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     assert b"ramiel_lab.config" in pq.read_schema(d / "timeseries.parquet").metadata
 
 
-def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
+def _hopping(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+    """A long continuous-hop trial, returned once ~4 s of hopping are flushed to disk."""
     runs = tmp_path / "runs"
     p = subprocess.Popen([EXE, "run", "trial=continuous_hop", "trial.hops=30",
                           "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + 120
-    d = None
-    while time.monotonic() < t_end:  # wait until ~4 s of hopping are on disk
+    while time.monotonic() < t_end:
         dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
         if dirs and (dirs[0] / "timeseries.parts").is_dir():
             parts = list((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
             if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
-                d = dirs[0]
-                break
+                return p, dirs[0]
         time.sleep(0.1)
-    assert d is not None, "the hop trial never got going"
+    p.kill()
+    raise AssertionError("the hop trial never got going")
+
+
+def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
+    p, d = _hopping(tmp_path)
     os.kill(p.pid, signal.SIGKILL)
     p.communicate(timeout=30)
     r = subprocess.run([EXE, "recover", str(d)], capture_output=True, text=True, timeout=120)
@@ -97,21 +101,7 @@ def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
 
 
 def test_ctrl_c_mid_continuous_hop_keeps_the_hops_so_far(tmp_path):
-    runs = tmp_path / "runs"
-    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", "trial.hops=30",
-                          "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + 120
-    d = None
-    while time.monotonic() < t_end:  # ~4 s of hopping on disk
-        dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
-        if dirs and (dirs[0] / "timeseries.parts").is_dir():
-            parts = list((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
-            if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
-                d = dirs[0]
-                break
-        time.sleep(0.1)
-    assert d is not None
+    p, d = _hopping(tmp_path)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, (out, err)
