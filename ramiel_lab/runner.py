@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import calibration as calib
 from .backend import instance_key
-from .errors import BackendFault, CalibrationError, ConfigError, Interrupted, RamielError
+from .errors import BackendFault, CalibrationError, ConfigError, Interrupted
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
