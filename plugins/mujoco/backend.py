@@ -38,6 +38,22 @@ def _plain_config(cfg: Any) -> MujocoBackendConfig:
     return as_dataclass(cfg, MujocoBackendConfig)
 
 
+def _display_usable() -> bool:
+    """Whether GLFW can initialise on this display (without printing GLFW's warnings)."""
+    import warnings
+
+    try:
+        import glfw
+    except ImportError:  # pragma: no cover - glfw ships with mujoco
+        return False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ok = bool(glfw.init())
+        if ok:
+            glfw.terminate()
+    return ok
+
+
 class MujocoBackend(Backend):
     name = "mujoco"
     config_schema = MujocoBackendConfig
@@ -350,6 +366,10 @@ class MujocoBackend(Backend):
             raise ConfigError("viewer=true needs a display, and neither DISPLAY nor "
                               "WAYLAND_DISPLAY is set (run it in a desktop session or over "
                               "`ssh -X`, or drop viewer=true)")
+        if not _display_usable():  # MuJoCo's viewer would end the process on a dead display
+            raise ConfigError("viewer=true: cannot open the display "
+                              f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}"
+                              " (GLFW could not initialise); drop viewer=true or fix the display")
         try:
             import mujoco.viewer
 
