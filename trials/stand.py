@@ -56,7 +56,10 @@ class StandTrialConfig(TrialConfig):
     max_body_tilt_rad: float = 0.25
     max_leg_tilt_rad: float = 0.35
     min_landing_clearance_m: float = 0.0  # while standing (hold)
-    align_s: float = 0.6  # seated: foot lifted off the floor, leg aligned with the body
+    # seated: foot lifted off the floor, leg aligned with the body; the last half averages
+    # the accelerometer for the standing level reference (its error, amplified ~30x by the
+    # LQR until ∫q removes it, sets most of the hold tilt: 0.6 s gave 0.023 rad on seeds 0-7)
+    align_s: float = 2.4
     align_lift_m: float = 0.01
     liftoff_clearance_m: float = -0.005  # rise: balance on above this landing-leg clearance
     seated_clearance_m: float = 0.01  # sit: below this estimated clearance, landing legs carry
@@ -136,14 +139,16 @@ class StandTrial(ClosedLoopTrial):
                 ff = min(1.0, i * dt / ramp)
                 if not balance and self._last_clearance > c.liftoff_clearance_m:
                     balance = True
+                    ctrl.reset_integrators()  # ∫q from lift-off (see stand.py)
                     ctx.log.info("stand: off the landing legs at t=%.3f s", self.state.t_s)
                 why = tick("rise", x_seat + span * s, span * ds / c.rise_s,
-                           span * dds / c.rise_s**2, ff=ff, balance=balance)
+                           span * dds / c.rise_s**2, ff=ff, balance=balance,
+                           integrate=balance)
                 if why:
                     break
         # ---- hold ---------------------------------------------------------------------
         if not why:
-            ctrl.reset_integrators()
+            ctrl.int_slide = 0.0  # the slide integrator runs in hold only; ∫q carries on
             for _ in range(max(1, round(c.hold_s / dt))):
                 why = tick("hold", x0, 0.0, 0.0, integrate=True)
                 if why:

@@ -13,6 +13,7 @@ max_body_tilt_rad: 0.25   # fall limits, judged on the estimates
 max_leg_tilt_rad: 0.35
 min_landing_clearance_m: 0.0
 seated_clearance_m: 0.01
-align_s: 0.6              # seated: foot lifted align_lift_m off the floor, leg aligned to the body
+align_s: 2.4              # seated: foot lifted align_lift_m off the floor, leg aligned to the body;
+                          # the last half averages the accelerometer for the level reference
 align_lift_m: 0.01
 liftoff_clearance_m: -0.005

@@ -29,9 +29,12 @@ takes its level reference from the averaged accelerometer while seated and still
 runs Madgwick at ``madgwick_beta_standing`` (mostly gyro) from the rise until seated again.
 What is left is amplified by K_φ/K_θ (≈ 28) until ∫q removes it: gyro random walk and any
 accelerometer bias (a 0.02 m/s² bias → 2 mrad level error → several 0.01 rad of body tilt),
-which is why the sim's IMU biases default to 0. Measured (3 s hold, seeds 0-3): true body
-tilt max 0.015-0.023 rad, RMS 0.008-0.010 rad; slide error < 0.1 mm; with the truth in
-the loop instead of the estimates the same controller holds 0.001 rad.
+which is why the sim's IMU biases default to 0. The level reference's error (accelerometer
+noise averaged over the last half of the align phase) dominated: with 0.6 s of align,
+β_standing = 0.002 and ∫q from the hold only, seeds 0-7 reached 0.012-0.024 rad. Now
+(2.4 s align, β_standing = 0, ∫q from lift-off; 3 s hold, seeds 0-15): true body tilt
+max 0.007-0.014 rad; slide error < 0.1 mm; with the truth in the loop instead of the
+estimates the same controller holds 0.001 rad.
 
 Slide: PD on a minimum-jerk reference with the body weight and m_B ẍ_ref fed forward.
 """
@@ -72,8 +75,10 @@ class StandGains:
     # pendulum whose horizontal accelerations (~0.2 m/s² per N m of gimbal torque) the
     # accelerometer reads as tilt; at the estimator's seated gain the attitude error
     # they cause feeds back through the LQR and the body sways (measured: 0.07 rad at
-    # β = 0.01, unstable at 0.04). Seated, the estimator's own β applies.
-    madgwick_beta_standing: float = 0.002
+    # β = 0.01, unstable at 0.04). 0: pure gyro integration from the seated level
+    # reference (with the 2.4 s align; at 0.6 s align β = 0.002 did better, 0 worse).
+    # Seated, the estimator's own β applies.
+    madgwick_beta_standing: float = 0.0
 
     def __post_init__(self) -> None:  # also via OmegaConf.to_object
         for k in ("slide_kp_n_per_m", "slide_kd_ns_per_m", "lqr_r_per_nm2",

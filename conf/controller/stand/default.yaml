@@ -22,6 +22,8 @@ joint_kp_nm_per_rad: 200.0
 joint_kd_nms_per_rad: 10.0
 max_attitude_torque_nm: 20.0
 # Madgwick gain while balancing (the accelerometer reads the pendulum's sway as tilt);
-# seated, estimator.madgwick_beta applies
-madgwick_beta_standing: 0.002
+# seated, estimator.madgwick_beta applies. 0: pure gyro from the seated level reference
+# (fine in simulation, whose gyro has no bias; on the real robot an unestimated gyro bias
+# drifts the attitude while standing: estimate the bias while seated first)
+madgwick_beta_standing: 0.0
 rate_filter_tc_s: 0.01          # low-pass on gyro and joint rates for the LQR
