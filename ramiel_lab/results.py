@@ -99,13 +99,9 @@ __all__ = [
     "read_file_metadata",
 ]
 
+_IDENTITY = ("trial_id", "trial", "backend", "seed", "series_id", "calibration_id")
 SUMMARY_COLUMNS = [
-    "trial_id",
-    "trial",
-    "backend",
-    "seed",
-    "series_id",
-    "calibration_id",
+    *_IDENTITY,
     "status",
     "status_reason",
     "hop_count",
@@ -152,7 +148,6 @@ _PART_ONLY_KEYS = (META_PREFIX + "part_index", META_PREFIX + "part_wall_elapsed_
 _STR_SUMMARY = ("trial_id", "trial", "backend", "series_id", "calibration_id", "status", "status_reason")
 _INT_SUMMARY = ("seed", "hop_count")
 _FLOAT_SUMMARY = tuple(c for c in SUMMARY_COLUMNS if c not in _STR_SUMMARY and c not in _INT_SUMMARY)
-_IDENTITY = ("trial_id", "trial", "backend", "seed", "series_id", "calibration_id")
 _REQUIRED_IDENTITY = ("trial_id", "trial", "backend")
 
 _SUMMARY_SCHEMA_FIXED = pa.schema(

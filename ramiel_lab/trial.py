@@ -72,53 +72,49 @@ class TrialContext:
     def log_tick(self, reading: SensorReading, applied: Optional[AppliedCommand], *,
                  phase: str, tension_cmd_n: np.ndarray = _NAN6,
                  q_est: np.ndarray = _NAN3, qd_est: np.ndarray = _NAN3,
+                 wire_len_m: Optional[np.ndarray] = None,
+                 wire_speed_mps: Optional[np.ndarray] = None,
                  extra: Optional[Mapping[str, Any]] = None) -> None:
-        """One time-series row with the DESIGN.md §4 columns."""
-        row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
-        for j, n in enumerate(JOINT_NAMES):
-            row[f"q_est_{n}"] = float(q_est[j])
-        for j, n in enumerate(JOINT_NAMES):
-            row[f"qd_est_{n}"] = float(qd_est[j])
+        """One time-series row with the DESIGN.md §4 columns, then ``extra``.
+
+        ``wire_len_m``/``wire_speed_mps``: the calibrated lengths if the caller has them
+        (the estimator does); else computed here from the calibration (NaN without one).
+        Built from one concatenated array and precomputed keys: it runs every tick."""
         tr = reading.truth
+        if wire_len_m is None:
+            if self.calibration is not None:
+                wire_len_m = self.calibration.wire_lengths(reading.winding_m)
+                wire_speed_mps = self.calibration.wire_speeds(reading.winding_speed_mps)
+            else:
+                wire_len_m = wire_speed_mps = _NAN6
+        vals = np.concatenate((
+            q_est, qd_est, *((tr.q, tr.qd) if tr is not None else ()),
+            wire_len_m, wire_speed_mps, reading.winding_m, tension_cmd_n,
+            reading.tension_meas_n, reading.current_a,
+            applied.current_a if applied is not None else _NAN6,
+            tr.cog_m if tr is not None else _NAN3, reading.imu_acc_mps2,
+            reading.imu_gyro_radps, reading.body_vel_mps)).tolist()
+        row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
         if tr is not None:
-            for j, n in enumerate(JOINT_NAMES):
-                row[f"q_true_{n}"] = float(tr.q[j])
-            for j, n in enumerate(JOINT_NAMES):
-                row[f"qd_true_{n}"] = float(tr.qd[j])
+            row.update(zip(_KEYS_TRUTH_A, vals[:12]))
             row["foot_contact"] = bool(tr.foot_contact)
             row["body_contact"] = bool(tr.body_contact)
-        if self.calibration is not None:
-            lengths = self.calibration.wire_lengths(reading.winding_m)
-            speeds = self.calibration.wire_speeds(reading.winding_speed_mps)
+            row.update(zip(_KEYS_B, vals[12:]))
         else:
-            lengths, speeds = _NAN6, _NAN6
-        cur = applied.current_a if applied is not None else _NAN6
-        for i in range(N_WIRES):
-            row[f"wire_len_{i}"] = float(lengths[i])
-        for i in range(N_WIRES):
-            row[f"wire_speed_{i}"] = float(speeds[i])
-        for i in range(N_WIRES):
-            row[f"winding_{i}"] = float(reading.winding_m[i])
-        for i in range(N_WIRES):
-            row[f"tension_cmd_{i}"] = float(tension_cmd_n[i])
-        for i in range(N_WIRES):
-            row[f"tension_meas_{i}"] = float(reading.tension_meas_n[i])
-        for i in range(N_WIRES):
-            row[f"current_{i}"] = float(reading.current_a[i])
-        for i in range(N_WIRES):
-            row[f"current_cmd_{i}"] = float(cur[i])
-        cog = tr.cog_m if tr is not None else _NAN3
-        for k, ax in enumerate("xyz"):
-            row[f"cog_{ax}"] = float(cog[k])
-        for k, ax in enumerate("xyz"):
-            row[f"imu_acc_{ax}"] = float(reading.imu_acc_mps2[k])
-        for k, ax in enumerate("xyz"):
-            row[f"imu_gyro_{ax}"] = float(reading.imu_gyro_radps[k])
-        for k, ax in enumerate("xyz"):
-            row[f"body_vel_{ax}"] = float(reading.body_vel_mps[k])
+            row.update(zip(_KEYS_EST_A, vals[:6]))
+            row.update(zip(_KEYS_B, vals[6:]))
         if extra:
             row.update(extra)
         self.recorder.log(row)
+
+
+_KEYS_EST_A = tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
+_KEYS_TRUTH_A = _KEYS_EST_A + tuple(f"{p}_{n}" for p in ("q_true", "qd_true")
+                                    for n in JOINT_NAMES)
+_KEYS_B = (tuple(f"{p}_{i}" for p in ("wire_len", "wire_speed", "winding", "tension_cmd",
+                                      "tension_meas", "current", "current_cmd")
+                 for i in range(N_WIRES))
+           + tuple(f"{p}_{a}" for p in ("cog", "imu_acc", "imu_gyro", "body_vel") for a in "xyz"))
 
 
 class Trial(ABC):

@@ -92,44 +92,17 @@ class ClosedLoopTrial(Trial):
 
     # ---- logging ---------------------------------------------------------------------
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
-        """One time-series row: the DESIGN.md §4 columns of :meth:`TrialContext.log_tick`
-        (same names, order and values; tests/test_stand.py checks it against log_tick),
-        then the loop's own columns. Built from one concatenated array and precomputed
-        keys: the per-column f-string dict of log_tick costs ~25 µs a tick."""
-        ctx = self.ctx
-        tr = reading.truth
-        cal = ctx.calibration
-        nan3, nan6 = _NAN3, _NAN6
-        if state is not None:  # the estimator's calibrated lengths of this same reading
-            lengths, speeds = state.wire_len_m, state.wire_speed_mps
-        elif cal is not None:
-            lengths = cal.wire_lengths(reading.winding_m)
-            speeds = -np.asarray(reading.winding_speed_mps)
-        else:
-            lengths = speeds = nan6
-        vals = np.concatenate((
-            state.q if state is not None else nan3, state.qd if state is not None else nan3,
-            *((tr.q, tr.qd) if tr is not None else ()),
-            lengths, speeds, reading.winding_m, f, reading.tension_meas_n, reading.current_a,
-            applied.current_a if applied is not None else nan6,
-            tr.cog_m if tr is not None else nan3, reading.imu_acc_mps2, reading.imu_gyro_radps,
-            reading.body_vel_mps,
-            tau if tau is not None else nan3,
-            sol.tau_achieved if sol is not None else nan3)).tolist()
-        row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
-        if tr is not None:
-            row.update(zip(_KEYS_TRUTH_A, vals[:12]))
-            row["foot_contact"] = bool(tr.foot_contact)
-            row["body_contact"] = bool(tr.body_contact)
-            row.update(zip(_KEYS_B, vals[12:]))
-        else:
-            row.update(zip(_KEYS_EST_A, vals[:6]))
-            row.update(zip(_KEYS_B, vals[6:]))
+        """One time-series row: :meth:`TrialContext.log_tick`'s DESIGN.md §4 columns (with
+        the estimator's calibrated lengths), then the loop's own columns."""
+        tau3 = tau if tau is not None else _NAN3
+        ach3 = sol.tau_achieved if sol is not None else _NAN3
+        row: dict[str, Any] = dict(zip(_KEYS_TAU, np.concatenate((tau3, ach3)).tolist()))
         row["qp_feasible"] = True if sol is None else bool(sol.feasible)
         alloc = getattr(self, "alloc", None)
         row["qp_infeasible_count"] = float(alloc.infeasible_ticks if alloc is not None else 0)
         row["body_roll_est"] = _NAN if state is None else float(state.body_roll_rad)
         row["body_pitch_est"] = _NAN if state is None else float(state.body_pitch_rad)
+        tr = reading.truth
         if tr is not None:
             r, p = roll_pitch_rad(tr.body_quat)
             row["body_roll_true"], row["body_pitch_true"] = float(r), float(p)
@@ -137,17 +110,14 @@ class ClosedLoopTrial(Trial):
             row.update(self.extra_columns)
         if extra:
             row.update(extra)
-        ctx.recorder.log(row)
+        if state is not None:
+            self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, q_est=state.q,
+                              qd_est=state.qd, wire_len_m=state.wire_len_m,
+                              wire_speed_mps=state.wire_speed_mps, extra=row)
+        else:
+            self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, extra=row)
 
 
 _NAN3 = np.full(3, _NAN)
-_NAN6 = np.full(N_WIRES, _NAN)
-_KEYS_EST_A = tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
-_KEYS_TRUTH_A = _KEYS_EST_A + tuple(f"{p}_{n}" for p in ("q_true", "qd_true")
-                                    for n in JOINT_NAMES)
-_KEYS_B = (tuple(f"{p}_{i}" for p in ("wire_len", "wire_speed", "winding", "tension_cmd",
-                                      "tension_meas", "current", "current_cmd")
-                 for i in range(N_WIRES))
-           + tuple(f"{p}_{a}" for p in ("cog", "imu_acc", "imu_gyro", "body_vel") for a in "xyz")
-           + tuple(f"tau_cmd_{n}" for n in JOINT_NAMES)
-           + tuple(f"tau_ach_{n}" for n in JOINT_NAMES))
+_KEYS_TAU = (tuple(f"tau_cmd_{n}" for n in JOINT_NAMES)
+             + tuple(f"tau_ach_{n}" for n in JOINT_NAMES))
