@@ -15,12 +15,42 @@ FOLDERS = {"ramiel_lab": "ramiel_lab", "conf": "ramiel_lab_conf", "plugins": "ra
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> zipfile.ZipFile:
+def build(tmp_path_factory) -> tuple[zipfile.ZipFile, str]:
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(out), str(ROOT)], check=True, capture_output=True)
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                           "--no-build-isolation", "-w", str(out), str(ROOT)],
+                          check=True, capture_output=True, text=True)
     (whl,) = out.glob("ramiel_lab-*.whl")
-    return zipfile.ZipFile(whl)
+    return zipfile.ZipFile(whl), proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def wheel(build) -> zipfile.ZipFile:
+    return build[0]
+
+
+def test_build_prints_no_setuptools_warning(build):
+    """A fresh install must not print setuptools' "absent from the packages configuration"
+    (or any other) warning about this project's layout."""
+    log = build[1]
+    bad = [ln for ln in log.splitlines() if "Warning" in ln or "absent from" in ln]
+    assert not bad, "\n".join(bad)
+
+
+def test_every_folder_with_files_is_a_listed_package():
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    for folder, pkg in FOLDERS.items():
+        for d in [ROOT / folder, *(p for p in (ROOT / folder).rglob("*") if p.is_dir())]:
+            if d.name == "__pycache__" or not any(
+                    f.suffix in (".py", ".yaml", ".md", ".xml", ".dbc") for f in d.iterdir()):
+                continue
+            rel = d.relative_to(ROOT / folder).parts
+            name = ".".join((pkg, *rel))
+            assert name in listed, f"{d.relative_to(ROOT)} ships files but {name} is not in " \
+                                   "pyproject.toml [tool.setuptools] packages"
 
 
 def test_wheel_has_every_package_and_no_bare_names(wheel):
