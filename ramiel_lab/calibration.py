@@ -25,9 +25,9 @@ import numpy as np
 
 from .errors import CalibrationError
 from .robot import N_WIRES
+from .schemas import STALE_RESIDUAL_M  # noqa: F401 - re-exported; the config default too
 
 SCHEMA_VERSION = 1
-STALE_RESIDUAL_M = 0.003  # RMS wire-length misfit above which a calibration looks stale
 
 
 @dataclass

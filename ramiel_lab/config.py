@@ -1,164 +1,61 @@
-"""Structured-config schemas (Hydra ConfigStore) for every config group.
+"""The config layer: every structured-config schema, and the one place they are registered.
 
-YAML files in ``conf/`` inherit these schemas through their defaults list
-(``- base_<name>``), so a mistyped key or a wrong type fails while composing.
-Units are in the field names.
+The schemas themselves live in leaf modules that import nothing of the code that uses
+them: :mod:`ramiel_lab.schemas` (robot, top level, trial/backend bases, and
+:func:`as_dataclass`), :mod:`ramiel_lab.estimation.schemas` (estimator) and
+:mod:`ramiel_lab.control.schemas` (controller, tension QP, stand and hop gains). This module
+re-exports them under the names plugins use (``ramiel_lab.config.TrialConfig``,
+``BackendConfig``) and stores them in Hydra's ConfigStore (:func:`register_schemas`; the
+plugins' schemas are stored next to them by :func:`ramiel_lab.registry.register_all_configs`).
+The library's own modules import their schema from its leaf, never from here (this module
+imports the control and estimation packages).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Optional
-
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
 
-# --------------------------------------------------------------------------- robot
+from .control.schemas import ControllerConfig, HopGains, StandGains, TensionQPConfig
+from .estimation.schemas import EstimatorConfig
+from .schemas import (
+    STALE_RESIDUAL_M,
+    BackendConfig,
+    BodyConfig,
+    GimbalConfig,
+    InstanceConfig,
+    LandingLegConfig,
+    LegConfig,
+    MotorConfig,
+    RamielConfig,
+    RobotConfig,
+    TrialConfig,
+    WireConfig,
+    WireMaterialConfig,
+    as_dataclass,
+)
 
-
-@dataclass
-class BodyConfig:
-    mass_kg: float = MISSING  # body incl. motors, gimbal frame and landing legs
-    inertia_kgm2: list[float] = MISSING  # diagonal, about the body CoM
-    com_m: list[float] = MISSING  # CoM in the body frame (origin = gimbal centre)
-    half_size_m: list[float] = MISSING  # visual/collision box half extents
-    box_center_m: list[float] = MISSING
-    imu_pos_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # IMU site, body frame
-
-
-@dataclass
-class GimbalConfig:
-    roll_range_rad: list[float] = MISSING
-    pitch_range_rad: list[float] = MISSING
-    slide_range_m: list[float] = MISSING  # slide 0 = leg fully retracted
-    hinge_damping_nms_per_rad: float = 0.0
-    slide_damping_ns_per_m: float = 0.0
-    slide_friction_n: float = 0.0  # Coulomb friction of the slide bearing
-    ring_mass_kg: float = 1e-3  # the two gimbal rings, counted inside body.mass_kg
-    ring_radius_m: float = 0.04  # ring size, only for the rings' (tiny) inertia
-
-
-@dataclass
-class LegConfig:
-    mass_kg: float = MISSING
-    inertia_kgm2: list[float] = MISSING  # diagonal, about the leg CoM
-    com_z_m: float = MISSING  # along the leg axis, leg frame
-    top_z_m: float = MISSING  # pipe top, leg frame (+z towards the body)
-    foot_z_m: float = MISSING  # foot centre, leg frame
-    pipe_half_width_m: float = 0.01
-    foot_radius_m: float = 0.025
-    foot_friction: float = 1.0  # rubber on the lab floor
-    foot_solref: list[float] = field(default_factory=lambda: [0.005, 1.0])
-
-
-@dataclass
-class LandingLegConfig:
-    count: int = 3
-    azimuth_deg: list[float] = MISSING
-    hinge_radius_m: float = MISSING  # hinge position from the slide axis
-    hinge_z_m: float = MISSING
-    length_m: float = MISSING
-    rest_angle_rad: float = MISSING  # from straight down, splayed outwards
-    spring_stiffness_nm_per_rad: float = MISSING
-    spring_damping_nms_per_rad: float = MISSING
-    range_rad: list[float] = MISSING
-    mass_kg: float = 0.05  # each, counted inside body.mass_kg
-    foot_radius_m: float = 0.02
-
-
-@dataclass
-class WireConfig:
-    body_anchor_m: list[float] = MISSING  # transit point on the body, body frame
-    leg_anchor_m: list[float] = MISSING  # attachment on the leg, leg frame
-
-
-@dataclass
-class WireMaterialConfig:
-    diameter_m: float = 0.002
-    max_tension_n: float = 230.0  # drive limit (50 A); the paper's rated tension
-    breaking_tension_n: float = 1000.0  # beyond this a simulated wire is reported snapped
-    elongation_at_max_tension: float = 0.01  # Zylon: ~1 % at 230 N
-    solreflimit_timeconst_s: float = 0.003  # rope stiffness as MuJoCo sees it
-    solreflimit_dampratio: float = 1.0
-    spool_virtual_length_m: float = 1.5  # D0: virtual segment spool→transit point
-
-
-@dataclass
-class MotorConfig:
-    supply_voltage_v: float = MISSING
-    current_limit_a: float = MISSING
-    torque_constant_nm_per_a: float = MISSING
-    back_emf_v_s_per_rad: float = MISSING
-    winding_resistance_ohm: float = MISSING
-    rotor_inertia_kgm2: float = MISSING  # rotor + pulleys, at the motor shaft
-    reduction: float = MISSING  # timing-pulley ratio, motor turns per spool turn
-    pulley_radius_m: float = MISSING  # winding pulley
-    spool_friction_n: float = 0.0  # Coulomb friction, as wire force
-    spool_damping_ns_per_m: float = 0.0  # viscous, as wire force per wire speed
-    encoder_counts_per_rev: int = 16384  # at the motor shaft
-
-
-@dataclass
-class InstanceConfig:
-    """What changes at every power-up of the robot (drawn in simulation)."""
-
-    seed: int = 0
-    encoder_offset_range_m: list[float] = field(default_factory=lambda: [-1.0, 1.0])
-    initial_slack_range_m: list[float] = field(default_factory=lambda: [0.005, 0.04])
-
-
-@dataclass
-class RobotConfig:
-    name: str = MISSING
-    body: BodyConfig = field(default_factory=BodyConfig)
-    gimbal: GimbalConfig = field(default_factory=GimbalConfig)
-    leg: LegConfig = field(default_factory=LegConfig)
-    landing_legs: LandingLegConfig = field(default_factory=LandingLegConfig)
-    wires: list[WireConfig] = MISSING  # 0-2 extend the leg (lift), 3-5 retract it
-    wire: WireMaterialConfig = field(default_factory=WireMaterialConfig)
-    motor: MotorConfig = field(default_factory=MotorConfig)
-    instance: InstanceConfig = field(default_factory=InstanceConfig)
-    seated_height_m: float = MISSING  # gimbal height when seated, for the start pose
-    seated_slide_m: float = MISSING
-
-
-# --------------------------------------------------------------------------- backends
-
-
-@dataclass
-class BackendConfig:
-    """Common to every backend; plugins subclass it."""
-
-    name: str = MISSING
-
-
-# --------------------------------------------------------------------------- trials
-
-
-@dataclass
-class TrialConfig:
-    """Common to every trial; trial plugins subclass it."""
-
-    name: str = MISSING
-    max_duration_s: float = 60.0
-
-
-# --------------------------------------------------------------------------- top level
-
-
-@dataclass
-class RamielConfig:
-    trial: Any = MISSING
-    backend: Any = MISSING
-    robot: RobotConfig = MISSING
-    estimator: Any = MISSING
-    controller: Any = MISSING
-    seed: int = 0  # trial RNG: sensor noise, disturbances
-    results_dir: str = "runs"
-    calibration: str = "latest"  # "latest" or a path to a calibration.json / its folder
-    control_rate_hz: float = 1000.0
-    series_id: Optional[str] = None  # set for trial series (multirun)
-    viewer: bool = False
+__all__ = [
+    "STALE_RESIDUAL_M",
+    "BackendConfig",
+    "BodyConfig",
+    "ControllerConfig",
+    "EstimatorConfig",
+    "GimbalConfig",
+    "HopGains",
+    "InstanceConfig",
+    "LandingLegConfig",
+    "LegConfig",
+    "MotorConfig",
+    "RamielConfig",
+    "RobotConfig",
+    "StandGains",
+    "TensionQPConfig",
+    "TrialConfig",
+    "WireConfig",
+    "WireMaterialConfig",
+    "as_dataclass",
+    "register_schemas",
+]
 
 
 def register_schemas() -> None:
@@ -166,32 +63,7 @@ def register_schemas() -> None:
     cs = ConfigStore.instance()
     cs.store(name="ramiel_schema", node=RamielConfig)
     cs.store(group="robot", name="base_robot", node=RobotConfig)
-    from .estimation import EstimatorConfig
-
     cs.store(group="estimator", name="base_estimator", node=EstimatorConfig)
-    from .control.config import register as register_controller
-
-    register_controller(cs)
-
-
-def as_dataclass(cfg: Any, cls: type) -> Any:
-    """A plain ``cls`` instance from a composed node (DictConfig), a dict, None (defaults) or
-    an instance. Hot loops read their settings from this: attribute access on a DictConfig
-    costs microseconds."""
-    from omegaconf import DictConfig, OmegaConf
-
-    if isinstance(cfg, cls):
-        return cfg
-    if cfg is None:
-        return cls()
-    if isinstance(cfg, DictConfig):
-        obj = OmegaConf.to_object(cfg)
-        if isinstance(obj, cls):
-            return obj
-        cfg = obj
-    if isinstance(cfg, dict):
-        known = set(cls.__dataclass_fields__)
-        return cls(**{k: v for k, v in cfg.items() if k in known})
-    from .errors import ConfigError
-
-    raise ConfigError(f"expected a {cls.__name__} config, got {type(cfg).__name__}")
+    cs.store(group="controller", name="base_controller", node=ControllerConfig)
+    cs.store(group="controller/stand", name="base_stand", node=StandGains)
+    cs.store(group="controller/hop", name="base_hop", node=HopGains)

@@ -38,11 +38,11 @@ import numpy as np
 import pandas as pd
 
 from ramiel_lab import events as ev
-from ramiel_lab.config import TrialConfig
 from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
 from ramiel_lab.estimation import tilt_rad
+from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome
 
 
@@ -75,14 +75,6 @@ class ContinuousHopConfig(HopTrialConfig):
     hop_height_m: float = 0.4  # CoG jump height of each hop [m]
 
 
-def _plain(cfg: Any) -> Any:
-    from omegaconf import DictConfig, OmegaConf
-
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_object(cfg)
-    return cfg
-
-
 _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 
@@ -102,7 +94,7 @@ class _HopTrial(ClosedLoopTrial):
     # ---- the loop ------------------------------------------------------------------
     def _run_hops(self, height_m: float, hops: int, commanded_m: float) -> TrialOutcome:
         ctx = self.ctx
-        c = _plain(self.cfg)  # read every tick: a DictConfig attribute costs µs
+        c = as_dataclass(self.cfg, self.config_schema)  # read every tick: DictConfig costs µs
         robot = ctx.robot
         self.extra_columns = {**_STATIC_COLUMNS, "commanded_cog_height_m": float(commanded_m)}
         state = self.start()

@@ -34,10 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ramiel_lab.config import TrialConfig
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.control.stand import StandController, landing_leg_points_body, min_jerk
 from ramiel_lab.estimation import quat_from_accel, roll_pitch_rad
+from ramiel_lab.schemas import TrialConfig
 from ramiel_lab.trial import TrialOutcome
 
 _NAN = float("nan")

@@ -1,5 +1,5 @@
 # Joint EKF (wire encoders → q, q̇) and Madgwick attitude filter (IMU → body quaternion).
-# Schema: ramiel_lab.estimation.EstimatorConfig (DESIGN.md §2). Joint lists are
+# Schema: ramiel_lab.estimation.schemas.EstimatorConfig (DESIGN.md §2). Joint lists are
 # (roll, pitch, slide); units per element are in the field names.
 defaults:
   - base_estimator

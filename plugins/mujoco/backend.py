@@ -22,20 +22,15 @@ import numpy as np
 
 from ramiel_lab.backend import (AppliedCommand, Backend, Command, CommandMode, SensorReading,
                                 SimTruth)
-from ramiel_lab.config import as_dataclass
 from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
 from ramiel_lab.robot import N_WIRES, RobotParams
+from ramiel_lab.schemas import as_dataclass
 
 from .config import MujocoBackendConfig
 from .model import ModelIndex, build_spec, model_hash, scene_xml
 
 _START_POSES = ("seated",)
 _SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settles
-
-
-def _plain_config(cfg: Any) -> MujocoBackendConfig:
-    """The backend config as a plain :class:`MujocoBackendConfig` instance."""
-    return as_dataclass(cfg, MujocoBackendConfig)
 
 
 def _display_usable() -> bool:
@@ -62,7 +57,7 @@ class MujocoBackend(Backend):
     def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
                  rng: np.random.Generator) -> None:
         super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng)
-        cfg = self.cfg = _plain_config(cfg)  # attribute access on a DictConfig costs us
+        cfg = self.cfg = as_dataclass(cfg, MujocoBackendConfig)  # DictConfig access costs µs
         ratio = float(cfg.physics_rate_hz) / float(control_rate_hz)
         n = int(round(ratio))
         if n < 1 or abs(ratio - n) > 1e-9:

@@ -3,7 +3,7 @@
 Only simulator settings live here: solver/integration numerics, the virtual parts of the
 model that have no physical counterpart (spool slider mass, wire reserve length, the jig
 height) and the sensor models. Every physical number of the robot is in
-``conf/robot/ramiel.yaml`` (:class:`ramiel_lab.config.RobotConfig`). Units are in the
+``conf/robot/ramiel.yaml`` (:class:`ramiel_lab.schemas.RobotConfig`). Units are in the
 field names.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ramiel_lab.config import BackendConfig
+from ramiel_lab.schemas import BackendConfig
 
 
 @dataclass

@@ -80,68 +80,13 @@ from typing import Any, Optional
 
 import numpy as np
 
-from ..config import as_dataclass
-
 from ..robot import RobotParams
+from ..schemas import as_dataclass
+from .schemas import HopGains
 
 G = 9.81
 
 __all__ = ["HopGains", "HopController", "HopCommand", "physics_bound", "PhysicsBound"]
-
-
-@dataclass
-class HopGains:
-    """Schema of ``conf/controller/hop/*.yaml`` (every gain of the hopping controller)."""
-
-    # ---- phase detection (estimated slide against x0) --------------------------------
-    x0_m: float = 0.72  # slide held in flight (leg length at touchdown)
-    phase_threshold_m: float = 0.02  # flight when x̂ > x0 − this (lift-off) …
-    touchdown_threshold_m: float = 0.01  # … stance again when x̂ < x0 − this (touchdown)
-    min_flight_s: float = 0.06  # a touchdown is not accepted this soon after lift-off
-    min_stance_s: float = 0.03  # a lift-off is not accepted this soon after touchdown
-    liftoff_min_speed_mps: float = 0.3  # lift-off only while extending at least this fast
-    # ---- stance ------------------------------------------------------------------
-    kp_att_nm_per_rad: float = 60.0  # body levelling PD on roll/pitch
-    kd_att_nms_per_rad: float = 10.0
-    ff_force_n: float = 450.0  # F_F along the slide
-    k_energy: float = 8.0  # k_E [1/(m/s · J) · N] = N / (J · m/s)
-    f_slide_max_n: float = 2000.0  # |slide force| clip before the QP (the QP saturates)
-    stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
-    use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
-    # ---- flight ------------------------------------------------------------------
-    kp_slide_n_per_m: float = 4000.0  # hold x0
-    kd_slide_ns_per_m: float = 150.0
-    kp_leg_nm_per_rad: float = 150.0  # gimbal PD to the foot-placement angles
-    kd_leg_nms_per_rad: float = 6.0
-    k_foot_s: float = 0.12  # p0 = k · v_H
-    k_vel_s: float = 0.08  # + k_v (v_H − v_des)
-    k_pos_per_s: float = 1.0  # v_des = −k_pos (p̂ − p_start)
-    v_des_max_mps: float = 0.2
-    max_foot_angle_rad: float = 0.35  # clip of the foot-placement leg angle (world)
-    # ---- start (seated) ------------------------------------------------------------
-    align_time_s: float = 0.25  # seated: turn the leg vertical (world) before the push
-    align_slide_force_n: float = -3.0  # … with the foot almost unloaded
-    push_force_n: float = 450.0
-    push_time_s: float = 0.06
-    # ---- end (onto the landing legs) -------------------------------------------------
-    land_kd_ns_per_m: float = 3000.0  # the paper's large D gain …
-    land_descent_mps: float = 1.0  # … towards this sinking speed onto the landing legs
-    land_min_force_n: float = 15.0  # keep the foot pressed (no bounce off the ground)
-    land_leg_hold_m: float = 0.1  # below seated slide + this: gimbal only damped
-    land_level: bool = True  # keep the body level while landing
-    seated_slide_tol_m: float = 0.06  # seated: x̂ < seated slide + this …
-    seated_speed_mps: float = 0.05  # … and |ẋ| below this …
-    seated_hold_s: float = 0.3  # … for this long
-    sit_time_s: float = 0.5  # then hold this long before the trial ends
-    # (the seated slide is robot.seated_slide_m, the stroke end robot.q_max[2])
-    # ---- end stop and wires -----------------------------------------------------------
-    endstop_guard_m: float = 0.08  # extra braking within this of the stroke end
-    endstop_k_n_per_m: float = 20000.0
-    k_wire_ns_per_m: float = 50.0  # slack wire: extra tension per m/s of spool lag
-    k_slack_per_s: float = 5.0  # close the slack at k·slack …
-    slack_close_max_mps: float = 0.3  # … at most this fast relative to the path
-    slack_deadband_m: float = 0.003  # calibration / stretch: below this a wire is taut
-    wire_extra_max_n: float = 150.0
 
 
 @dataclass

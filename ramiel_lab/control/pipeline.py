@@ -24,7 +24,6 @@ import numpy as np
 from ..calibration import Calibration
 from ..estimation import AttitudeEstimator, JointEKF
 from ..kinematics import WireKinematics
-from ..robot import N_WIRES
 from .tension import TensionSolution, make_tension_solver
 
 
@@ -71,7 +70,7 @@ class StateEstimator:
         # no slack wire → slack=None: the same R, without the per-tick mask work
         q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown,
                               slack=slack if slack.any() else None)
-        jac = self.ekf._model.H[:N_WIRES, :3].copy()  # the EKF's measurement Jacobian block
+        jac = self.ekf.wire_jacobian()  # J_m of this tick, reused by the tension QP
         quat = self.att.step(reading.imu_acc_mps2, reading.imu_gyro_radps)
         roll, pitch = self.att.roll_pitch_rad(quat)
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, reading.imu_gyro_radps,

@@ -47,50 +47,10 @@ from typing import Any
 
 import numpy as np
 
+from ..schemas import as_dataclass
+from .schemas import StandGains
+
 G = 9.81
-
-
-@dataclass
-class StandGains:
-    """Schema of ``controller/stand`` (``conf/controller/stand/default.yaml``)."""
-
-    # ---- slide (along the leg), PD on the reference + weight feed-forward --------------
-    slide_kp_n_per_m: float = 4000.0
-    slide_kd_ns_per_m: float = 300.0
-    slide_ki_n_per_m_s: float = 0.0  # integral on the slide error while holding
-    slide_ff_ramp_s: float = 0.3  # weight feed-forward ramps in over this time
-    # ---- balance LQR (per plane) on [leg angle, body angle, rates, ∫ joint angle] ------
-    lqr_q_leg_per_rad2: float = 300.0
-    lqr_q_body_per_rad2: float = 1000.0
-    lqr_q_leg_rate: float = 3.0
-    lqr_q_body_rate: float = 3.0
-    lqr_q_joint_integral: float = 300.0
-    lqr_r_per_nm2: float = 1.0
-    # ---- seated (landing legs carry the body): PD on the joint angle -------------------
-    joint_kp_nm_per_rad: float = 200.0
-    joint_kd_nms_per_rad: float = 10.0
-    max_attitude_torque_nm: float = 20.0  # clip of the commanded gimbal torque
-    rate_filter_tc_s: float = 0.01  # first-order low-pass on gyro and joint rates (0: off)
-    # Madgwick gain while balancing on the foot: the IMU sits on top of an inverted
-    # pendulum whose horizontal accelerations (~0.2 m/s² per N m of gimbal torque) the
-    # accelerometer reads as tilt; at the estimator's seated gain the attitude error
-    # they cause feeds back through the LQR and the body sways (measured: 0.07 rad at
-    # β = 0.01, unstable at 0.04). 0: pure gyro integration from the seated level
-    # reference (with the 2.4 s align; at 0.6 s align β = 0.002 did better, 0 worse).
-    # Seated, the estimator's own β applies.
-    madgwick_beta_standing: float = 0.0
-
-    def __post_init__(self) -> None:  # also via OmegaConf.to_object
-        for k in ("slide_kp_n_per_m", "slide_kd_ns_per_m", "lqr_r_per_nm2",
-                  "max_attitude_torque_nm"):
-            if not float(getattr(self, k)) > 0.0:
-                raise ValueError(f"controller.stand.{k} must be > 0")
-
-
-def _g(cfg: Any, name: str) -> float:
-    if isinstance(cfg, dict):
-        return float(cfg.get(name, getattr(StandGains(), name)))
-    return float(getattr(cfg, name, getattr(StandGains(), name)))
 
 
 # ----------------------------------------------------------------------------- model
@@ -140,11 +100,12 @@ def lqr_gain(model: PlanarPendulum, gains: Any) -> np.ndarray:
     """Continuous-time LQR gain K (5,) with τ = −K x."""
     from scipy.linalg import solve_continuous_are
 
+    g = as_dataclass(gains, StandGains)
     a, b = model.state_space()
-    q = np.diag([_g(gains, "lqr_q_leg_per_rad2"), _g(gains, "lqr_q_body_per_rad2"),
-                 _g(gains, "lqr_q_leg_rate"), _g(gains, "lqr_q_body_rate"),
-                 _g(gains, "lqr_q_joint_integral")])
-    r = np.array([[_g(gains, "lqr_r_per_nm2")]])
+    q = np.diag([float(g.lqr_q_leg_per_rad2), float(g.lqr_q_body_per_rad2),
+                 float(g.lqr_q_leg_rate), float(g.lqr_q_body_rate),
+                 float(g.lqr_q_joint_integral)])
+    r = np.array([[float(g.lqr_r_per_nm2)]])
     p = solve_continuous_are(a, b, q, r)
     return (np.linalg.solve(r, b.T @ p)).reshape(5)
 
@@ -200,20 +161,22 @@ class StandController:
     """
 
     def __init__(self, robot: Any, kin: Any, gains: Any, x0_m: float, dt_s: float) -> None:
-        self.robot, self.gains, self.dt_s = robot, gains, float(dt_s)
+        self.gains = gains = as_dataclass(gains, StandGains)
+        self.robot, self.dt_s = robot, float(dt_s)
         self.m_body = float(robot.cfg.body.mass_kg)
         self.foot_z = float(robot.cfg.leg.foot_z_m)
         self.foot_r = float(robot.cfg.leg.foot_radius_m)
-        self.kp_s, self.kd_s = _g(gains, "slide_kp_n_per_m"), _g(gains, "slide_kd_ns_per_m")
-        self.ki_s = _g(gains, "slide_ki_n_per_m_s")
-        self.kp_j, self.kd_j = _g(gains, "joint_kp_nm_per_rad"), _g(gains, "joint_kd_nms_per_rad")
-        self.tau_max = _g(gains, "max_attitude_torque_nm")
+        self.kp_s, self.kd_s = float(gains.slide_kp_n_per_m), float(gains.slide_kd_ns_per_m)
+        self.ki_s = float(gains.slide_ki_n_per_m_s)
+        self.kp_j = float(gains.joint_kp_nm_per_rad)
+        self.kd_j = float(gains.joint_kd_nms_per_rad)
+        self.tau_max = float(gains.max_attitude_torque_nm)
         roll_m, pitch_m = planar_models(robot, kin, x0_m)
         self.models = (roll_m, pitch_m)
         self.k_roll, self.k_pitch = lqr_gain(roll_m, gains), lqr_gain(pitch_m, gains)
         self.reset_integrators()
         self.leg_roll = self.leg_pitch = 0.0
-        tc = _g(gains, "rate_filter_tc_s")
+        tc = float(gains.rate_filter_tc_s)
         self._alpha = 1.0 if tc <= 0.0 else float(dt_s) / (tc + float(dt_s))
         self._rates = None  # filtered (gyro x, gyro y, q̇ roll, q̇ pitch)
 

@@ -30,24 +30,29 @@ reports it solved AND ``max|−J_mᵀ f − τ| ≤ eq_tol`` (after clipping f i
 box); otherwise the fallback runs. The returned tension is always finite and
 inside [f_min, f_max], whatever the input.
 
-Solvers, by name (:func:`make_tension_solver`):
+Solvers, by name (:func:`make_tension_solver`; settings: :class:`TensionQPConfig`, the
+``controller.qp`` node):
 
 * ``"daqp"`` — hot path; the dual active-set solver DAQP (exact; ≈ 5 µs per QP
   call, ≈ 10 µs per solve() on the lab machines).
 * ``"cvxpy"`` — the reference: two parametrised (DPP) cvxpy problems built once and
-  re-solved with Clarabel at tightened tolerances.
+  re-solved with Clarabel at tightened tolerances (retried at looser ones when Clarabel
+  only reaches "almost solved", keeping the better of the two).
 """
 
 from __future__ import annotations
 
 import abc
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..robot import JOINT_NAMES, N_WIRES
+from ..schemas import as_dataclass
+from .schemas import TensionQPConfig
 
 __all__ = [
     "TensionQPConfig",
@@ -60,24 +65,7 @@ __all__ = [
     "solver_names",
 ]
 
-N_WIRES = 6
-N_JOINTS = 3
-
-
-@dataclass
-class TensionQPConfig:
-    """Settings of the tension QP (to be registered under a Hydra group by the lead)."""
-
-    solver: str = "daqp"  # one of solver_names(): "daqp" (hot path), "cvxpy" (reference)
-    f_min_n: float = 5.0  # keep every wire taut
-    f_max_n: float = 230.0  # drive limit (50 A)
-    # accept the equality QP only if max|−J_mᵀ f − τ| ≤ eq_tol  [N·m for roll/pitch, N for slide]
-    eq_tol: float = 1e-6
-    # fallback W = diag(roll [1/(N·m)], pitch [1/(N·m)], slide [1/N]): attitude above thrust
-    fallback_weights: list[float] = field(default_factory=lambda: [1000.0, 1000.0, 1.0])
-    # fallback ε [1/N²]: tension penalty that makes the fallback unique; biases the
-    # achieved τ by about ε·|f|/w (≈ 0.02 N of slide force at the defaults)
-    fallback_reg: float = 1e-4
+N_JOINTS = len(JOINT_NAMES)
 
 
 class TensionSolverError(ConfigError, ValueError):
@@ -92,29 +80,10 @@ class TensionSolution:
     status: str  # "optimal" | "fallback" | "fallback_clipped" | "invalid_input"
 
 
-def _cfg_get(cfg: Any, key: str, default: Any) -> Any:
-    if cfg is None:
-        return default
-    if isinstance(cfg, dict):
-        return cfg.get(key, default)
-    return getattr(cfg, key, default)
-
-
 def _to_config(cfg: Any) -> TensionQPConfig:
-    """Accept a TensionQPConfig, a DictConfig/dict with the same keys, or None (defaults)."""
-    if isinstance(cfg, TensionQPConfig):
-        out = cfg
-    else:
-        d = TensionQPConfig()
-        out = TensionQPConfig(
-            solver=str(_cfg_get(cfg, "solver", d.solver)),
-            f_min_n=float(_cfg_get(cfg, "f_min_n", d.f_min_n)),
-            f_max_n=float(_cfg_get(cfg, "f_max_n", d.f_max_n)),
-            eq_tol=float(_cfg_get(cfg, "eq_tol", d.eq_tol)),
-            fallback_weights=[float(w) for w in _cfg_get(cfg, "fallback_weights",
-                                                         d.fallback_weights)],
-            fallback_reg=float(_cfg_get(cfg, "fallback_reg", d.fallback_reg)),
-        )
+    """A validated TensionQPConfig from a TensionQPConfig, a DictConfig/dict with the same
+    keys, or None (defaults)."""
+    out = as_dataclass(cfg, TensionQPConfig)
     if not (np.isfinite(out.f_min_n) and np.isfinite(out.f_max_n)
             and 0.0 <= out.f_min_n < out.f_max_n):
         raise TensionSolverError(
@@ -339,7 +308,8 @@ def solver_names() -> list[str]:
 
 def make_tension_solver(cfg: Any = None) -> TensionSolver:
     """Build the solver named by ``cfg.solver`` (TensionQPConfig, DictConfig, dict or None)."""
-    name = str(_cfg_get(cfg, "solver", TensionQPConfig.solver))
+    cfg = as_dataclass(cfg, TensionQPConfig)
+    name = str(cfg.solver)
     try:
         cls = _SOLVERS[name]
     except KeyError:

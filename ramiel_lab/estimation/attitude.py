@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from ..schemas import as_dataclass
+from .schemas import EstimatorConfig
+
 __all__ = ["AttitudeEstimator", "madgwick_imu_update", "tilt_rad", "roll_pitch_rad",
            "quat_from_accel", "quat_from_roll_pitch"]
 
@@ -121,18 +124,18 @@ class AttitudeEstimator:
 
     Args:
         cfg: :class:`ramiel_lab.estimation.EstimatorConfig` (``madgwick_beta``,
-            ``attitude_implementation``) or a DictConfig / dict with those fields.
+            ``attitude_implementation``) or a DictConfig / dict with those fields
+            (read through :func:`ramiel_lab.schemas.as_dataclass`).
         dt_s: the IMU/control period.
         quat0: initial attitude (w, x, y, z); None → taken from the first accelerometer
             reading passed to :meth:`step`.
     """
 
     def __init__(self, cfg: Any, dt_s: float, quat0: Any = None) -> None:
-        from .ekf import _cfg_get
-
+        cfg = as_dataclass(cfg, EstimatorConfig)
         self.dt_s = float(dt_s)
-        self._beta = float(_cfg_get(cfg, "madgwick_beta"))
-        impl = str(_cfg_get(cfg, "attitude_implementation"))
+        self._beta = float(cfg.madgwick_beta)
+        impl = str(cfg.attitude_implementation)
         if impl not in ("lean", "ahrs"):
             raise ValueError(f"estimator.attitude_implementation: 'lean' or 'ahrs', got {impl!r}")
         self.implementation = impl

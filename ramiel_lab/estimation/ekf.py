@@ -43,53 +43,16 @@ multiplied by ``downweight_factor`` for ``touchdown_downweight_s``; any wire fla
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..robot import N_WIRES, RETRACT_WIRES
+from ..schemas import as_dataclass
+from .schemas import EstimatorConfig
 
 __all__ = ["EstimatorConfig", "JointEKF", "measurement_model"]
-
-
-@dataclass
-class EstimatorConfig:
-    """Schema of the ``estimator`` config group (``conf/estimator/*.yaml``).
-
-    Joint-indexed lists are ordered (roll, pitch, slide); their units are spelled out per
-    element in the field name (``rad_rad_m`` = [rad, rad, m]).
-    """
-
-    # ---- joint EKF ------------------------------------------------------------------
-    implementation: str = "fast"  # "fast" (tested equal to filterpy) or "filterpy"
-    # Process noise as random walks, Q = diag(σ_q², σ_q̇²)·dt (independent of the rate):
-    process_noise_q_rad_rad_m_per_sqrt_s: list[float] = field(
-        default_factory=lambda: [0.01, 0.01, 0.01])
-    process_noise_qd_radps_radps_mps_per_sqrt_s: list[float] = field(
-        default_factory=lambda: [10.0, 10.0, 10.0])
-    wire_length_std_m: float = 2.0e-4  # encoder quantisation, wire stretch, calibration
-    wire_speed_std_mps: float = 0.02
-    touchdown_downweight_s: float = 0.1  # retracting wires weighted down after touchdown
-    downweight_factor: float = 1.0e4  # variance inflation of a down-weighted wire
-    slack_tension_threshold_n: float = 2.0  # measured tension below this = slack wire
-    initial_std_q_rad_rad_m: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.02])
-    initial_std_qd_radps_radps_mps: list[float] = field(
-        default_factory=lambda: [0.5, 0.5, 0.5])
-    # ---- body attitude (Madgwick IMU filter) ----------------------------------------
-    attitude_implementation: str = "lean"  # "lean" (tested equal to ahrs) or "ahrs"
-    madgwick_beta: float = 0.04  # gradient-step gain [1/s] (ahrs' ``gain``)
-
-
-def _cfg_get(cfg: Any, name: str) -> Any:
-    """Read a field from a dataclass, DictConfig or dict; missing → the schema default."""
-    if isinstance(cfg, dict):
-        if name in cfg:
-            return cfg[name]
-    elif cfg is not None and hasattr(cfg, name):
-        return getattr(cfg, name)
-    return getattr(EstimatorConfig(), name)
 
 
 def _vec(x: Any, n: int, what: str) -> np.ndarray:
@@ -221,30 +184,29 @@ class JointEKF:
 
     def __init__(self, kin: Any, cfg: Any, dt_s: float, q0: Any) -> None:
         self.kin = kin
-        self.cfg = cfg
+        self.cfg = cfg = as_dataclass(cfg, EstimatorConfig)
         self.dt_s = float(dt_s)
-        impl = str(_cfg_get(cfg, "implementation"))
+        impl = str(cfg.implementation)
         if impl not in ("fast", "filterpy"):
             raise ValueError(f"estimator.implementation: 'fast' or 'filterpy', got {impl!r}")
         self.implementation = impl
         dt = self.dt_s
-        sq = _vec(_cfg_get(cfg, "process_noise_q_rad_rad_m_per_sqrt_s"), 3, "process noise q")
-        sqd = _vec(_cfg_get(cfg, "process_noise_qd_radps_radps_mps_per_sqrt_s"), 3,
-                   "process noise qd")
+        sq = _vec(cfg.process_noise_q_rad_rad_m_per_sqrt_s, 3, "process noise q")
+        sqd = _vec(cfg.process_noise_qd_radps_radps_mps_per_sqrt_s, 3, "process noise qd")
         self.Q = np.diag(np.concatenate([sq**2, sqd**2]) * dt)
         self.F = np.eye(6)
         self.F[:3, 3:] = dt * np.eye(3)
         self._FT = self.F.T.copy()
         self._P0 = np.diag(np.concatenate([
-            _vec(_cfg_get(cfg, "initial_std_q_rad_rad_m"), 3, "initial std q"),
-            _vec(_cfg_get(cfg, "initial_std_qd_radps_radps_mps"), 3, "initial std qd")]) ** 2)
+            _vec(cfg.initial_std_q_rad_rad_m, 3, "initial std q"),
+            _vec(cfg.initial_std_qd_radps_radps_mps, 3, "initial std qd")]) ** 2)
         n = N_WIRES
         self._R_base = np.concatenate([
-            np.full(n, float(_cfg_get(cfg, "wire_length_std_m")) ** 2),
-            np.full(n, float(_cfg_get(cfg, "wire_speed_std_mps")) ** 2)])
-        self.downweight_factor = float(_cfg_get(cfg, "downweight_factor"))
-        self.touchdown_downweight_s = float(_cfg_get(cfg, "touchdown_downweight_s"))
-        self.slack_tension_threshold_n = float(_cfg_get(cfg, "slack_tension_threshold_n"))
+            np.full(n, float(cfg.wire_length_std_m) ** 2),
+            np.full(n, float(cfg.wire_speed_std_mps) ** 2)])
+        self.downweight_factor = float(cfg.downweight_factor)
+        self.touchdown_downweight_s = float(cfg.touchdown_downweight_s)
+        self.slack_tension_threshold_n = float(cfg.slack_tension_threshold_n)
         self._downweight_ticks = int(round(self.touchdown_downweight_s / dt))
         self._retract = np.zeros(n, bool)
         self._retract[list(RETRACT_WIRES)] = True
@@ -290,6 +252,12 @@ class JointEKF:
     @property
     def qd(self) -> np.ndarray:
         return self.x[3:]
+
+    def wire_jacobian(self) -> np.ndarray:
+        """J_m (6, 3) as the last :meth:`step` evaluated it (at its predicted state, before
+        the update), a copy: the block of H the update used, so a caller that needs J_m
+        near q̂ (the tension QP) need not recompute it."""
+        return self._model.H[:N_WIRES, :3].copy()
 
     def slack_from_tension(self, tension_n: np.ndarray) -> np.ndarray:
         """Slack flags (6,) bool: measured tension below ``slack_tension_threshold_n``."""

@@ -1,5 +1,5 @@
 # Gains of the hopping controller (paper Sec. IV; DESIGN.md §2), every backend.
-# Schema and the meaning of every key: ramiel_lab.control.hopping.HopGains.
+# Schema and the meaning of every key: ramiel_lab.control.schemas.HopGains (laws: hopping.py).
 # Units are in the key names.
 defaults:
   - base_hop

@@ -1,4 +1,4 @@
-# Standing on the one leg (trial=stand): gains of ramiel_lab.control.stand.StandGains.
+# Standing on the one leg (trial=stand): gains of ramiel_lab.control.schemas.StandGains.
 # Balance is an LQR on the reaction-wheel pendulum of each plane (see stand.py), computed
 # at the trial's stand slide from conf/robot/ramiel.yaml; these are its weights.
 defaults:
