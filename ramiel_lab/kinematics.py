@@ -74,3 +74,14 @@ class WireKinematics:
             if float(dq @ dq) < tol:
                 break
         return q, self.lengths(q) - lengths_m
+
+
+def reflected_spool_inertia(robot: RobotParams, kin: WireKinematics,
+                            q: np.ndarray) -> np.ndarray:
+    """The spool rotors' inertia as the joints feel it at pose ``q``: the diagonal of
+    a·J_mᵀJ_m (3,) — roll, pitch [kg m²], slide [kg] — with a the rotor inertia reflected
+    to the wire (:attr:`RobotParams.spool_armature_kg`). A wire's tension is the motor's
+    force minus a·(spool acceleration), and each spool turns at J_m q̇, so moving a joint
+    drags every spool along (the hop's effective mass, the stand's pendulum model)."""
+    jac = kin.jacobian(np.asarray(q, float))
+    return robot.spool_armature_kg * np.sum(jac**2, axis=0)

@@ -80,6 +80,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from ..kinematics import reflected_spool_inertia
 from ..robot import RobotParams
 from ..schemas import as_dataclass
 from .schemas import HopGains
@@ -110,12 +111,17 @@ class PhysicsBound:
     how: str
 
 
-def _spool_sum_j2(kin: Any, slide_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Σ_i J_is² and the slide column J_is of every wire (length rate per slide: < 0 for
-    the lifting wires 0..2, > 0 for the retracting wires 3..5) along the slide at zero
-    roll/pitch."""
-    js = np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
-    return np.sum(js**2, axis=1), js
+def _slide_columns(kin: Any, slide_m: np.ndarray) -> np.ndarray:
+    """J_is (n, 6): every wire's length rate per slide (< 0 for the lifting wires 0..2,
+    > 0 for the retracting wires 3..5) at the slide values ``slide_m``, zero roll/pitch."""
+    return np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
+
+
+def _spool_mass_on_slide(robot: RobotParams, kin: Any, slide_m: np.ndarray) -> np.ndarray:
+    """The spools' reflected inertia the slide drags [kg] at the slide values ``slide_m``,
+    zero roll/pitch (for m_eff = m_B + this)."""
+    return np.array([reflected_spool_inertia(robot, kin, np.array([0.0, 0.0, float(s)]))[2]
+                     for s in slide_m])
 
 
 def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: float,
@@ -149,7 +155,8 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
     i_max = float(cfg.motor.current_limit_a)
     v_wire_50a = (v_supply - r_ohm * i_max) / (ke * rad_per_m)
     grid = np.linspace(min(x_start_m, x_lo_m) - 0.01, x_lo_m + 0.01, 80)
-    s2, js = _spool_sum_j2(kin, grid)
+    js = _slide_columns(kin, grid)
+    m_spool = _spool_mass_on_slide(robot, kin, grid)
     jl, jr = js[:, :3], js[:, 3:]  # lifting, retracting wires
     j_lo = float(np.mean(np.abs(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))))
     v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
@@ -164,7 +171,7 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
         peak_w = max(peak_w, float(w.max()))
         i_lim = np.minimum(i_max, (v_supply - ke * rad_per_m * w) / r_ohm)
         f = np.clip(gear * i_lim, 0.0, f_max)
-        m_eff = m_b + arm * float(np.interp(x, grid, s2))
+        m_eff = m_b + float(np.interp(x, grid, m_spool))
         # the retracting wires at f_min oppose the extension (J_is > 0: they lengthen)
         j_ret = sum(float(np.interp(x, grid, jr[:, i])) for i in range(jr.shape[1]))
         force = float(f @ jabs) - m_b * G - f_min_n * j_ret
@@ -218,14 +225,12 @@ class HopController:
         cfg = robot.cfg
         self.m_b = float(cfg.body.mass_kg)
         self.m_tot = robot.total_mass_kg
-        self.arm = robot.spool_armature_kg
         self.foot_z = float(cfg.leg.foot_z_m)  # leg frame (negative)
         self.x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
         self.seated_slide = float(cfg.seated_slide_m)  # robot config: settled seated slide
         self.slide_max = float(robot.q_max[2])  # end of the stroke
         grid = np.linspace(float(robot.q_min[2]), float(robot.q_max[2]), 41)
-        s2, _ = _spool_sum_j2(kin, grid)
-        self._grid, self._s2 = grid, s2
+        self._grid, self._m_spool = grid, _spool_mass_on_slide(robot, kin, grid)
         self.mode = "align"
         self.t_mode = 0.0  # time in the current mode
         self.t_start: Optional[float] = None
@@ -241,7 +246,7 @@ class HopController:
     def m_eff(self, x: float) -> float:
         if not self.g.use_spool_mass:
             return self.m_b
-        return self.m_b + self.arm * float(np.interp(x, self._grid, self._s2))
+        return self.m_b + float(np.interp(x, self._grid, self._m_spool))
 
     def desired_slide_speed(self, cos_alpha: float) -> float:
         v_cog = math.sqrt(2.0 * G * max(self.height_m, 0.0))

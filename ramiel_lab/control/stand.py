@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kinematics import reflected_spool_inertia
 from ..schemas import as_dataclass
 from .schemas import StandGains
 
@@ -89,8 +90,7 @@ def planar_models(robot: Any, kin: Any, slide_m: float) -> tuple[PlanarPendulum,
     i_leg = float(c.leg.inertia_kgm2[0])
     j_leg = m_b * length**2 + m_l * c_leg**2 + i_leg
     grav = (m_b * length + m_l * c_leg) * G
-    jac = kin.jacobian(np.array([0.0, 0.0, slide_m]))
-    m_sp = robot.spool_armature_kg * np.sum(jac**2, axis=0)
+    m_sp = reflected_spool_inertia(robot, kin, np.array([0.0, 0.0, slide_m]))
     ib = [float(x) for x in c.body.inertia_kgm2]
     return (PlanarPendulum(j_leg, ib[0], float(m_sp[0]), grav),
             PlanarPendulum(j_leg, ib[1], float(m_sp[1]), grav))
