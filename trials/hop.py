@@ -32,18 +32,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
 
 import numpy as np
 import pandas as pd
 
 from ramiel_lab import events as ev
+from ramiel_lab.backend import SimTruth
 from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
 from ramiel_lab.estimation import tilt_rad
 from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome
+
+from .falls import TruthFalls
 
 
 @dataclass
@@ -80,6 +83,7 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
+    _last_truth: Optional[SimTruth] = None  # the last logged tick's (simulation only)
 
     def _maybe_viewer(self) -> None:
         """``viewer=true``: open the backend's viewer (MuJoCo's passive viewer); a clear
@@ -108,7 +112,7 @@ class _HopTrial(ClosedLoopTrial):
         q_lo = robot.q_min[:2] + float(c.joint_margin_rad)
         q_hi = robot.q_max[:2] - float(c.joint_margin_rad)
         seated_z = float(robot.cfg.seated_height_m)
-        truth_fall = ""  # first truth-based fall (simulation), for the final status
+        falls = TruthFalls()  # first truth-based fall (simulation), for the final status
         while not ctrl.done:
             cmd = ctrl.step(state)
             state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
@@ -130,23 +134,14 @@ class _HopTrial(ClosedLoopTrial):
             elif np.any(state.q[:2] < q_lo) or np.any(state.q[:2] > q_hi):
                 reason = (f"joint range exceeded: roll {state.q[0]:+.2f}, pitch "
                           f"{state.q[1]:+.2f} rad (range ±{robot.q_max[0]:.2f})")
-            tr = getattr(self, "_last_truth", None)
-            if tr is not None and not truth_fall:
-                # simulator truth: recorded (first time, reason) for the final status only;
-                # it never changes the commands
-                why = None
-                if tr.body_pos_m[2] < c.fall_height_m:
-                    why = (f"body on the ground (gimbal {tr.body_pos_m[2]:.2f} m < "
-                           f"{c.fall_height_m} m)")
-                elif (tr.body_contact and cmd.phase in ("stance", "flight") and ctrl.hops > 0
-                      and tr.body_pos_m[2] < seated_z + c.seated_height_tol_m):
-                    # body_contact also counts the leg pipe (a hard landing presses the
-                    # foot sphere into the floor); near seated height it is the body or
-                    # a landing leg
-                    why = "body touched the ground while hopping"
-                if why:
-                    truth_fall = f"truth: {why} at t={t:.2f} s (mode {cmd.phase})"
-                    ctx.log.info("hop: %s", truth_fall)
+            # simulator truth: recorded (first time, reason) for the final status only; it
+            # never changes the commands. A floor contact counts while hopping, near the
+            # seated height (higher up the contact flag is the leg pipe of a hard landing)
+            hopping = cmd.phase in ("stance", "flight") and ctrl.hops > 0
+            contact_below = seated_z + c.seated_height_tol_m if hopping else -math.inf
+            if falls.check(self._last_truth, t, cmd.phase, min_body_height_m=c.fall_height_m,
+                           contact_below_m=contact_below):
+                ctx.log.info("hop: %s", falls.reason)
             if reason:
                 self.limp("fell")
                 return self._finish("fell", f"{reason} at t={t:.2f} s (mode {cmd.phase})")
@@ -156,12 +151,12 @@ class _HopTrial(ClosedLoopTrial):
                                     f"{c.max_duration_s} s reached (mode {ctrl.mode})")
         # ---- seated at the end? ----
         tilt = tilt_rad(state.quat)
-        tr = getattr(self, "_last_truth", None)
+        tr = self._last_truth
         self.limp("done")
         if tilt > c.seated_tilt_rad:
             return self._finish("fell", f"not seated at the end: body tilt {tilt:.2f} rad")
-        if truth_fall:
-            return self._finish("fell", truth_fall)
+        if falls.reason:
+            return self._finish("fell", falls.reason)
         if tr is not None and abs(tr.body_pos_m[2] - seated_z) > c.seated_height_tol_m:
             return self._finish("fell", f"truth: not seated at the end: gimbal at "
                                 f"{tr.body_pos_m[2]:.3f} m (seated {seated_z:.3f} m)")

@@ -31,14 +31,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
+from ramiel_lab.backend import SimTruth
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.control.stand import StandController, landing_leg_points_body, min_jerk
-from ramiel_lab.estimation import quat_from_accel, roll_pitch_rad
+from ramiel_lab.estimation import quat_from_accel
 from ramiel_lab.schemas import TrialConfig
 from ramiel_lab.trial import TrialOutcome
+
+from .falls import TruthFalls, true_body_tilt_rad
 
 _NAN = float("nan")
 
@@ -83,7 +87,7 @@ class StandTrial(ClosedLoopTrial):
         self._ll_pts = landing_leg_points_body(ctx.robot)
         self._hold_est: list[tuple[float, float]] = []
         self._hold_true: list[tuple[float, float]] = []
-        self._truth_fall = ""
+        self._falls = TruthFalls()
         state = self.start()
         x_seat = float(state.q[2])
         beta_seated = self.est.att.beta
@@ -179,9 +183,9 @@ class StandTrial(ClosedLoopTrial):
         if why:
             ctx.echo(f"stand: fell ({why})")
             return TrialOutcome("fell", why, summary)
-        if self._truth_fall:
-            ctx.echo(f"stand: fell ({self._truth_fall})")
-            return TrialOutcome("fell", self._truth_fall, summary)
+        if self._falls.reason:
+            ctx.echo(f"stand: fell ({self._falls.reason})")
+            return TrialOutcome("fell", self._falls.reason, summary)
         ctx.echo(f"stand: held {c.hold_s} s at {x0:.3f} m: slide error max "
                  f"{summary['hold_slide_err_max_m'] * 1e3:.2f} mm, body tilt max "
                  f"{summary['hold_body_tilt_max_rad']:.4f} rad (estimates); seated again")
@@ -214,26 +218,15 @@ class StandTrial(ClosedLoopTrial):
                         f"in {phase}")
             self._hold_est.append((float(st.q[2]) - x_ref, tilt))
             tr = self._last_truth
-            if tr is not None:
-                r, p = roll_pitch_rad(tr.body_quat)
-                t_tilt = math.hypot(r, p)
-                self._hold_true.append((float(tr.q[2]) - x_ref, t_tilt))
-                if not self._truth_fall:
-                    if tr.body_contact:
-                        self._truth_fall = "truth: body/landing legs touched the floor in hold"
-                    elif t_tilt > c.max_body_tilt_rad:
-                        self._truth_fall = f"truth: body tilt {t_tilt:.3f} rad in hold"
+            if tr is not None:  # simulation: for the summary and the final status only
+                self._hold_true.append((float(tr.q[2]) - x_ref, true_body_tilt_rad(tr)))
+                self._falls.check(tr, st.t_s, phase, max_body_tilt_rad=c.max_body_tilt_rad)
         return ""
 
-    _last_truth = None
-
-    def apply(self, tau, phase, **kw):  # keep the reading's truth for the final check
-        st = super().apply(tau, phase, **kw)
-        self._last_truth = self._reading_truth
-        return st
+    _last_truth: Optional[SimTruth] = None  # the last logged tick's (simulation only)
 
     def _log(self, reading, *args):
-        self._reading_truth = reading.truth
+        self._last_truth = reading.truth
         self._last_acc = reading.imu_acc_mps2
         super()._log(reading, *args)
 
