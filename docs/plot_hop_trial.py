@@ -2,10 +2,10 @@
 
     python docs/plot_hop_trial.py runs/<trial-id> out.png      (needs matplotlib)
 """
-import glob, sys
+import sys
 import matplotlib; matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import pandas as pd, numpy as np
+import pandas as pd
 d = sys.argv[1]
 ts = pd.read_parquet(f"{d}/timeseries.parquet"); ev = pd.read_parquet(f"{d}/events.parquet")
 fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)

@@ -10,8 +10,10 @@
    the impact. With the EKF's touchdown down-weighting (0.1 s, DESIGN.md §2) the peak slide
    error is lower than with it switched off.
 
-Sim sensor noise is the backend default (conf/backend/mujoco.yaml): encoder quantisation
-(1.53 µm), winding-speed noise 0.5 mm/s, current noise 0.05 A, IMU 0.05 m/s² / 0.003 rad/s.
+Sim sensor noise is the backend default (conf/backend/mujoco.yaml, MujocoBackendConfig):
+encoder quantisation (1.53 µm), winding-speed noise 0.5 mm/s, IMU 0.05 m/s² / 0.003 rad/s,
+T265 velocity 0.01 m/s; the measured current is exact (``current_noise_a`` = 0) and the
+IMU and T265 biases are 0.
 """
 
 from __future__ import annotations

@@ -28,9 +28,10 @@ Flight when x̂ > x₀ − ``phase_threshold_m`` (the leg extended to within the
 x₀, or beyond: right after take-off the leg overshoots x₀ while it is stopped); stance
 again when x̂ < x₀ − ``touchdown_threshold_m`` (the held leg is pushed in by the ground;
 a smaller threshold than the lift-off one: the flight PD brakes the body until touchdown
-is declared, which would waste hop energy). Two guards stop flicker: a stance must first extend to the threshold *while
-moving out* (ẋ > 0) before it counts as lift-off, and after a lift-off a touchdown is
-not accepted for ``min_flight_s``. The first tick of each stance is passed to the EKF as
+is declared, which would waste hop energy). Two guards stop flicker: a stance counts as
+lift-off only while the leg extends at ẋ > ``liftoff_min_speed_mps`` and not within
+``min_stance_s`` of its start, and after a lift-off a touchdown is not accepted for
+``min_flight_s``. The first tick after each flight (stance or land) is passed to the EKF as
 ``touchdown=True`` (it weights the retracting wires down, DESIGN.md §2).
 
 Energy shaping (paper eq. (3), written for x = slide extension). Along the slide, with
@@ -53,7 +54,7 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 Take-off and the end stop: once flight is declared the slide PD (kd_slide) stops the leg
 relative to the body; with the leg's and spools' inertia that takes ≈ 0.1 m at the
 retraction force limit, so x₀ + overshoot must stay below the stroke end (the robot's
-``geometry.slide_range_m`` upper limit, 0.8 m); an extra ``endstop_guard_m`` term brakes
+``robot.gimbal.slide_range_m`` upper limit, 0.8 m); an extra ``endstop_guard_m`` term brakes
 harder when x̂ gets close to it. The seated slide (``land``/``sit``) is the robot's
 ``seated_slide_m`` (conf/robot), not a gain.
 
@@ -158,7 +159,7 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
     js = _slide_columns(kin, grid)
     m_spool = _spool_mass_on_slide(robot, kin, grid)
     jl, jr = js[:, :3], js[:, 3:]  # lifting, retracting wires
-    j_lo = float(np.mean(np.abs(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))))
+    j_lo = float(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))
     v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
     h_motor = v_motor**2 / (2 * G)
     # integrate the stroke with the torque-speed curve
@@ -232,15 +233,12 @@ class HopController:
         grid = np.linspace(float(robot.q_min[2]), float(robot.q_max[2]), 41)
         self._grid, self._m_spool = grid, _spool_mass_on_slide(robot, kin, grid)
         self.mode = "align"
-        self.t_mode = 0.0  # time in the current mode
         self.t_start: Optional[float] = None
         self.hops = 0  # lift-offs so far
         self.finishing = False
         self.done = False
         self.p_est = np.zeros(2)
         self._seated_t = 0.0
-        self._prev_slack: Optional[np.ndarray] = None
-        self._touchdown_pending = False
 
     # ---- helpers ---------------------------------------------------------------------
     def m_eff(self, x: float) -> float:
