@@ -297,7 +297,7 @@ def test_every_installed_package_is_seen(modules):
     # function-level and relative imports are in the graph (the checks below rely on it)
     graph = import_graph(modules)
     dsts = {(e.src, e.dst) for edges in graph.values() for e in edges}
-    assert ("ramiel_lab.cli", "ramiel_lab.runner") in dsts  # inside a function
+    assert ("ramiel_lab.registry", "ramiel_lab.config") in dsts  # inside a function
     assert ("ramiel_lab.control.pipeline", "ramiel_lab.estimation") in dsts  # `from ..`
     assert ("ramiel_lab_trials.hop", "ramiel_lab.control") in dsts  # the package __init__
     assert len(modules) > 30
