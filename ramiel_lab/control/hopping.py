@@ -28,9 +28,10 @@ Flight when x̂ > x₀ − ``phase_threshold_m`` (the leg extended to within the
 x₀, or beyond: right after take-off the leg overshoots x₀ while it is stopped); stance
 again when x̂ < x₀ − ``touchdown_threshold_m`` (the held leg is pushed in by the ground;
 a smaller threshold than the lift-off one: the flight PD brakes the body until touchdown
-is declared, which would waste hop energy). Two guards stop flicker: a stance must first extend to the threshold *while
-moving out* (ẋ > 0) before it counts as lift-off, and after a lift-off a touchdown is
-not accepted for ``min_flight_s``. The first tick of each stance is passed to the EKF as
+is declared, which would waste hop energy). Two guards stop flicker: a stance counts as
+lift-off only while the leg extends at ẋ > ``liftoff_min_speed_mps`` and not within
+``min_stance_s`` of its start, and after a lift-off a touchdown is not accepted for
+``min_flight_s``. The first tick after each flight (stance or land) is passed to the EKF as
 ``touchdown=True`` (it weights the retracting wires down, DESIGN.md §2).
 
 Energy shaping (paper eq. (3), written for x = slide extension). Along the slide, with
@@ -53,7 +54,7 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 Take-off and the end stop: once flight is declared the slide PD (kd_slide) stops the leg
 relative to the body; with the leg's and spools' inertia that takes ≈ 0.1 m at the
 retraction force limit, so x₀ + overshoot must stay below the stroke end (the robot's
-``geometry.slide_range_m`` upper limit, 0.8 m); an extra ``endstop_guard_m`` term brakes
+``robot.gimbal.slide_range_m`` upper limit, 0.8 m); an extra ``endstop_guard_m`` term brakes
 harder when x̂ gets close to it. The seated slide (``land``/``sit``) is the robot's
 ``seated_slide_m`` (conf/robot), not a gain.
 
@@ -80,68 +81,14 @@ from typing import Any, Optional
 
 import numpy as np
 
-from ..config import as_dataclass
-
+from ..kinematics import reflected_spool_inertia
 from ..robot import RobotParams
+from ..schemas import as_dataclass
+from .schemas import HopGains
 
 G = 9.81
 
 __all__ = ["HopGains", "HopController", "HopCommand", "physics_bound", "PhysicsBound"]
-
-
-@dataclass
-class HopGains:
-    """Schema of ``conf/controller/hop/*.yaml`` (every gain of the hopping controller)."""
-
-    # ---- phase detection (estimated slide against x0) --------------------------------
-    x0_m: float = 0.72  # slide held in flight (leg length at touchdown)
-    phase_threshold_m: float = 0.02  # flight when x̂ > x0 − this (lift-off) …
-    touchdown_threshold_m: float = 0.01  # … stance again when x̂ < x0 − this (touchdown)
-    min_flight_s: float = 0.06  # a touchdown is not accepted this soon after lift-off
-    min_stance_s: float = 0.03  # a lift-off is not accepted this soon after touchdown
-    liftoff_min_speed_mps: float = 0.3  # lift-off only while extending at least this fast
-    # ---- stance ------------------------------------------------------------------
-    kp_att_nm_per_rad: float = 60.0  # body levelling PD on roll/pitch
-    kd_att_nms_per_rad: float = 10.0
-    ff_force_n: float = 450.0  # F_F along the slide
-    k_energy: float = 8.0  # k_E [1/(m/s · J) · N] = N / (J · m/s)
-    f_slide_max_n: float = 2000.0  # |slide force| clip before the QP (the QP saturates)
-    stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
-    use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
-    # ---- flight ------------------------------------------------------------------
-    kp_slide_n_per_m: float = 4000.0  # hold x0
-    kd_slide_ns_per_m: float = 150.0
-    kp_leg_nm_per_rad: float = 150.0  # gimbal PD to the foot-placement angles
-    kd_leg_nms_per_rad: float = 6.0
-    k_foot_s: float = 0.12  # p0 = k · v_H
-    k_vel_s: float = 0.08  # + k_v (v_H − v_des)
-    k_pos_per_s: float = 1.0  # v_des = −k_pos (p̂ − p_start)
-    v_des_max_mps: float = 0.2
-    max_foot_angle_rad: float = 0.35  # clip of the foot-placement leg angle (world)
-    # ---- start (seated) ------------------------------------------------------------
-    align_time_s: float = 0.25  # seated: turn the leg vertical (world) before the push
-    align_slide_force_n: float = -3.0  # … with the foot almost unloaded
-    push_force_n: float = 450.0
-    push_time_s: float = 0.06
-    # ---- end (onto the landing legs) -------------------------------------------------
-    land_kd_ns_per_m: float = 3000.0  # the paper's large D gain …
-    land_descent_mps: float = 1.0  # … towards this sinking speed onto the landing legs
-    land_min_force_n: float = 15.0  # keep the foot pressed (no bounce off the ground)
-    land_leg_hold_m: float = 0.1  # below seated slide + this: gimbal only damped
-    land_level: bool = True  # keep the body level while landing
-    seated_slide_tol_m: float = 0.06  # seated: x̂ < seated slide + this …
-    seated_speed_mps: float = 0.05  # … and |ẋ| below this …
-    seated_hold_s: float = 0.3  # … for this long
-    sit_time_s: float = 0.5  # then hold this long before the trial ends
-    # (the seated slide is robot.seated_slide_m, the stroke end robot.q_max[2])
-    # ---- end stop and wires -----------------------------------------------------------
-    endstop_guard_m: float = 0.08  # extra braking within this of the stroke end
-    endstop_k_n_per_m: float = 20000.0
-    k_wire_ns_per_m: float = 50.0  # slack wire: extra tension per m/s of spool lag
-    k_slack_per_s: float = 5.0  # close the slack at k·slack …
-    slack_close_max_mps: float = 0.3  # … at most this fast relative to the path
-    slack_deadband_m: float = 0.003  # calibration / stretch: below this a wire is taut
-    wire_extra_max_n: float = 150.0
 
 
 @dataclass
@@ -165,12 +112,17 @@ class PhysicsBound:
     how: str
 
 
-def _spool_sum_j2(kin: Any, slide_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Σ_i J_is² and the slide column J_is of every wire (length rate per slide: < 0 for
-    the lifting wires 0..2, > 0 for the retracting wires 3..5) along the slide at zero
-    roll/pitch."""
-    js = np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
-    return np.sum(js**2, axis=1), js
+def _slide_columns(kin: Any, slide_m: np.ndarray) -> np.ndarray:
+    """J_is (n, 6): every wire's length rate per slide (< 0 for the lifting wires 0..2,
+    > 0 for the retracting wires 3..5) at the slide values ``slide_m``, zero roll/pitch."""
+    return np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
+
+
+def _spool_mass_on_slide(robot: RobotParams, kin: Any, slide_m: np.ndarray) -> np.ndarray:
+    """The spools' reflected inertia the slide drags [kg] at the slide values ``slide_m``,
+    zero roll/pitch (for m_eff = m_B + this)."""
+    return np.array([reflected_spool_inertia(robot, kin, np.array([0.0, 0.0, float(s)]))[2]
+                     for s in slide_m])
 
 
 def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: float,
@@ -204,9 +156,10 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
     i_max = float(cfg.motor.current_limit_a)
     v_wire_50a = (v_supply - r_ohm * i_max) / (ke * rad_per_m)
     grid = np.linspace(min(x_start_m, x_lo_m) - 0.01, x_lo_m + 0.01, 80)
-    s2, js = _spool_sum_j2(kin, grid)
+    js = _slide_columns(kin, grid)
+    m_spool = _spool_mass_on_slide(robot, kin, grid)
     jl, jr = js[:, :3], js[:, 3:]  # lifting, retracting wires
-    j_lo = float(np.mean(np.abs(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))))
+    j_lo = float(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))
     v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
     h_motor = v_motor**2 / (2 * G)
     # integrate the stroke with the torque-speed curve
@@ -219,7 +172,7 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
         peak_w = max(peak_w, float(w.max()))
         i_lim = np.minimum(i_max, (v_supply - ke * rad_per_m * w) / r_ohm)
         f = np.clip(gear * i_lim, 0.0, f_max)
-        m_eff = m_b + arm * float(np.interp(x, grid, s2))
+        m_eff = m_b + float(np.interp(x, grid, m_spool))
         # the retracting wires at f_min oppose the extension (J_is > 0: they lengthen)
         j_ret = sum(float(np.interp(x, grid, jr[:, i])) for i in range(jr.shape[1]))
         force = float(f @ jabs) - m_b * G - f_min_n * j_ret
@@ -273,30 +226,25 @@ class HopController:
         cfg = robot.cfg
         self.m_b = float(cfg.body.mass_kg)
         self.m_tot = robot.total_mass_kg
-        self.arm = robot.spool_armature_kg
         self.foot_z = float(cfg.leg.foot_z_m)  # leg frame (negative)
         self.x_lo = float(gains.x0_m) - float(gains.phase_threshold_m)
         self.seated_slide = float(cfg.seated_slide_m)  # robot config: settled seated slide
         self.slide_max = float(robot.q_max[2])  # end of the stroke
         grid = np.linspace(float(robot.q_min[2]), float(robot.q_max[2]), 41)
-        s2, _ = _spool_sum_j2(kin, grid)
-        self._grid, self._s2 = grid, s2
+        self._grid, self._m_spool = grid, _spool_mass_on_slide(robot, kin, grid)
         self.mode = "align"
-        self.t_mode = 0.0  # time in the current mode
         self.t_start: Optional[float] = None
         self.hops = 0  # lift-offs so far
         self.finishing = False
         self.done = False
         self.p_est = np.zeros(2)
         self._seated_t = 0.0
-        self._prev_slack: Optional[np.ndarray] = None
-        self._touchdown_pending = False
 
     # ---- helpers ---------------------------------------------------------------------
     def m_eff(self, x: float) -> float:
         if not self.g.use_spool_mass:
             return self.m_b
-        return self.m_b + self.arm * float(np.interp(x, self._grid, self._s2))
+        return self.m_b + float(np.interp(x, self._grid, self._m_spool))
 
     def desired_slide_speed(self, cos_alpha: float) -> float:
         v_cog = math.sqrt(2.0 * G * max(self.height_m, 0.0))
