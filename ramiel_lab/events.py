@@ -32,7 +32,8 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-from .results import EVENT_COLUMNS  # one definition of the events.parquet contract
+# one definition of the events.parquet contract
+from .results.contract import EVENT_COLUMNS
 
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,

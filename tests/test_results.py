@@ -6,6 +6,7 @@ except where the readers themselves are under test.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import signal
@@ -312,10 +313,81 @@ def test_sigkill_leaves_recoverable_parquet(tmp_path, background):
     assert s["duration_s"] == pytest.approx(t[-1])
     assert s["hop_count"] is None and s["apex_cog_height_m"] is None
     assert s["wall_time_s"] > 0.5  # wall time at the last flush
+    assert (s["data_gap_parts"], s["data_gap_rows"], s["data_gap_s"]) == (0, 0, 0.0)  # nothing lost
     assert _meta(run / "summary.parquet")[b"ramiel_lab.recovered"] == b"true"
 
     assert len(read_timeseries(run)) == ts.num_rows
     assert not is_incomplete(run)
+
+
+def _listing(d: Path) -> list[tuple]:
+    """Everything under ``d``: name, kind, size, mtime (ns) and content hash."""
+    out = []
+    for p in sorted([d, *d.rglob("*")]):
+        st = p.lstat()
+        digest = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+        out.append((str(p.relative_to(d)), p.is_dir(), st.st_size, st.st_mtime_ns, digest))
+    return out
+
+
+def _toy_summarize(df: pd.DataFrame, prov: dict) -> tuple[dict, pd.DataFrame]:
+    """A trial's metrics and events from its rows: a "hop" per second of log."""
+    n = int(df["t"].iloc[-1]) + 1
+    ev = pd.DataFrame({"hop": range(1, n + 1), "liftoff_t": [float(i) for i in range(n)],
+                       "touchdown_t": [i + 0.5 for i in range(n)], "takeoff_cog_height_m": 0.9,
+                       "apex_cog_height_m": 1.2, "cog_jump_height_m": 0.3})
+    return {"hop_count": n, "rows_seen": len(df)}, ev
+
+
+def test_readers_never_write_a_killed_trial_folder(tmp_path):
+    run = tmp_path / "run"
+    _run_and_kill(run, background=True, kill_after_s=0.8)
+    parts = sorted((run / "timeseries.parts").glob("part-*.parquet"))
+    n = sum(pq.read_metadata(p).num_rows for p in parts)
+    before = _listing(run)
+    assert not (run / "summary.parquet").exists() and n > 0
+
+    def unchanged(what: str) -> None:
+        assert _listing(run) == before, f"{what} changed the folder"  # no byte, name or mtime
+
+    ts = read_timeseries(run)
+    unchanged("read_timeseries")
+    assert len(ts) == n and ts["t"].tolist() == [i * 1e-3 for i in range(n)]  # the merged parts
+    assert read_timeseries(run, columns=["t", "c3"]).columns.tolist() == ["t", "c3"]
+    s = read_summary(run).iloc[0]  # the fault summary recovery would write, as a view
+    unchanged("read_summary")
+    assert s["status"] == "fault" and s["status_reason"] == RECOVERED_REASON
+    assert s["duration_s"] == pytest.approx((n - 1) * 1e-3) and s["trial_id"] == "killed-1"
+    assert read_events(run).empty
+    unchanged("read_events")
+    s2 = read_summary(run, summarize=_toy_summarize).iloc[0]
+    assert s2["hop_count"] == int((n - 1) * 1e-3) + 1 and s2["rows_seen"] == n
+    assert len(read_events(run, summarize=_toy_summarize)) == s2["hop_count"]
+    assert results.recovered_view(run, _toy_summarize).summary_is_new
+    assert results.read_provenance(run)["trial_id"] == "killed-1"
+    assert results.read_file_metadata(parts[0])["kind"] == "timeseries"
+    assert is_incomplete(run) and not is_running(run)
+    unchanged("the readers")
+
+    # recover() is what writes, and it writes what the readers showed
+    rep = recover(run, summarize=_toy_summarize)
+    assert rep.summary_written and rep.events_written and rep.rows == n
+    on_disk = pq.read_table(run / "summary.parquet").to_pandas().iloc[0]
+    assert on_disk.drop("wall_time_s").equals(s2.drop("wall_time_s"))
+    assert pq.read_table(run / "events.parquet").num_rows == s2["hop_count"]
+
+
+def test_readers_leave_temp_files_and_unreadable_parts_alone(tmp_path):
+    run = tmp_path / "run"
+    _crashed_folder(run)
+    parts = run / "timeseries.parts"
+    (parts / "part-000002.parquet").write_bytes(b"garbage")
+    (parts / ".part-000004.parquet.999.tmp").write_bytes(b"PAR1half")
+    before = _listing(run)
+    assert len(read_timeseries(run)) == 200
+    assert read_summary(run)["data_gap_parts"].iloc[0] == 1
+    read_events(run, summarize=_toy_summarize)
+    assert _listing(run) == before
 
 
 def _crashed_folder(run: Path, n_flushes: int = 3, rows_per: int = 100) -> int:
@@ -355,6 +427,63 @@ def test_unreadable_part_is_set_aside_not_fatal(tmp_path):
     assert report.warnings
 
 
+def _strip_part_keys(run: Path) -> None:
+    """Make the parts look like ones written before part_first_row / first_t existed."""
+    for p in (run / "timeseries.parts").glob("part-*.parquet"):
+        t = pq.read_table(p)
+        md = {k: v for k, v in t.schema.metadata.items()
+              if k not in (b"ramiel_lab.part_first_row", b"ramiel_lab.first_t")}
+        pq.write_table(t.replace_schema_metadata(md), p)
+
+
+@pytest.mark.parametrize("bad, rows, gap_s, where, t_first, old_format", [
+    (2, 100, 0.100, "between t=0.099 s and t=0.200 s", 0.0, False),
+    (1, 100, 0.100, "before t=0.100 s", 0.100, False),  # time starts at 0.1 s
+    (3, None, math.nan, "after t=0.199 s", 0.0, False),  # nothing after it tells its size
+    (2, None, 0.100, "between t=0.099 s and t=0.200 s", 0.0, True),  # parts of an older version
+])
+def test_recover_records_the_hole_an_unreadable_part_leaves(tmp_path, bad, rows, gap_s, where, t_first, old_format):
+    run = tmp_path / "run"
+    _crashed_folder(run)  # 3 parts of 100 rows, t = 0.000, 0.001, ...
+    if old_format:
+        _strip_part_keys(run)
+    (run / "timeseries.parts" / f"part-{bad:06d}.parquet").write_bytes(b"garbage")
+    view = read_summary(run).iloc[0]
+    rep = recover(run)
+    assert rep.rows == 200 and [p.name for p in rep.bad_parts] == [f"part-{bad:06d}.parquet"]
+    ts = pq.read_table(run / "timeseries.parquet").column("t").to_pylist()
+    assert ts[0] == pytest.approx(t_first)
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert s["data_gap_parts"] == 1 and s["data_gap_rows"] == rows
+    if math.isnan(gap_s):
+        assert s["data_gap_s"] is None  # unknown: null in Parquet
+    else:
+        assert s["data_gap_s"] == pytest.approx(gap_s, abs=1e-9)
+    assert s["status"] == "fault" and s["status_reason"].startswith(RECOVERED_REASON)
+    reason = s["status_reason"]
+    assert "data missing" in reason and f"part-{bad:06d}.parquet" in reason and where in reason
+    assert (f"{rows} rows" if rows is not None else "rows unknown") in reason
+    assert pq.read_schema(run / "summary.parquet").field("data_gap_rows").type == pa.int64()
+    # the recover line says it, then and every time after
+    assert "DATA MISSING" in str(rep) and where in str(rep)
+    again = recover(run)
+    assert not again.summary_written and "DATA MISSING" in str(again) and where in str(again)
+    # and the readers' view before recovery showed the same summary
+    assert view["status_reason"] == reason and view["data_gap_parts"] == 1
+
+
+def test_recover_command_says_data_is_missing(tmp_path):
+    run = tmp_path / "run"
+    _crashed_folder(run)
+    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"garbage")
+    exe = Path(sys.executable).parent / "ramiel-lab"
+    r = subprocess.run([str(exe), "recover", str(run)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    line = r.stdout.splitlines()[0]
+    assert line.startswith(f"{run}: recovered 200 timeseries rows")
+    assert "DATA MISSING" in line and "100 rows" in line and "0.100 s" in line
+
+
 def test_recover_is_idempotent(tmp_path):
     run = tmp_path / "run"
     n = _crashed_folder(run)
@@ -385,8 +514,8 @@ def test_recover_with_summarize_merges_fields(tmp_path):
         seen["rows"], seen["trial_id"] = len(df), prov["trial_id"]
         return {"hop_count": 4, "apex_cog_height_m": 1.25, "extra_metric": 3.5}
 
-    # an automatic read recovers first, without summarize ...
-    assert read_summary(run)["hop_count"].isna().all()
+    # a recovery without summarize first ...
+    assert recover(run).summary_written and read_summary(run)["hop_count"].isna().all()
     # ... and an explicit recover(summarize=...) then fills the fields in
     rep = recover(run, summarize=summarize)
     assert rep.summary_written and seen == {"rows": n, "trial_id": _prov()["trial_id"]}
@@ -411,7 +540,10 @@ def test_exit_by_exception_flushes_and_leaves_parts(tmp_path):
             raise RuntimeError("boom")
     assert not is_running(run) and is_incomplete(run)
     assert sum(pq.read_table(p).num_rows for p in (run / "timeseries.parts").glob("part-*.parquet")) == 250
-    assert read_events(run).columns.tolist() == EVENT_COLUMNS  # auto-recovers; no events written
+    assert read_events(run).columns.tolist() == EVENT_COLUMNS  # no events written
+    assert read_summary(run)["status"].tolist() == ["fault"]  # the view recovery would write ...
+    assert not (run / "summary.parquet").exists() and is_incomplete(run)  # ... not written by reading
+    assert recover(run).summary_written
     assert pq.read_table(run / "summary.parquet").column("status").to_pylist() == ["fault"]
 
 
@@ -424,7 +556,7 @@ def test_crash_between_summary_and_consolidation_keeps_real_status(tmp_path, mon
     def die(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(results, "_consolidate_timeseries", die)
+    monkeypatch.setattr(results.recorder, "consolidate_timeseries", die)
     with pytest.raises(KeyboardInterrupt):
         rec.finish({"status": "completed", "hop_count": 5})
     monkeypatch.undo()
@@ -457,6 +589,30 @@ def test_live_trial_is_not_recovered_but_readable(tmp_path):
         assert (run / "timeseries.parts").exists()
         rec.finish({"status": "completed"})
     assert not is_running(run) and pq.read_table(run / "timeseries.parquet").num_rows == 101
+
+
+def test_background_writer_flushes_without_further_log_calls(tmp_path):
+    """The flush does not wait for the next log(): rows of a caller that went quiet (a
+    stalled loop, a long computation) reach the disk on the writer's own timer."""
+    run = tmp_path / "run"
+    parts = run / "timeseries.parts"
+
+    def on_disk() -> int:
+        return sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet")) if parts.exists() else 0
+
+    with TrialRecorder(run, _prov(), CONFIG, flush_interval_s=0.2, flush_rows=10_000) as rec:
+        rec.log(_row(0))
+        t_end = time.monotonic() + 2.0  # 0.2 s promised; generous for a loaded machine
+        while on_disk() < 1 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert on_disk() == 1  # the first row alone, early
+        for i in range(1, 50):
+            rec.log(_row(i))
+        t_end = time.monotonic() + 2.0
+        while (on_disk() < 50 or rec.rows_flushed < 50) and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert on_disk() == 50 and rec.rows_flushed == 50
+        rec.finish({"status": "completed"})
 
 
 def test_time_based_flush(tmp_path):

@@ -1,0 +1,124 @@
+"""The trial-folder contract (DESIGN.md §4): file names, columns, types, metadata keys.
+
+A leaf module: it imports nothing of ``ramiel_lab`` but :mod:`ramiel_lab.errors`, so
+:mod:`ramiel_lab.events` and trial plugins can take the column names from here without
+pulling in the recorder.
+
+Format version ``"1"``.  Additions that older readers ignore keep the version:
+the part-only keys ``part_first_row`` / ``first_t`` and the recovery columns
+(:data:`GAP_COLUMNS`) of a recovered summary were added without a bump; a folder
+written before them reads the same (a hole is then still found, its row count is
+unknown).
+"""
+
+from __future__ import annotations
+
+import re
+
+import pyarrow as pa
+
+from ramiel_lab.errors import RamielError
+
+# --------------------------------------------------------------------------- files
+
+SUMMARY_FILE = "summary.parquet"
+EVENTS_FILE = "events.parquet"
+TIMESERIES_FILE = "timeseries.parquet"
+PARTS_DIR = "timeseries.parts"
+CORRUPT_DIR = "timeseries.corrupt"
+CONFIG_FILE = "config.yaml"
+PROVENANCE_FILE = "provenance.json"
+LOCK_FILE = ".ramiel_lab.lock"  # held by the live recorder
+RECOVER_LOCK_FILE = ".ramiel_lab.recover.lock"  # serialises concurrent recoveries
+
+PART_RE = re.compile(r"^part-(\d{6,})\.parquet$")
+TMP_SUFFIX = ".tmp"  # half-written files: ``.<name>.<pid>.tmp``, never read
+
+
+def part_name(index: int) -> str:
+    return f"part-{index:06d}.parquet"
+
+
+# --------------------------------------------------------------------------- columns
+
+IDENTITY_COLUMNS = ("trial_id", "trial", "backend", "seed", "series_id", "calibration_id")
+SUMMARY_COLUMNS = [
+    *IDENTITY_COLUMNS,
+    "status",
+    "status_reason",
+    "hop_count",
+    "commanded_cog_height_m",
+    "takeoff_cog_height_m",
+    "apex_cog_height_m",
+    "cog_jump_height_m",
+    "duration_s",
+    "wall_time_s",
+]  # DESIGN.md §4; extra columns allowed after these
+EVENT_COLUMNS = [
+    "hop",
+    "liftoff_t",
+    "touchdown_t",
+    "takeoff_cog_height_m",
+    "apex_cog_height_m",
+    "cog_jump_height_m",
+]
+STATUSES = ("completed", "fell", "aborted", "fault")
+
+#: extra columns of every recovered summary: the data recovery could not bring back
+#: (0 when nothing is missing).  ``data_gap_s``: trial time the missing rows covered
+#: (NaN if not knowable, e.g. the last part is unreadable); ``data_gap_rows``: rows
+#: lost (null if not knowable: parts written before format additions, or the last
+#: part); ``data_gap_parts``: part files unreadable or missing.
+GAP_COLUMNS = ("data_gap_s", "data_gap_rows", "data_gap_parts")
+
+STR_SUMMARY = ("trial_id", "trial", "backend", "series_id", "calibration_id", "status", "status_reason")
+INT_SUMMARY = ("seed", "hop_count")
+FLOAT_SUMMARY = tuple(c for c in SUMMARY_COLUMNS if c not in STR_SUMMARY and c not in INT_SUMMARY)
+REQUIRED_IDENTITY = ("trial_id", "trial", "backend")
+
+SUMMARY_SCHEMA = pa.schema(
+    [
+        pa.field(c, pa.string() if c in STR_SUMMARY else pa.int64() if c in INT_SUMMARY else pa.float64())
+        for c in SUMMARY_COLUMNS
+    ]
+)
+GAP_SCHEMA = pa.schema(
+    [pa.field("data_gap_s", pa.float64()), pa.field("data_gap_rows", pa.int64()), pa.field("data_gap_parts", pa.int64())]
+)
+EVENT_SCHEMA = pa.schema([pa.field("hop", pa.int64())] + [pa.field(c, pa.float64()) for c in EVENT_COLUMNS[1:]])
+
+RECOVERED_REASON = (
+    "recovered: trial process ended without finishing (killed or crashed); "
+    "data up to the last flush"
+)
+
+# --------------------------------------------------------------------------- metadata
+
+META_PREFIX = "ramiel_lab."
+FORMAT_VERSION = "1"
+KIND_KEY = META_PREFIX + "kind"  # summary | events | timeseries
+CONFIG_KEY = META_PREFIX + "config"  # resolved config, YAML text
+PROVENANCE_KEY = META_PREFIX + "provenance"  # the whole provenance dict, JSON
+FORMAT_KEY = META_PREFIX + "format_version"
+RECOVERED_KEY = META_PREFIX + "recovered"  # "true" on a summary written by recovery
+SUMMARIZED_KEY = META_PREFIX + "summarized"  # "true": the trial's own metrics are in it
+GAP_KEY = META_PREFIX + "data_gap"  # on a recovered summary: the holes, described
+# per-part keys (dropped when the parts are merged into timeseries.parquet)
+PART_INDEX_KEY = META_PREFIX + "part_index"
+PART_WALL_KEY = META_PREFIX + "part_wall_elapsed_s"  # wall time since start at the flush
+PART_FIRST_ROW_KEY = META_PREFIX + "part_first_row"  # index of the part's first row in the trial
+FIRST_T_KEY = META_PREFIX + "first_t"  # ``t`` of the trial's first row (finds a leading hole)
+PART_ONLY_KEYS = (PART_INDEX_KEY, PART_WALL_KEY, PART_FIRST_ROW_KEY, FIRST_T_KEY)
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class TrialInProgressError(RamielError):
+    """The trial folder is still being written by a live recorder."""
+
+
+class NotATrialFolderError(RamielError, FileNotFoundError):
+    """The folder holds no trial (no provenance.json, summary or timeseries)."""
+
+    exit_code = 2  # the user named the wrong folder

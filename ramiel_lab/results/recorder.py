@@ -1,0 +1,581 @@
+"""Writing a trial folder: the recorder (buffer, part files, writer thread), atomic
+writes, the liveness lock and the consolidation of parts into timeseries.parquet.
+
+The flush promise: with the default background writer, every logged row is in a
+complete part file within ``flush_interval_s`` of wall time (default 0.5 s) as long
+as writing one part takes less than half of that.  How it is kept:
+
+* a writer thread wakes on its own timer (not only when :meth:`TrialRecorder.log` is
+  called) every ``period`` = ``flush_interval_s`` less twice the recent part-write
+  time, between a quarter and a half of ``flush_interval_s``; the first part is
+  written as soon as the first row is logged;
+* the writer takes everything buffered at each wake-up (a part-write that took long
+  never builds a queue behind it);
+* a part is renamed into place as soon as its bytes are written, then fsynced: a
+  killed process cannot lose it, and the promise does not wait on a busy disk.  (A
+  power cut within that fsync can leave the newest part empty; recovery then sets it
+  aside and records the hole, see :mod:`ramiel_lab.results.recovery`.)
+
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import math
+import operator
+import os
+import shutil
+import threading
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .contract import (
+    CONFIG_FILE,
+    CORRUPT_DIR,
+    EVENTS_FILE,
+    FIRST_T_KEY,
+    LOCK_FILE,
+    PART_FIRST_ROW_KEY,
+    PART_INDEX_KEY,
+    PART_WALL_KEY,
+    PARTS_DIR,
+    PROVENANCE_FILE,
+    SUMMARY_FILE,
+    TIMESERIES_FILE,
+    TMP_SUFFIX,
+    TrialInProgressError,
+    part_name,
+)
+from .readers import PartsView, metadata_from_folder, read_parts_view
+from .tables import build_metadata, events_table, jsonable, merge_parts, summary_table
+
+try:  # POSIX advisory locks; released by the kernel when the process dies (even SIGKILL)
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no liveness detection
+    fcntl = None  # type: ignore[assignment]
+
+
+# --------------------------------------------------------------------------- atomic writes
+
+
+def fsync_dir(d: Path) -> None:
+    try:
+        fd = os.open(d, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def tmp_name(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+
+
+def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True, durable_first: bool = True) -> None:
+    """Write ``table`` to a temp name in the same folder and rename it over ``path``.
+
+    ``durable_first``: fsync before the rename (a power cut leaves the old file or the
+    complete new one).  Otherwise the rename comes first and the fsync right after:
+    the file is complete for any process the moment it appears, without waiting on
+    the disk (used for parts)."""
+    tmp = tmp_name(path)
+    try:
+        with open(tmp, "wb") as f:
+            pq.write_table(table, f)
+            f.flush()
+            if fsync and durable_first:
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+            if fsync and not durable_first:
+                os.fsync(f.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    if fsync:
+        fsync_dir(path.parent)
+
+
+def atomic_write_text(text: str, path: Path) -> None:
+    tmp = tmp_name(path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    fsync_dir(path.parent)
+
+
+class FileLock:
+    """Non-blocking (or blocking) exclusive flock on a file; no-op without fcntl."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fh: Any = None
+
+    def acquire(self, *, blocking: bool) -> bool:
+        if fcntl is None:  # pragma: no cover
+            return True
+        fh = open(self.path, "a+b")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            fh.close()
+            return False
+        except BaseException:
+            fh.close()
+            raise
+        self._fh = fh
+        return True
+
+    def write_info(self, text: str) -> None:
+        if self._fh is not None:
+            with contextlib.suppress(OSError):
+                self._fh.seek(0)
+                self._fh.truncate()
+                self._fh.write(text.encode())
+                self._fh.flush()
+
+    def release(self) -> None:
+        if self._fh is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
+            self._fh.close()
+            self._fh = None
+
+
+# --------------------------------------------------------------------------- consolidation
+
+
+def consolidate_timeseries(
+    run_dir: Path,
+    metadata: Mapping[Any, Any] | None,
+    *,
+    schema: pa.Schema | None = None,
+    fsync: bool = True,
+    view: PartsView | None = None,
+    merged: pa.Table | None = None,
+) -> tuple[int, int, list[Path], bool]:
+    """Parts -> timeseries.parquet (atomic), unreadable parts -> timeseries.corrupt/,
+    then remove the parts folder.  ``view``/``merged``: the parts already read (and
+    merged) by the caller.
+
+    Returns (parts merged, rows in timeseries.parquet, unreadable parts, wrote it)."""
+    parts_dir = run_dir / PARTS_DIR
+    final = run_dir / TIMESERIES_FILE
+    if view is None:
+        view = read_parts_view(run_dir)
+    n_merged, n_rows, wrote = 0, None, False
+    if not view.final_is_current:
+        if merged is None:
+            good = view.good
+            if metadata is None:
+                metadata = dict(good[0].table.schema.metadata or {}) if good else metadata_from_folder(run_dir)
+            merged = merge_parts([p.table for p in good], metadata, schema)
+        atomic_write_table(merged, final, fsync=fsync)
+        n_merged, n_rows, wrote = len(view.good), merged.num_rows, True
+    if view.bad:
+        corrupt = run_dir / CORRUPT_DIR
+        corrupt.mkdir(exist_ok=True)
+        for p in view.bad:
+            os.replace(p, corrupt / p.name)
+    if parts_dir.exists():
+        shutil.rmtree(parts_dir)
+    if n_rows is None:
+        n_rows = pq.ParquetFile(final).metadata.num_rows
+    return n_merged, n_rows, list(view.bad), wrote
+
+
+# --------------------------------------------------------------------------- recorder
+
+_KIND_FLOAT, _KIND_BOOL, _KIND_STR = "f", "b", "s"
+
+
+def _kind_of(name: str, v: Any) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return _KIND_BOOL
+    if v is None or isinstance(v, (int, float, np.integer, np.floating)):
+        return _KIND_FLOAT
+    if isinstance(v, str):
+        return _KIND_STR
+    raise TypeError(f"timeseries column {name!r}: value {v!r} of type {type(v).__name__} is not a float, int, bool or str")
+
+
+class TrialRecorder:
+    """Writes one trial folder while the trial runs (see :mod:`ramiel_lab.results`).
+
+    ``log(row)`` is the 1 kHz hot path: one ``itemgetter`` call and one deque append.
+    The column set and each column's type are fixed by the first row: bool -> ``bool``,
+    str -> ``string``, any other number (int/float/numpy, or None) -> ``float64``.
+    Values are converted when a part is written; a value that does not fit its
+    column's type raises ``ValueError`` naming the column (from the next
+    ``log``/``flush``/``finish`` when written in the background) and those rows are
+    dropped (the next part's ``part_first_row`` shows the hole).
+
+    Flushing (``background=True``, default): a writer thread wakes on its own timer
+    (see the module docstring) and whenever ``flush_rows`` rows are buffered, and
+    writes everything buffered as one part file; every logged row is then on disk
+    within ``flush_interval_s`` even if the caller stops logging.  With
+    ``background=False`` the part is written inside ``log()`` once half of
+    ``flush_interval_s`` has passed since the last one (or at ``flush_rows``).  An
+    explicit :meth:`flush` is always synchronous: when it returns, every row logged
+    so far is on disk (``rows_flushed == rows_logged``).
+
+    Use as a context manager; leaving it without :meth:`finish` (exception, Ctrl-C)
+    flushes what is buffered and leaves the parts for :func:`recover`.
+    """
+
+    def __init__(
+        self,
+        run_dir: Path,
+        provenance: dict[str, Any],
+        config_yaml: str,
+        *,
+        flush_interval_s: float = 0.5,
+        flush_rows: int = 2000,
+        background: bool = True,
+        fsync: bool = True,
+    ):
+        if not (0 < flush_interval_s <= 1.0):
+            raise ValueError(f"flush_interval_s must be in (0, 1] s, got {flush_interval_s!r}")
+        if int(flush_rows) < 1:
+            raise ValueError(f"flush_rows must be >= 1, got {flush_rows!r}")
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        existing = [n for n in (SUMMARY_FILE, TIMESERIES_FILE, PARTS_DIR, PROVENANCE_FILE) if (self.run_dir / n).exists()]
+        if existing:
+            raise FileExistsError(f"{self.run_dir} already holds a trial ({', '.join(existing)}); refusing to overwrite")
+        self._lock = FileLock(self.run_dir / LOCK_FILE)
+        if not self._lock.acquire(blocking=False):
+            raise TrialInProgressError(f"{self.run_dir} is already being recorded by another process")
+        self._lock.write_info(f"pid={os.getpid()}\n")
+
+        self.provenance: dict[str, Any] = jsonable(dict(provenance))
+        self.config_yaml = str(config_yaml)
+        self._flush_interval = float(flush_interval_s)
+        self._flush_rows = int(flush_rows)
+        self._fsync = fsync
+        self._metadata = build_metadata(self.provenance, self.config_yaml, "timeseries")
+        try:
+            atomic_write_text(self.config_yaml, self.run_dir / CONFIG_FILE)
+            atomic_write_text(json.dumps(self.provenance, indent=2, sort_keys=True) + "\n", self.run_dir / PROVENANCE_FILE)
+        except BaseException:
+            self._lock.release()
+            raise
+
+        self._parts_dir = self.run_dir / PARTS_DIR
+        self._columns: tuple[str, ...] | None = None
+        self._kinds: tuple[str, ...] = ()
+        self._schema: pa.Schema | None = None
+        self._getter: Callable[[Any], tuple] | None = None
+        self._t_index: int | None = None
+        self._first_t: float | None = None
+        self._ncols = 0
+        # appended by the caller's thread, popped by whoever writes (deque ops are atomic)
+        self._buf: collections.deque[tuple] = collections.deque()
+        self._n_logged = 0
+        self._n_taken = 0  # rows detached from the buffer (= first row of the next part)
+        self._n_flushed = 0  # rows durably on disk (updated by the writer)
+        self._parts = 0  # part files written
+        self._last_t: float | None = None
+        self._t0_wall = time.monotonic()
+        self._next_flush = self._t0_wall + self._flush_interval / 2  # the writer's first wait is 0
+        self._write_s: collections.deque[float] = collections.deque(maxlen=4)  # recent part writes
+        self._io = threading.Lock()  # one part write at a time, parts numbered in row order
+        self._closed = False
+        self._finished = False
+        self._background = bool(background)
+        self._wake = threading.Event()
+        self._stopping = False
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    # -- hot path -------------------------------------------------------------------
+
+    def log(self, row: Mapping[str, float | int | bool | str]) -> None:
+        """Append one control tick.  Cheap; see the class doc for when it is written."""
+        getter = self._getter
+        if getter is None:
+            self._first_row(row)
+            getter = self._getter
+        try:
+            vals = getter(row)
+        except KeyError:
+            self._raise_mismatch(row)
+        if len(row) != self._ncols:
+            self._raise_mismatch(row)
+        buf = self._buf
+        buf.append(vals)
+        self._n_logged += 1
+        if self._error is not None:
+            self._raise_writer_error()
+        if self._background:
+            if len(buf) >= self._flush_rows:
+                self._wake.set()
+        elif len(buf) >= self._flush_rows or time.monotonic() >= self._next_flush:
+            self.flush()
+
+    def _first_row(self, row: Mapping[str, Any]) -> None:
+        if self._closed:
+            raise RuntimeError("TrialRecorder is closed")
+        if not row:
+            raise ValueError("the first timeseries row has no columns")
+        cols = tuple(str(k) for k in row.keys())
+        if len(set(cols)) != len(cols):
+            raise ValueError("duplicate column names in the first timeseries row")
+        self._kinds = tuple(_kind_of(c, row[c]) for c in cols)
+        self._columns = cols
+        self._ncols = len(cols)
+        if len(cols) == 1:
+            k0 = cols[0]
+            self._getter = lambda r: (r[k0],)
+        else:
+            self._getter = operator.itemgetter(*cols)
+        types = {_KIND_FLOAT: pa.float64(), _KIND_BOOL: pa.bool_(), _KIND_STR: pa.string()}
+        self._schema = pa.schema([pa.field(c, types[k]) for c, k in zip(cols, self._kinds)])
+        self._t_index = cols.index("t") if "t" in cols else None
+        if self._t_index is not None:
+            with contextlib.suppress(TypeError, ValueError):
+                self._first_t = float(row["t"])
+        # Pay the one-off costs (Parquet writer set-up, thread start) before the loop
+        # is up to speed rather than in the middle of it.
+        with contextlib.suppress(Exception):
+            warm = self._batch_table([self._getter(row)])
+            pq.write_table(warm, pa.BufferOutputStream())
+        if self._background:
+            self._start_writer()
+
+    def _raise_mismatch(self, row: Mapping[str, Any]) -> None:
+        if self._closed:
+            raise RuntimeError("TrialRecorder is closed")
+        cols = set(self._columns or ())
+        keys = set(row.keys())
+        missing = sorted(cols - keys)
+        extra = sorted(map(str, keys - cols))
+        parts = []
+        if missing:
+            parts.append(f"missing {missing}")
+        if extra:
+            parts.append(f"unexpected {extra}")
+        raise ValueError(
+            "timeseries row does not match the columns fixed by the first row: " + "; ".join(parts or ["?"])
+        )
+
+    # -- writing parts ----------------------------------------------------------------
+
+    def _batch_table(self, rows: list[tuple]) -> pa.Table:
+        assert self._schema is not None and self._columns is not None
+        arrays = []
+        for name, kind, col in zip(self._columns, self._kinds, zip(*rows)):
+            try:
+                if kind == _KIND_FLOAT:
+                    arrays.append(pa.array(np.array(col, dtype=np.float64)))
+                elif kind == _KIND_BOOL:
+                    arrays.append(pa.array(col, type=pa.bool_()))
+                else:
+                    arrays.append(pa.array(col, type=pa.string()))
+            except (TypeError, ValueError, pa.ArrowException) as e:
+                raise ValueError(f"timeseries column {name!r} ({self._schema.field(name).type}): bad value ({e})") from e
+        return pa.Table.from_arrays(arrays, schema=self._schema)
+
+    def _period(self) -> float:
+        """Wall time between part writes: the promise less twice the recent write time."""
+        iv = self._flush_interval
+        recent = max(self._write_s, default=0.0)
+        return min(iv / 2, max(iv / 4, iv - 2 * recent))
+
+    def _flush_once(self) -> None:
+        """Detach everything buffered and write it as the next part (under ``_io``)."""
+        with self._io:
+            now = time.monotonic()
+            self._next_flush = now + self._period()
+            buf = self._buf
+            n = len(buf)
+            if n == 0:
+                return
+            rows = [buf.popleft() for _ in range(n)]
+            first_row = self._n_taken
+            self._n_taken += n
+            table = self._batch_table(rows)  # a bad batch raises here and is dropped
+            index = self._parts + 1
+            md = dict(self._metadata)
+            md[PART_INDEX_KEY] = str(index)
+            md[PART_WALL_KEY] = repr(now - self._t0_wall)
+            md[PART_FIRST_ROW_KEY] = str(first_row)
+            if self._first_t is not None and math.isfinite(self._first_t):
+                md[FIRST_T_KEY] = repr(self._first_t)
+            self._parts_dir.mkdir(exist_ok=True)
+            atomic_write_table(
+                table.replace_schema_metadata(md),
+                self._parts_dir / part_name(index),
+                fsync=self._fsync,
+                durable_first=False,
+            )
+            self._parts = index
+            if self._t_index is not None:
+                with contextlib.suppress(TypeError, ValueError):
+                    self._last_t = float(rows[-1][self._t_index])
+            self._n_flushed += n
+            self._write_s.append(time.monotonic() - now)
+
+    def _raise_writer_error(self) -> None:
+        err, self._error = self._error, None
+        if err is not None:
+            raise err
+
+    def _start_writer(self) -> None:
+        self._stopping = False
+        self._thread = threading.Thread(
+            target=self._writer_loop, name=f"ramiel-lab-writer:{self.run_dir.name}", daemon=True
+        )
+        self._next_flush = time.monotonic()  # the first part as soon as the first row is there
+        self._wake.set()
+        self._thread.start()
+
+    def _writer_loop(self) -> None:
+        wake = self._wake
+        while True:
+            wake.wait(max(0.0, self._next_flush - time.monotonic()))
+            wake.clear()
+            if self._stopping:
+                return  # the caller's own flush() writes what is left
+            try:
+                self._flush_once()
+            except BaseException as e:  # surfaced on the caller's thread
+                if self._error is None:
+                    self._error = e
+
+    def _stop_writer(self) -> None:
+        if self._thread is not None:
+            self._stopping = True
+            self._wake.set()
+            self._thread.join()
+            self._thread = None
+
+    def flush(self) -> None:
+        """Write everything logged so far to disk (synchronous, atomic part files).
+
+        Raises a conversion error of an earlier background batch, if any.
+        """
+        self._raise_writer_error()
+        self._flush_once()  # waits for a part the writer is writing, then writes the rest
+        self._raise_writer_error()
+
+    # -- other files ----------------------------------------------------------------
+
+    def write_events(self, events: pd.DataFrame | list[dict]) -> None:
+        """(Re)write ``events.parquet`` (atomic).  Must hold EVENT_COLUMNS; may be empty.
+
+        Can be called again as hops happen (it rewrites the whole small file), so
+        the events up to the last call survive a crash.
+        """
+        self._check_open()
+        table = events_table(events, build_metadata(self.provenance, self.config_yaml, "events"))
+        atomic_write_table(table, self.run_dir / EVENTS_FILE, fsync=self._fsync)
+
+    def finish(self, summary: Mapping[str, Any]) -> Path:
+        """Write summary.parquet and the consolidated timeseries.parquet; return run_dir.
+
+        ``summary`` must have ``status`` (one of STATUSES).  The identity columns
+        (trial_id, trial, backend, seed, series_id, calibration_id) default to the
+        provenance's values (and must agree with them; trial_id, trial and backend
+        must be known); ``status_reason`` and the other missing SUMMARY_COLUMNS
+        become null/NaN, except ``duration_s`` (defaults to the last logged ``t``)
+        and ``wall_time_s`` (defaults to the wall time since the recorder started).
+        Extra keys become extra columns after SUMMARY_COLUMNS.  A summary that does
+        not validate raises ``ValueError`` with nothing written and the recorder
+        still open.
+        """
+        self._check_open()
+        wall = time.monotonic() - self._t0_wall
+        md = build_metadata(self.provenance, self.config_yaml, "summary")
+        self.flush()  # after this, _last_t is the last logged t
+        defaults = {"duration_s": self._last_t, "wall_time_s": wall}
+        table = summary_table(summary, self.provenance, md, defaults=defaults)
+        self._stop_writer()
+        # order matters for crash safety: the summary (the real status) first, then the
+        # timeseries; a crash in between is repaired by recover() without losing either.
+        atomic_write_table(table, self.run_dir / SUMMARY_FILE, fsync=self._fsync)
+        consolidate_timeseries(self.run_dir, self._metadata, schema=self._schema, fsync=self._fsync)
+        self._finished = True
+        with contextlib.suppress(OSError):  # a finished folder needs no liveness marker
+            (self.run_dir / LOCK_FILE).unlink()
+        self._release()
+        return self.run_dir
+
+    # -- lifecycle ------------------------------------------------------------------
+
+    @property
+    def rows_logged(self) -> int:
+        """Rows passed to :meth:`log` so far."""
+        return self._n_logged
+
+    @property
+    def rows_flushed(self) -> int:
+        """Rows durably written to part files so far (what survives a SIGKILL now)."""
+        return self._n_flushed
+
+    @property
+    def parts_written(self) -> int:
+        """Part files written so far."""
+        return self._parts
+
+    @property
+    def finished(self) -> bool:
+        return self._finished
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("TrialRecorder is closed")
+
+    def _release(self) -> None:
+        self._closed = True
+        self._getter = None  # log() after close goes to _first_row, which raises
+        try:
+            self._stop_writer()
+        finally:
+            self._lock.release()
+
+    def close(self) -> None:
+        """Flush what is buffered and release the folder; without finish() the parts stay for recover()."""
+        if self._closed:
+            return
+        try:
+            self.flush()
+        finally:
+            self._release()
+
+    def __enter__(self) -> TrialRecorder:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._closed:
+            return
+        if exc_type is None:
+            self.close()
+            return
+        try:
+            self.flush()
+        except Exception as e:  # do not hide the original exception
+            warnings.warn(f"TrialRecorder: final flush failed while handling {exc_type.__name__}: {e}", stacklevel=2)
+        finally:
+            self._release()
