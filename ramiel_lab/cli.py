@@ -221,17 +221,20 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
 def recover(run_dirs: tuple[Path, ...]) -> None:
     """Make a killed trial's folder whole: merge flushed data into valid Parquet.
 
-    Reading a folder with the library (or `stats`) recovers it automatically too.
+    Writes the summary (status fault, with any data that could not be recovered) and
+    the events of the hops done. Reading a folder with the library never changes it;
+    only this command writes.
     """
     from .registry import load_trial
     from .results import read_provenance
     from .results import recover as _recover
+    from .runner import trial_summarizer
 
     failed = 0
     for d in run_dirs:  # one bad folder must not keep the others from being recovered
         summarize = None
-        try:  # the trial's own metrics (hop counts, heights) for what was recorded
-            summarize = load_trial(str(read_provenance(d)["trial"])).summarize
+        try:  # the trial's own metrics (hop counts, heights) and events for what was recorded
+            summarize = trial_summarizer(load_trial(str(read_provenance(d)["trial"])))
         except Exception:  # noqa: BLE001 - recovery must work even if the plugin is gone
             pass
         try:

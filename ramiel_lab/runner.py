@@ -231,11 +231,15 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
                        "takeoff_cog_height_m": None, "apex_cog_height_m": None,
                        "cog_jump_height_m": None, "duration_s": duration_s,
                        "wall_time_s": time.monotonic() - t_wall0}
-            if partial:
-                summary.update(_summarize_partial(trial_cls, rec, run_dir, prov))
+            events = outcome.events
+            if partial:  # the metrics and events of what was done (e.g. the hops so far)
+                fields, partial_events = _summarize_partial(trial_cls, rec, run_dir, prov)
+                summary.update(fields)
+                if events is None:
+                    events = partial_events
             summary.update(outcome.summary)
-            if outcome.events is not None:
-                rec.write_events(outcome.events)
+            if events is not None:
+                rec.write_events(events)
             rec.finish(summary)
     if crash is not None:
         raise crash
@@ -255,18 +259,29 @@ def _limp(be: Any) -> str:
     return ""
 
 
+def trial_summarizer(trial_cls: type) -> Callable[..., Any]:
+    """The trial's metrics from a (partial) time series: its ``summarize_events`` (fields
+    and events) where it has one, else its ``summarize`` (fields only)."""
+    both = getattr(trial_cls, "summarize_events", None)
+    return both if callable(both) else trial_cls.summarize
+
+
 def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,
-                       prov: dict[str, Any]) -> dict[str, Any]:
-    """The trial's metrics from what was logged (a stopped trial keeps its hops so far)."""
+                       prov: dict[str, Any]) -> tuple[dict[str, Any], Any]:
+    """The trial's metrics and events (or None) from what was logged (a stopped trial
+    keeps its hops so far); both from one detection, so they agree."""
     from .results import read_timeseries
+    from .results.readers import call_summarizer
 
     try:
         rec.flush()
         ts = read_timeseries(run_dir)  # our own live folder: the flushed rows, read-only
-        out = dict(trial_cls.summarize(ts, prov)) if len(ts) else {}
+        if not len(ts):
+            return {}, None
+        out, events = call_summarizer(trial_summarizer(trial_cls), ts, prov)
     except Exception as e:  # noqa: BLE001 - metrics are a bonus; the record is not
         log.warning("could not summarise the partial time series: %s", e)
-        return {}
+        return {}, None
     out.pop("status", None)
     out.pop("status_reason", None)
-    return out
+    return out, events

@@ -24,8 +24,9 @@ time and reason) and, after the trial has ended normally, makes the status ``fel
 the reason prefixed ``truth:``.
 
 Events and metrics come from the logged time series through :mod:`ramiel_lab.events`
-(``summarize``, also used to recover a killed trial): in simulation from the foot-contact
-truth, and always from the controller's phase detector (``hop_count_detector``).
+(``summarize_events``, also used for a trial stopped from outside and to recover a killed
+one, so every ending keeps the events of the hops done): in simulation from the
+foot-contact truth, and always from the controller's phase detector (``hop_count_detector``).
 """
 
 from __future__ import annotations
@@ -213,6 +214,14 @@ class _HopTrial(ClosedLoopTrial):
     @classmethod
     def summarize(cls, timeseries: Any, provenance: Mapping[str, Any]) -> dict[str, Any]:
         return summarize_hops(timeseries)[0]
+
+    @classmethod
+    def summarize_events(cls, timeseries: Any,
+                         provenance: Mapping[str, Any]) -> tuple[dict[str, Any], pd.DataFrame]:
+        """:meth:`summarize` and the events its metrics come from (one detection), for the
+        endings the trial does not summarise itself: Ctrl-C/SIGTERM, time limit, fault,
+        crash (the runner) and kill -9 (``ramiel-lab recover``)."""
+        return summarize_hops(timeseries)
 
 
 def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
