@@ -615,6 +615,39 @@ def test_background_writer_flushes_without_further_log_calls(tmp_path):
         rec.finish({"status": "completed"})
 
 
+def test_log_writes_the_part_itself_when_the_writer_is_late(tmp_path, monkeypatch):
+    """A writer thread held up (here: a 1.5 s fsync) must not hold the rows back: past
+    0.6 x flush_interval_s, log() writes the part itself (its fsync left for later)."""
+    sync = TrialRecorder._sync_parts
+
+    def slow_sync(self):
+        if threading.current_thread().name.startswith("ramiel-lab-writer"):
+            time.sleep(1.5)
+        sync(self)
+
+    monkeypatch.setattr(TrialRecorder, "_sync_parts", slow_sync)
+    run = tmp_path / "run"
+    logged_at = []
+    with TrialRecorder(run, _prov(), CONFIG, flush_interval_s=0.2, flush_rows=10_000) as rec:
+        t_end = time.monotonic() + 1.0
+        i = 0
+        while time.monotonic() < t_end:
+            rec.log(_row(i))
+            logged_at.append(time.time())
+            i += 1
+            time.sleep(0.001)
+        parts = sorted((run / "timeseries.parts").glob("part-*.parquet"))
+        rows, lags = 0, []
+        for p in parts:
+            lags.append(p.stat().st_mtime - logged_at[rows])  # oldest row of the part
+            rows += pq.read_metadata(p).num_rows
+        assert len(parts) >= 4 and max(lags) <= 0.2 + 0.05, lags
+        assert rows >= sum(t <= time.time() - 0.25 for t in logged_at)
+        assert rec.overdue_flushes >= 3  # and it was log() that wrote them
+        rec.finish({"status": "completed"})
+    assert pq.read_table(run / "timeseries.parquet").num_rows == i
+
+
 def test_time_based_flush(tmp_path):
     run = tmp_path / "run"
     with TrialRecorder(run, _prov(), CONFIG, flush_interval_s=0.05, background=False) as rec:

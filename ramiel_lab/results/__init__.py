@@ -34,12 +34,13 @@ keys) is :mod:`ramiel_lab.results.contract`.
 Crash safety
 ------------
 :meth:`TrialRecorder.log` appends to an in-memory buffer; a writer thread, waking on
-its own timer, writes what is buffered as one complete Parquet part file (temp name in
-the same directory, renamed into place, then fsynced), so that every logged row is on
-disk within ``flush_interval_s`` (default 0.5 s, at most 1 s) of wall time — see
-:mod:`ramiel_lab.results.recorder` — and a trial killed even with SIGKILL leaves all
-of those rows as valid Parquet.  :meth:`TrialRecorder.finish` writes
-``summary.parquet`` (atomically), then concatenates the parts into
+its own timer, writes what is buffered as one complete Parquet part file (encoded in
+memory, temp name in the same directory, renamed into place, then fsynced), and
+``log()`` writes the part itself if the writer is late, so that every logged row is on
+disk within ``flush_interval_s`` (default 0.5 s, at most 1 s) of wall time even on a
+saturated machine — see :mod:`ramiel_lab.results.recorder` — and a trial killed even
+with SIGKILL leaves all of those rows as valid Parquet.  :meth:`TrialRecorder.finish`
+writes ``summary.parquet`` (atomically), then concatenates the parts into
 ``timeseries.parquet`` (atomically) and removes the parts folder.
 
 **Readers never write.**  :func:`read_timeseries`, :func:`read_summary` and

@@ -1,21 +1,31 @@
 """Writing a trial folder: the recorder (buffer, part files, writer thread), atomic
 writes, the liveness lock and the consolidation of parts into timeseries.parquet.
 
-The flush promise: with the default background writer, every logged row is in a
-complete part file within ``flush_interval_s`` of wall time (default 0.5 s) as long
-as writing one part takes less than half of that.  How it is kept:
+The flush promise: every logged row is in a complete part file within
+``flush_interval_s`` of wall time (default 0.5 s), with the machine's cores busy too.
+How it is kept (default ``background=True``):
 
-* a writer thread wakes on its own timer (not only when :meth:`TrialRecorder.log` is
-  called) every ``period`` = ``flush_interval_s`` less twice the recent part-write
-  time, between a quarter and a half of ``flush_interval_s``; the first part is
-  written as soon as the first row is logged;
-* the writer takes everything buffered at each wake-up (a part-write that took long
-  never builds a queue behind it);
-* a part is renamed into place as soon as its bytes are written, then fsynced: a
-  killed process cannot lose it, and the promise does not wait on a busy disk.  (A
-  power cut within that fsync can leave the newest part empty; recovery then sets it
-  aside and records the hole, see :mod:`ramiel_lab.results.recovery`.)
+* a writer thread wakes on its own timer, not only when :meth:`TrialRecorder.log` is
+  called, every 0.2-0.4 x ``flush_interval_s`` (shorter when recent part writes were
+  slow), and takes everything buffered (a slow write never builds a queue behind it);
+  the first part is written as soon as the first row is logged;
+* a part is encoded in memory, written under a temp name and renamed into place
+  without waiting for the disk; the writer fsyncs it (and the folder) afterwards, so
+  a kill -9 cannot lose a part that appeared and a slow fsync never delays the next;
+* if the writer is still late — starved of CPU or of the GIL on a saturated machine,
+  or in a slow fsync — :meth:`TrialRecorder.log` writes the part itself once the oldest
+  row not on disk is 0.6 x ``flush_interval_s`` old (a few ms in the caller's loop,
+  only then; :attr:`TrialRecorder.overdue_flushes` counts them).
 
+Measured (``tests/test_crash_safety.py::test_flush_promise_holds_with_the_cpu_saturated``:
+``trial=continuous_hop`` with three busy-loop processes on two cores, kill -9 2 s
+after the first row): the oldest row of each part was at most 0.29-0.43 s old when
+the part appeared (unloaded: 0.23 s).  The log()-driven flush this replaced, which
+flushed every 0.5 s counted from the previous flush and then encoded, fsynced and
+renamed in a thread competing for the CPU and the GIL, measured 0.50-1.04 s under the
+same load (0.54-0.61 s unloaded): the promise by construction, plus the write.
+(A power cut within a part's fsync can leave it empty: recovery then sets it aside and
+records the hole, see :mod:`ramiel_lab.results.recovery`.)
 """
 
 from __future__ import annotations
@@ -85,29 +95,48 @@ def tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
 
 
-def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True, durable_first: bool = True) -> None:
-    """Write ``table`` to a temp name in the same folder and rename it over ``path``.
+def _encode(table: pa.Table) -> pa.Buffer:
+    # encoded in C++ without the GIL, then written at once: a Python file object as the
+    # sink would take the GIL back for every chunk Parquet writes
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue()
 
-    ``durable_first``: fsync before the rename (a power cut leaves the old file or the
-    complete new one).  Otherwise the rename comes first and the fsync right after:
-    the file is complete for any process the moment it appears, without waiting on
-    the disk (used for parts)."""
+
+def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True) -> None:
+    """Write ``table`` to a temp name in the same folder, fsync, rename it over ``path``
+    (a crash or power cut leaves the old file or the complete new one)."""
+    data = _encode(table)
     tmp = tmp_name(path)
     try:
         with open(tmp, "wb") as f:
-            pq.write_table(table, f)
+            f.write(data)
             f.flush()
-            if fsync and durable_first:
+            if fsync:
                 os.fsync(f.fileno())
-            os.replace(tmp, path)
-            if fsync and not durable_first:
-                os.fsync(f.fileno())
+        os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
     if fsync:
         fsync_dir(path.parent)
+
+
+def write_visible(table: pa.Table, path: Path) -> None:
+    """Write ``table`` to a temp name and rename it to ``path`` without waiting for the
+    disk: complete for every process the moment it appears (what a kill -9 needs); the
+    caller fsyncs it afterwards (what a power cut needs)."""
+    data = _encode(table)
+    tmp = tmp_name(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def atomic_write_text(text: str, path: Path) -> None:
@@ -223,7 +252,8 @@ def _kind_of(name: str, v: Any) -> str:
 class TrialRecorder:
     """Writes one trial folder while the trial runs (see :mod:`ramiel_lab.results`).
 
-    ``log(row)`` is the 1 kHz hot path: one ``itemgetter`` call and one deque append.
+    ``log(row)`` is the 1 kHz hot path: one ``itemgetter`` call, one deque append and
+    one clock read.
     The column set and each column's type are fixed by the first row: bool -> ``bool``,
     str -> ``string``, any other number (int/float/numpy, or None) -> ``float64``.
     Values are converted when a part is written; a value that does not fit its
@@ -231,14 +261,14 @@ class TrialRecorder:
     ``log``/``flush``/``finish`` when written in the background) and those rows are
     dropped (the next part's ``part_first_row`` shows the hole).
 
-    Flushing (``background=True``, default): a writer thread wakes on its own timer
-    (see the module docstring) and whenever ``flush_rows`` rows are buffered, and
-    writes everything buffered as one part file; every logged row is then on disk
-    within ``flush_interval_s`` even if the caller stops logging.  With
+    Flushing (``background=True``, default): see the module docstring — a writer
+    thread on its own timer (and whenever ``flush_rows`` rows are buffered), with
+    ``log()`` stepping in when the writer is late; every logged row is then in a part
+    file within ``flush_interval_s`` even if the caller stops logging.  With
     ``background=False`` the part is written inside ``log()`` once half of
     ``flush_interval_s`` has passed since the last one (or at ``flush_rows``).  An
     explicit :meth:`flush` is always synchronous: when it returns, every row logged
-    so far is on disk (``rows_flushed == rows_logged``).
+    so far is on disk and fsynced (``rows_flushed == rows_logged``).
 
     Use as a context manager; leaving it without :meth:`finish` (exception, Ctrl-C)
     flushes what is buffered and leaves the parts for :func:`recover`.
@@ -298,8 +328,13 @@ class TrialRecorder:
         self._parts = 0  # part files written
         self._last_t: float | None = None
         self._t0_wall = time.monotonic()
-        self._next_flush = self._t0_wall + self._flush_interval / 2  # the writer's first wait is 0
+        self._next_flush = self._t0_wall + self._flush_interval / 2
         self._write_s: collections.deque[float] = collections.deque(maxlen=4)  # recent part writes
+        # rows logged before _taken_at are in part files; past _overdue_s, log() writes
+        self._taken_at = self._t0_wall
+        self._overdue_s = 0.6 * self._flush_interval
+        self._overdue = 0
+        self._unsynced: collections.deque[Path] = collections.deque()  # parts to fsync
         self._io = threading.Lock()  # one part write at a time, parts numbered in row order
         self._closed = False
         self._finished = False
@@ -316,7 +351,7 @@ class TrialRecorder:
         getter = self._getter
         if getter is None:
             self._first_row(row)
-            getter = self._getter
+            return
         try:
             vals = getter(row)
         except KeyError:
@@ -331,10 +366,13 @@ class TrialRecorder:
         if self._background:
             if len(buf) >= self._flush_rows:
                 self._wake.set()
+            elif time.monotonic() - self._taken_at > self._overdue_s:
+                self._flush_overdue()
         elif len(buf) >= self._flush_rows or time.monotonic() >= self._next_flush:
             self.flush()
 
     def _first_row(self, row: Mapping[str, Any]) -> None:
+        """Fix the columns and their types from the first row, log it, start the writer."""
         if self._closed:
             raise RuntimeError("TrialRecorder is closed")
         if not row:
@@ -361,8 +399,12 @@ class TrialRecorder:
         with contextlib.suppress(Exception):
             warm = self._batch_table([self._getter(row)])
             pq.write_table(warm, pa.BufferOutputStream())
+        self._buf.append(self._getter(row))
+        self._n_logged += 1
         if self._background:
-            self._start_writer()
+            self._start_writer()  # it writes this first row at once
+        elif self._flush_rows <= 1 or time.monotonic() >= self._next_flush:
+            self.flush()
 
     def _raise_mismatch(self, row: Mapping[str, Any]) -> None:
         if self._closed:
@@ -398,44 +440,73 @@ class TrialRecorder:
         return pa.Table.from_arrays(arrays, schema=self._schema)
 
     def _period(self) -> float:
-        """Wall time between part writes: the promise less twice the recent write time."""
+        """Wall time between the writer's part writes: the overdue mark less twice the
+        recent write time, within [0.2, 0.4] x the promise."""
         iv = self._flush_interval
         recent = max(self._write_s, default=0.0)
-        return min(iv / 2, max(iv / 4, iv - 2 * recent))
+        return min(0.4 * iv, max(0.2 * iv, self._overdue_s - 2 * recent))
 
-    def _flush_once(self) -> None:
-        """Detach everything buffered and write it as the next part (under ``_io``)."""
+    def _flush_once(self, *, sync: bool = True) -> None:
+        """Detach everything buffered and make it the next part file (under ``_io``);
+        then, if ``sync``, fsync the parts written so far (outside ``_io``)."""
         with self._io:
             now = time.monotonic()
             self._next_flush = now + self._period()
             buf = self._buf
             n = len(buf)
             if n == 0:
-                return
-            rows = [buf.popleft() for _ in range(n)]
-            first_row = self._n_taken
-            self._n_taken += n
-            table = self._batch_table(rows)  # a bad batch raises here and is dropped
-            index = self._parts + 1
-            md = dict(self._metadata)
-            md[PART_INDEX_KEY] = str(index)
-            md[PART_WALL_KEY] = repr(now - self._t0_wall)
-            md[PART_FIRST_ROW_KEY] = str(first_row)
-            if self._first_t is not None and math.isfinite(self._first_t):
-                md[FIRST_T_KEY] = repr(self._first_t)
-            self._parts_dir.mkdir(exist_ok=True)
-            atomic_write_table(
-                table.replace_schema_metadata(md),
-                self._parts_dir / part_name(index),
-                fsync=self._fsync,
-                durable_first=False,
-            )
-            self._parts = index
-            if self._t_index is not None:
-                with contextlib.suppress(TypeError, ValueError):
-                    self._last_t = float(rows[-1][self._t_index])
-            self._n_flushed += n
-            self._write_s.append(time.monotonic() - now)
+                self._taken_at = now  # every row logged before now is on disk
+            else:
+                rows = [buf.popleft() for _ in range(n)]
+                first_row = self._n_taken
+                self._n_taken += n
+                table = self._batch_table(rows)  # a bad batch raises here and is dropped
+                index = self._parts + 1
+                md = dict(self._metadata)
+                md[PART_INDEX_KEY] = str(index)
+                md[PART_WALL_KEY] = repr(now - self._t0_wall)
+                md[PART_FIRST_ROW_KEY] = str(first_row)
+                if self._first_t is not None and math.isfinite(self._first_t):
+                    md[FIRST_T_KEY] = repr(self._first_t)
+                self._parts_dir.mkdir(exist_ok=True)
+                path = self._parts_dir / part_name(index)
+                write_visible(table.replace_schema_metadata(md), path)
+                self._parts = index
+                if self._t_index is not None:
+                    with contextlib.suppress(TypeError, ValueError):
+                        self._last_t = float(rows[-1][self._t_index])
+                self._n_flushed += n
+                self._taken_at = now
+                if self._fsync:
+                    self._unsynced.append(path)
+                self._write_s.append(time.monotonic() - now)
+        if sync:
+            self._sync_parts()
+
+    def _sync_parts(self) -> None:
+        """fsync the part files written but not yet synced, then their folder."""
+        synced = False
+        while True:
+            try:
+                path = self._unsynced.popleft()
+            except IndexError:
+                break
+            with contextlib.suppress(OSError):  # gone: consolidated already
+                fd = os.open(path, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+                synced = True
+        if synced:
+            fsync_dir(self._parts_dir)
+
+    def _flush_overdue(self) -> None:
+        """The writer thread is late (starved of CPU or of the GIL, or in a slow fsync):
+        write the part here, leaving its fsync to the writer, so the promise holds."""
+        self._overdue += 1
+        self._raise_writer_error()
+        self._flush_once(sync=False)  # the writer fsyncs it when it next wakes
 
     def _raise_writer_error(self) -> None:
         err, self._error = self._error, None
@@ -447,7 +518,7 @@ class TrialRecorder:
         self._thread = threading.Thread(
             target=self._writer_loop, name=f"ramiel-lab-writer:{self.run_dir.name}", daemon=True
         )
-        self._next_flush = time.monotonic()  # the first part as soon as the first row is there
+        self._next_flush = self._taken_at = time.monotonic()  # the first part at once
         self._wake.set()
         self._thread.start()
 
@@ -531,13 +602,18 @@ class TrialRecorder:
 
     @property
     def rows_flushed(self) -> int:
-        """Rows durably written to part files so far (what survives a SIGKILL now)."""
+        """Rows in complete part files so far (what survives a SIGKILL now)."""
         return self._n_flushed
 
     @property
     def parts_written(self) -> int:
         """Part files written so far."""
         return self._parts
+
+    @property
+    def overdue_flushes(self) -> int:
+        """Parts :meth:`log` wrote itself because the writer thread was late."""
+        return self._overdue
 
     @property
     def finished(self) -> bool:
