@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
+import pytest
+
+from ramiel_lab.results import EVENT_COLUMNS
 
 EXE = str(Path(sys.executable).parent / "ramiel-lab")
 LONG = ["run", "trial=calibration", "trial.check_move_s=60", "trial.max_duration_s=100"]
@@ -69,10 +75,26 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     assert b"ramiel_lab.config" in pq.read_schema(d / "timeseries.parquet").metadata
 
 
-def _hopping(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
-    """A long continuous-hop trial, returned once ~4 s of hopping are flushed to disk."""
+@pytest.fixture(scope="module")
+def calibrations(tmp_path_factory) -> Path:
+    """A calibration for this module's hop trials (the jig routine, run once)."""
+    root = tmp_path_factory.mktemp("calibrated")
+    r = subprocess.run([EXE, "run", "trial=calibration", f"results_dir={root / 'runs'}"], cwd=root,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return root / "runs" / "calibrations"
+
+
+def _results_dir(tmp_path: Path, calibrations: Path) -> Path:
     runs = tmp_path / "runs"
-    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", "trial.hops=30",
+    shutil.copytree(calibrations, runs / "calibrations")
+    return runs
+
+
+def _hopping(tmp_path: Path, calibrations: Path, hops: int = 30) -> tuple[subprocess.Popen, Path]:
+    """A continuous-hop trial, returned once ~4 s of it are flushed to disk."""
+    runs = _results_dir(tmp_path, calibrations)
+    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", f"trial.hops={hops}",
                           "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + 120
@@ -87,27 +109,155 @@ def _hopping(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
     raise AssertionError("the hop trial never got going")
 
 
-def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path):
-    p, d = _hopping(tmp_path)
-    os.kill(p.pid, signal.SIGKILL)
-    p.communicate(timeout=30)
-    r = subprocess.run([EXE, "recover", str(d)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    ts = pq.read_table(d / "timeseries.parquet")
-    assert ts.num_rows > 4000 and "phase" in ts.column_names
+def _liftoffs(ts: pd.DataFrame) -> tuple[list[float], bool]:
+    """Lift-offs in the simulator's foot-contact truth, counted here without
+    ramiel_lab.events: ground -> air while the controller is in flight (not the foot
+    lifting while the robot sits or lands).  Also: does the log end within 20 ms of the
+    last one (a hop whose height cannot be told yet)?"""
+    fc = ts["foot_contact"].to_numpy(bool)
+    phase = ts["phase"].astype(str).to_numpy()
+    t = ts["t"].to_numpy(float)
+    lift = [i for i in np.flatnonzero(fc[:-1] & ~fc[1:]) + 1 if phase[i] == "flight"]
+    just_now = bool(lift) and t[-1] - t[lift[-1]] < 0.02
+    return [float(t[i]) for i in lift], just_now
+
+
+def _events_agree_with_summary_and_truth(d: Path, commanded_hops: int) -> dict:
+    """events.parquet is there, its rows are the summary's hops (count and best heights)
+    and they are the lift-offs the recorded foot-contact truth shows."""
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
-    assert s["status"] == "fault" and "recovered" in s["status_reason"]
-    assert s["trial"] == "continuous_hop" and 0 < s["hop_count"] < 30  # hops so far
+    assert (d / "events.parquet").is_file(), f"no events.parquet (status {s['status']})"
+    ev = pq.read_table(d / "events.parquet").to_pandas()
+    assert ev.columns.tolist()[:6] == EVENT_COLUMNS
+    n = len(ev)
+    assert 0 < n <= commanded_hops and s["hop_count"] == n
+    assert ev["hop"].tolist() == list(range(1, n + 1))
+    best = ev.loc[ev["cog_jump_height_m"].idxmax()]
+    for c in ("takeoff_cog_height_m", "apex_cog_height_m", "cog_jump_height_m"):
+        assert s[c] == best[c], c
+    ts = pq.read_table(d / "timeseries.parquet", columns=["t", "phase", "foot_contact"]).to_pandas()
+    lifts, just_now = _liftoffs(ts)
+    if just_now and len(lifts) == n + 1:  # killed right after a lift-off: not a hop yet
+        lifts = lifts[:-1]
+    assert ev["liftoff_t"].tolist() == lifts
+    assert ev["liftoff_t"].iloc[-1] <= s["duration_s"]
+    return s
 
 
-def test_ctrl_c_mid_continuous_hop_keeps_the_hops_so_far(tmp_path):
-    p, d = _hopping(tmp_path)
-    p.send_signal(signal.SIGINT)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_stopped_continuous_hop_keeps_the_hops_so_far(tmp_path, calibrations, sig):
+    p, d = _hopping(tmp_path, calibrations)
+    p.send_signal(sig)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, (out, err)
-    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
-    assert s["status"] == "aborted" and 0 < s["hop_count"] < 30
+    assert "Traceback" not in err
+    s = _events_agree_with_summary_and_truth(d, 30)
+    assert s["status"] == "aborted" and "interrupted" in s["status_reason"]
     assert s["cog_jump_height_m"] > 0.2
     # the robot was made limp: the last logged applied currents are zero
     ts = pq.read_table(d / "timeseries.parquet").to_pandas()
     assert (ts[[f"current_cmd_{i}" for i in range(6)]].iloc[-1] == 0).all()
+
+
+def test_time_limited_continuous_hop_keeps_its_events(tmp_path, calibrations):
+    runs = _results_dir(tmp_path, calibrations)
+    r = subprocess.run([EXE, "run", "trial=continuous_hop", "trial.hops=20", "trial.max_duration_s=3",
+                        f"results_dir={runs}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    (d,) = runs.glob("*-continuous_hop-s0")
+    s = _events_agree_with_summary_and_truth(d, 20)
+    assert s["status"] == "aborted" and "trial.max_duration_s=3" in s["status_reason"]
+    assert s["duration_s"] == pytest.approx(3.0, abs=0.01) and s["hop_count"] < 20
+
+
+def test_kill_9_mid_continuous_hop_is_recoverable_with_hops_so_far(tmp_path, calibrations):
+    p, d = _hopping(tmp_path, calibrations, hops=7)
+    os.kill(p.pid, signal.SIGKILL)
+    p.communicate(timeout=30)
+    assert not (d / "events.parquet").exists() and not (d / "summary.parquet").exists()
+    r = subprocess.run([EXE, "recover", str(d)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ts = pq.read_table(d / "timeseries.parquet")
+    assert ts.num_rows > 4000 and "phase" in ts.column_names
+    s = _events_agree_with_summary_and_truth(d, 7)
+    assert f"wrote {s['hop_count']} event(s)" in r.stdout
+    assert s["status"] == "fault" and "recovered" in s["status_reason"]
+    assert s["trial"] == "continuous_hop" and s["data_gap_parts"] == 0
+
+
+# --------------------------------------------------------------------------- flush under load
+
+PROBE_CHILD = r"""
+import os, sys, time
+import ramiel_lab.results as results
+
+log = results.TrialRecorder.log
+fd = os.open(sys.argv[1], os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+
+def probed(self, row):  # note when each row was handed to the recorder (wall clock)
+    log(self, row)
+    n = self.__dict__["_probe_rows"] = self.__dict__.get("_probe_rows", 0) + 1
+    os.write(fd, f"{self.run_dir.name} {n} {time.time():.6f}\n".encode())
+
+results.TrialRecorder.log = probed
+from ramiel_lab.cli import main
+sys.argv = ["ramiel-lab", *sys.argv[2:]]
+main()
+"""
+PROMISE_S = 0.5  # README: every logged row is in a part within 0.5 s
+SLACK_S = 0.03
+
+
+def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
+    """A real trial with every core busy beside it, killed -9 2 s after its first row:
+    each part reached the disk (file mtime) within 0.5 s of the oldest row in it being
+    logged (the probe's wall clock), and everything logged 0.5 s before the kill is there."""
+    runs = _results_dir(tmp_path, calibrations)
+    probe = tmp_path / "probe.txt"
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(len(os.sched_getaffinity(0)) + 1)]
+    trial = None
+    try:
+        trial = subprocess.Popen([sys.executable, "-c", PROBE_CHILD, str(probe), "run",
+                                  "trial=continuous_hop", "trial.hops=30", "trial.max_duration_s=60",
+                                  f"results_dir={runs}"], cwd=tmp_path,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        first = None
+        t_end = time.time() + 180
+        while first is None and time.time() < t_end and trial.poll() is None:
+            time.sleep(0.01)
+            lines = probe.read_text().splitlines() if probe.exists() else []
+            first = next((ln.split() for ln in lines if "-continuous_hop-" in ln), None)
+        assert first is not None, f"the trial never logged a row: {trial.stderr.read() if trial.poll() is not None else ''}"
+        name, t_first = first[0], float(first[2])
+        while time.time() < t_first + 2.0:
+            time.sleep(0.005)
+        t_kill = time.time()
+        trial.send_signal(signal.SIGKILL)
+        trial.wait(30)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+        if trial is not None and trial.poll() is None:
+            trial.kill()
+            trial.wait()
+    logged = {int(n): float(t) for nm, n, t in (ln.split() for ln in probe.read_text().splitlines()) if nm == name}
+    d = runs / name
+    parts = sorted((d / "timeseries.parts").glob("part-*.parquet"))
+    rows, lags = 0, []
+    for part in parts:
+        first_row = rows + 1
+        rows += pq.read_metadata(part).num_rows
+        lags.append(part.stat().st_mtime - logged[first_row])
+    due = max((n for n, t in logged.items() if t <= t_kill - PROMISE_S - SLACK_S), default=0)
+    print(f"\nflush under load: {len(parts)} parts, {rows} of {len(logged)} logged rows on disk at the kill, "
+          f"{due} were due; oldest-row age when its part landed: max {max(lags, default=float('nan')):.3f} s "
+          f"({', '.join(f'{x:.3f}' for x in lags)})")
+    assert len(parts) >= 3
+    assert max(lags) <= PROMISE_S + SLACK_S
+    assert rows >= due
+    # and what is on disk is every row up to there, once, in order
+    assert subprocess.run([EXE, "recover", str(d)], capture_output=True, timeout=120).returncode == 0
+    t = pq.read_table(d / "timeseries.parquet", columns=["t"]).column("t").to_numpy()
+    assert len(t) == rows and np.all(np.diff(t) > 0)
