@@ -472,6 +472,20 @@ def test_recover_records_the_hole_an_unreadable_part_leaves(tmp_path, bad, rows,
     assert view["status_reason"] == reason and view["data_gap_parts"] == 1
 
 
+def test_a_summary_redone_with_summarize_keeps_the_hole(tmp_path):
+    run = tmp_path / "run"
+    _crashed_folder(run)
+    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"garbage")
+    first = recover(run)  # without the trial's summarize: no metrics, parts consolidated
+    assert first.summary_written and not (run / "events.parquet").exists()
+    again = recover(run, summarize=_toy_summarize)  # the parts are gone by now
+    assert again.summary_written and again.events_written
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert (s["data_gap_parts"], s["data_gap_rows"]) == (1, 100) and s["hop_count"] == 1
+    assert "data missing" in s["status_reason"] and "100 rows" in s["status_reason"]
+    assert pq.read_table(run / "events.parquet").num_rows == 1
+
+
 def test_recover_command_says_data_is_missing(tmp_path):
     run = tmp_path / "run"
     _crashed_folder(run)

@@ -82,7 +82,7 @@ def is_running(run_dir: str | os.PathLike[str]) -> bool:
         return False
     p = Path(run_dir) / LOCK_FILE
     try:
-        fh = open(p, "rb")
+        fh = open(p, "rb")  # noqa: SIM115 - closed below, after the lock probe
     except OSError:
         return False
     try:
@@ -359,7 +359,7 @@ def load_provenance(run_dir: Path) -> dict[str, Any] | None:
         try:
             md = pq.read_schema(c).metadata or {}
             return json.loads(md[PROVENANCE_KEY.encode()])
-        except Exception:  # noqa: BLE001
+        except Exception:  # noqa: BLE001, S112 - try the next file
             continue
     return None
 
@@ -497,7 +497,7 @@ def recovered_view(run_dir: str | os.PathLike[str], summarize: Summarizer | None
             wall = float(row["wall_time_s"])
         if all(c in row for c in GAP_COLUMNS):
             fields = {c: row[c] for c in GAP_COLUMNS}
-        description = (old.schema.metadata or {}).get(GAP_KEY.encode(), b"").decode()
+            description = (old.schema.metadata or {}).get(GAP_KEY.encode(), b"").decode()
     table, events = _fault_summary(d, ts, prov, summarize, wall, fields, description, warnings)
     return FolderView(d, parts, ts, table, True, events, gaps, warnings)
 
@@ -521,6 +521,16 @@ def read_timeseries(run_dir: str | os.PathLike[str], columns: list[str] | None =
     return table.select(columns).to_pandas() if columns else table.to_pandas()
 
 
+def _summary_to_make(d: Path, summarize: Summarizer | None) -> bool:
+    """Would recovery write a summary: none on disk, or one an earlier recovery wrote
+    without ``summarize`` while ``summarize`` is given now?"""
+    p = d / SUMMARY_FILE
+    if not p.is_file():
+        return True
+    recovered, summarized = summary_flags(p)
+    return summarize is not None and recovered and not summarized
+
+
 def read_summary(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None) -> pd.DataFrame:
     """The one-row summary DataFrame.  For a killed or crashed trial without one: the
     fault summary recovery would write (:func:`recovered_view`; the trial's metrics
@@ -530,7 +540,7 @@ def read_summary(run_dir: str | os.PathLike[str], summarize: Summarizer | None =
     """
     d = Path(run_dir)
     _check_trial_dir(d)
-    if not is_incomplete(d) and summarize is None:
+    if not _summary_to_make(d, summarize):
         return pq.read_table(d / SUMMARY_FILE).to_pandas()
     if not (d / SUMMARY_FILE).is_file() and is_running(d):
         raise TrialInProgressError(f"{d} is still running; it has no summary yet")
@@ -545,9 +555,9 @@ def read_events(run_dir: str | os.PathLike[str], summarize: Summarizer | None = 
     if any."""
     d = Path(run_dir)
     _check_trial_dir(d)
-    if summarize is not None and is_incomplete(d) and not is_running(d):
+    if summarize is not None and _summary_to_make(d, summarize) and not is_running(d):
         view = recovered_view(d, summarize)
-        if view.summary_is_new and view.events is not None:
+        if view.events is not None:
             return view.events
     p = d / EVENTS_FILE
     if not p.is_file():

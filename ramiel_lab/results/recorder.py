@@ -19,8 +19,8 @@ How it is kept (default ``background=True``):
 
 Measured (``tests/test_crash_safety.py::test_flush_promise_holds_with_the_cpu_saturated``:
 ``trial=continuous_hop`` with three busy-loop processes on two cores, kill -9 2 s
-after the first row): the oldest row of each part was at most 0.29-0.43 s old when
-the part appeared (unloaded: 0.23 s).  The log()-driven flush this replaced, which
+after the first row; 7 runs): the oldest row of each part was at most 0.29-0.35 s old
+when the part appeared (unloaded: 0.23-0.28 s).  The log()-driven flush this replaced, which
 flushed every 0.5 s counted from the previous flush and then encoded, fsynced and
 renamed in a thread competing for the CPU and the GIL, measured 0.50-1.04 s under the
 same load (0.54-0.61 s unloaded): the promise by construction, plus the write.
@@ -42,7 +42,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 import pandas as pd
@@ -164,7 +164,7 @@ class FileLock:
     def acquire(self, *, blocking: bool) -> bool:
         if fcntl is None:  # pragma: no cover
             return True
-        fh = open(self.path, "a+b")
+        fh = open(self.path, "a+b")  # noqa: SIM115 - held while the lock is
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
@@ -377,7 +377,7 @@ class TrialRecorder:
             raise RuntimeError("TrialRecorder is closed")
         if not row:
             raise ValueError("the first timeseries row has no columns")
-        cols = tuple(str(k) for k in row.keys())
+        cols = tuple(str(k) for k in row)
         if len(set(cols)) != len(cols):
             raise ValueError("duplicate column names in the first timeseries row")
         self._kinds = tuple(_kind_of(c, row[c]) for c in cols)
@@ -531,7 +531,7 @@ class TrialRecorder:
                 return  # the caller's own flush() writes what is left
             try:
                 self._flush_once()
-            except BaseException as e:  # surfaced on the caller's thread
+            except BaseException as e:  # noqa: BLE001 - surfaced on the caller's thread
                 if self._error is None:
                     self._error = e
 
@@ -640,7 +640,7 @@ class TrialRecorder:
         finally:
             self._release()
 
-    def __enter__(self) -> TrialRecorder:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -651,7 +651,7 @@ class TrialRecorder:
             return
         try:
             self.flush()
-        except Exception as e:  # do not hide the original exception
+        except Exception as e:  # noqa: BLE001 - do not hide the original exception
             warnings.warn(f"TrialRecorder: final flush failed while handling {exc_type.__name__}: {e}", stacklevel=2)
         finally:
             self._release()

@@ -84,7 +84,7 @@ def _none_or_int(col: str, v: Any) -> int | None:
     if v is None or v is pd.NA or (isinstance(v, (float, np.floating)) and math.isnan(v)):
         return None
     if isinstance(v, (bool, np.bool_)):
-        raise ValueError(f"summary column {col!r} must be an integer or None, got bool {v!r}")
+        raise ValueError(f"summary column {col!r} must be an integer or None, got bool {v!r}")  # noqa: TRY004
     if isinstance(v, (int, np.integer)):
         return int(v)
     if isinstance(v, (float, np.floating)) and float(v).is_integer():
@@ -96,7 +96,7 @@ def _float_or_nan(col: str, v: Any) -> float:
     if v is None or v is pd.NA:
         return math.nan
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"summary column {col!r} must be a number or None, got {v!r}")
+        raise ValueError(f"summary column {col!r} must be a number or None, got {v!r}")  # noqa: TRY004
     return float(v)
 
 
