@@ -245,6 +245,60 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
         sys.exit(USAGE_ERROR)
 
 
+@cli.command()
+@click.argument("paths", nargs=-1)
+@click.option("--by", multiple=True, metavar="KEY",
+              help="Group by a resolved-config key, e.g. controller.hop.k_foot_s (repeatable).")
+@click.option("--threshold", type=click.IntRange(min=0), default=5, show_default=True,
+              help="Report the share of trials with at least this many hops.")
+@click.option("--compare", nargs=2, metavar="A B", default=None,
+              help="Compare two series (paths or quoted globs) side by side.")
+@click.option("--format", "fmt", type=click.Choice(["markdown", "latex", "csv", "json"]),
+              default="markdown", show_default=True)
+@click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the report to FILE instead of stdout.")
+@click.option("--plots", "plots_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Also write the series plots (PNG) to DIR.")
+@click.option("--resamples", type=click.IntRange(min=100), default=9999, show_default=True,
+              help="Bootstrap resamples.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap RNG seed.")
+@click.option("--bootstrap-method", type=click.Choice(["percentile", "basic", "BCa"]),
+              default="percentile", show_default=True)
+def stats(paths: tuple[str, ...], by: tuple[str, ...], threshold: int,
+          compare: tuple[str, str] | None, fmt: str, out_file: Path | None,
+          plots_dir: Path | None, resamples: int, seed: int, bootstrap_method: str) -> None:
+    """The paper's tables and series statistics for trial folders, series folders or globs.
+
+    \b
+    Examples:
+      ramiel-lab stats runs/series-*                   # Markdown to the terminal
+      ramiel-lab stats runs --by controller.hop.k_foot_s --format latex --out t.tex
+      ramiel-lab stats --compare 'runs/series-A' 'runs/series-B'
+    Never writes to the folders it reads. See docs/stats.md.
+    """
+    from ramiel_lab_analysis.commands import stats_command
+    from ramiel_lab_analysis.statistics import BootstrapSettings
+
+    settings = BootstrapSettings(n_resamples=resamples, seed=seed, method=bootstrap_method)
+    sys.exit(stats_command(list(paths), by=by, threshold=threshold, compare=compare,
+                           fmt=fmt, out_file=out_file, plots_dir=plots_dir, settings=settings))
+
+
+@cli.command()
+@click.argument("runs", nargs=-1, required=True,
+                type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Write the PNGs here instead of RUN/plots/.")
+def plot(runs: tuple[Path, ...], out_dir: Path | None) -> None:
+    """PNGs of a trial: CoG with stance/flight shading, joints, wire tensions.
+
+    Written to RUN/plots/ (or --out DIR); a killed trial is plotted from its parts.
+    """
+    from ramiel_lab_analysis.commands import plot_command
+
+    sys.exit(plot_command(list(runs), out_dir=out_dir))
+
+
 def main() -> None:
     try:
         cli(standalone_mode=True)
