@@ -250,14 +250,24 @@ def is_trial_dir(d: Path) -> bool:
     return d.is_dir() and any((d / m).exists() for m in _TRIAL_MARKERS)
 
 
+def _incidental(p: Path) -> bool:
+    """What a glob like ``series/*`` also matches and nobody meant: ``multirun.yaml``,
+    logs, the ``calibrations/`` folder."""
+    if p.is_file():
+        return p.suffix != ".parquet"
+    return p.name in _SKIP_DIRS
+
+
 def expand_patterns(patterns: Iterable[str]) -> tuple[list[Path], list[str]]:
-    """Paths named by ``patterns`` (globs expanded, sorted) and the patterns that matched
-    nothing."""
+    """Paths named by ``patterns`` (globs expanded, sorted; what a glob matches only
+    incidentally — non-Parquet files, ``calibrations/`` — is dropped) and the patterns that
+    matched nothing."""
     paths: list[Path] = []
     unmatched: list[str] = []
     for pat in patterns:
         if glob.has_magic(pat):
             hits = [Path(h) for h in sorted(glob.glob(pat, recursive=True))]
+            hits = [h for h in hits if not _incidental(h)]
         else:
             hits = [Path(pat)] if Path(pat).exists() else []
         if not hits:

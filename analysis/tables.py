@@ -306,7 +306,8 @@ def build_report(coll: Collection, *, by: Sequence[str] = (), threshold: float =
         "unmatched": [p for c in sides.values() for p in c.unmatched],
         "settings": {
             "threshold": threshold, "by": list(by),
-            "bootstrap": settings.as_dict(),
+            "bootstrap": settings.as_dict() | {
+                "data": "one value per trial, trials in table order (start time)"},
             "std": "sample standard deviation (ddof=1)",
             "share_interval": "Wilson score, scipy.stats.binomtest(k, n)"
                               ".proportion_ci(method='wilson')",

@@ -280,8 +280,12 @@ def stats(paths: tuple[str, ...], by: tuple[str, ...], threshold: int,
     from ramiel_lab_analysis.statistics import BootstrapSettings
 
     settings = BootstrapSettings(n_resamples=resamples, seed=seed, method=bootstrap_method)
-    sys.exit(stats_command(list(paths), by=by, threshold=threshold, compare=compare,
-                           fmt=fmt, out_file=out_file, plots_dir=plots_dir, settings=settings))
+    try:
+        code = stats_command(list(paths), by=by, threshold=threshold, compare=compare,
+                             fmt=fmt, out_file=out_file, plots_dir=plots_dir, settings=settings)
+    except RamielError as e:  # a bad request: one line, exit 2
+        _fail(str(e), e.exit_code)
+    sys.exit(code)
 
 
 @cli.command()
