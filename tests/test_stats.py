@@ -567,7 +567,6 @@ def _shade(color: str, alpha: float) -> tuple[float, float, float]:
 def test_stance_orange_flight_blue():
     from matplotlib.colors import to_rgb
     from matplotlib.figure import Figure
-
     from ramiel_lab_analysis.plots import shade_phases
 
     ax = Figure().subplots()
