@@ -543,6 +543,67 @@ def test_never_pools_backends_robot_instances_or_hop_sources(runs, tmp_path):
     assert md.count("\n## ") == 4
 
 
+# --------------------------------------------------------------------------- the paper
+
+
+PAPER_HOPS = [2, 2, 2, 3, 8, 5, 2, 2, 2, 2, 6, 2, 0, 7, 2, 6]  # Table II
+
+
+@pytest.fixture
+def paper_series(runs, tmp_path) -> Path:
+    """The paper's 16 hop counts as summaries (synthetic: a real summary with its hop
+    count and CoG heights replaced, start times in trial order)."""
+    src = trial_dirs(runs["A"])[0]
+    t0 = pq.read_table(src / "summary.parquet")
+    root = tmp_path / "paper"
+    rng = np.random.default_rng(7)
+    for i, h in enumerate(PAPER_HOPS):
+        t = t0
+        jump = float(rng.uniform(0.25, 0.45))
+        for c, v, typ in (("trial_id", f"paper-{i + 1:02d}", pa.string()),
+                          ("hop_count", h, pa.int64()), ("cog_jump_height_m", jump, pa.float64()),
+                          ("seed", i, pa.int64())):
+            t = t.set_column(t.column_names.index(c), c, pa.array([v], typ))
+        md = dict(t.schema.metadata)
+        md[b"ramiel_lab.start_time"] = f"2022-01-13T10:{i:02d}:00+00:00".encode()
+        d = root / f"paper-{i + 1:02d}"
+        d.mkdir(parents=True)
+        pq.write_table(t.replace_schema_metadata(md), d / "summary.parquet")
+    return root
+
+
+def test_paper_table_ii(paper_series):
+    rep = stats_json(paper_series)
+    check_against_duckdb(rep, f"{paper_series}/*/summary.parquet")
+    (g,) = rep["groups"]
+    assert [t["hop_count"] for t in g["trials"]] == PAPER_HOPS
+    th = g["threshold"]
+    assert (th["at_least"], th["n"]) == (5, 16)  # "5 of 16 trials >= 5 hops"
+    assert (g["hop_count"]["min"], g["hop_count"]["max"]) == (0, 8)
+    tex = stats(paper_series, "--format", "latex").stdout
+    assert "Trial & 1 & 2 & 3 & 4 & 5 & 6 & 7 & 8 & 9 & 10 & 11 & 12 & 13 & 14 & 15 & 16" in tex
+    assert "Number of continuous jumps & " + " & ".join(map(str, PAPER_HOPS)) in tex
+    assert "\\begin{table*}" in tex  # the paper's wide table
+
+
+def test_bootstrap_seed_and_resamples_options(paper_series):
+    glob = f"{paper_series}/*/summary.parquet"
+    x = [r[0] for r in duckdb.sql(f"select cog_jump_height_m from read_parquet('{glob}') "
+                                  "order by trial_id").fetchall()]
+    for seed, n in ((0, N_RESAMPLES), (1, N_RESAMPLES), (3, 2000)):
+        rep = stats_json(paper_series, "--seed", seed, "--resamples", n)
+        want = st.bootstrap((np.asarray(x),), np.mean, n_resamples=n, method="percentile",
+                            rng=np.random.default_rng(seed)).confidence_interval
+        got = rep["groups"][0]["cog_jump_height_m"]["mean_ci"]
+        assert (got["low"], got["high"]) == pytest.approx((want.low, want.high), rel=1e-12)
+        assert rep["settings"]["bootstrap"]["seed"] == seed
+        assert rep["settings"]["bootstrap"]["n_resamples"] == n
+    r0 = stats_json(paper_series)["groups"][0]["cog_jump_height_m"]["mean_ci"]
+    r1 = stats_json(paper_series, "--seed", "1")["groups"][0]["cog_jump_height_m"]["mean_ci"]
+    assert r0 != r1  # the seed matters, and is reported
+    assert stats_json(paper_series)["groups"][0]["cog_jump_height_m"]["mean_ci"] == r0
+
+
 # --------------------------------------------------------------------------- plots
 
 
