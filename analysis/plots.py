@@ -98,6 +98,14 @@ def _phase_legend() -> list[Patch]:
                   label="other phases (seated, push, landing)")]
 
 
+def _groups_legend(fig: Figure, ax: Axes) -> None:
+    """The series figures' legend (one entry per group), under the plot: never over data."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=1, fontsize=8,
+                   frameon=False)
+
+
 def _legend_below(fig: Figure, axes: Sequence[Axes]) -> None:
     """One figure legend under the plots: the lines of ``axes`` and the phase colours."""
     handles: list[Artist] = []
@@ -128,7 +136,8 @@ def _title(run: Path, summary: Mapping[str, Any], source: str) -> str:
     bits = [str(summary.get("trial")), str(summary.get("backend")),
             f"seed {summary.get('seed')}", f"status {summary.get('status')}"]
     if summary.get("hop_count") is not None:
-        bits.append(f"{summary['hop_count']} hops")
+        n = summary["hop_count"]
+        bits.append(f"{n} hop" + ("" if n == 1 else "s"))
     return f"{summary.get('trial_id', run.name)}\n" + " · ".join(bits)
 
 
@@ -316,7 +325,7 @@ def plot_series(records: Sequence[TrialRecord], report: Mapping[str, Any], out_d
     ax.set_ylabel("trials")
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    _groups_legend(fig, ax)
     fig.suptitle("Hop count per trial" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)
     written.append(_save(fig, out / "hop_count_histogram.png"))
 
@@ -353,7 +362,7 @@ def plot_series(records: Sequence[TrialRecord], report: Mapping[str, Any], out_d
     for ax in (ax_a, ax_j):
         ax.grid(alpha=0.3)
     if any_events:
-        ax_a.legend(fontsize=8, loc="best")
+        _groups_legend(fig, ax_a)
     else:
         ax_a.text(0.5, 0.5, "no events.parquet with hops", ha="center", va="center",
                   transform=ax_a.transAxes)
@@ -362,7 +371,7 @@ def plot_series(records: Sequence[TrialRecord], report: Mapping[str, Any], out_d
     written.append(_save(fig, out / "apex_per_hop.png"))
 
     # ---- commanded vs reached ----
-    fig = Figure(figsize=(6.5, 6.5), layout="constrained")
+    fig = Figure(figsize=(6.5, 7.5), layout="constrained")
     ax = fig.subplots()
     lim = 0.0
     for i, g in enumerate(groups):
@@ -383,7 +392,7 @@ def plot_series(records: Sequence[TrialRecord], report: Mapping[str, Any], out_d
     ax.set_xlabel("commanded CoG jump height [m]")
     ax.set_ylabel("reached CoG jump height [m] (best hop)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    _groups_legend(fig, ax)
     fig.suptitle("Commanded vs reached jump height" + (f"\n{_wrap(common, 60)}" if common
                                                         else ""), fontsize=10)
     written.append(_save(fig, out / "commanded_vs_reached.png"))

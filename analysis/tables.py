@@ -83,7 +83,8 @@ def check_by_keys(records: Sequence[TrialRecord], by: Sequence[str]) -> None:
     for key in by:
         if not any(r.config_value(key)[0] for r in records):
             known = sorted({k for r in records for k in r.flat_config})
-            close = difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+            close = [k for k in known if k.startswith(key)][:5] or \
+                difflib.get_close_matches(key, known, n=3, cutoff=0.6)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
             raise StatsInputError(f"unknown --by key {key!r}: not in the resolved config of "
                                   f"any trial read{hint}")
@@ -505,12 +506,22 @@ def _notes(report: Mapping[str, Any]) -> list[str]:
     notes = [f"Read {c['trial_folders']} trial folder(s): {', '.join(bits)}."
              + (f" Skipped {c['skipped_files']} unreadable or foreign file(s)/path(s) "
                 "(named in the warnings)." if c["skipped_files"] else "")]
+    if "A" in report["inputs"]:
+        notes.append(f"Compared: A = {', '.join(report['inputs']['A'])}; "
+                     f"B = {', '.join(report['inputs']['B'])}.")
     notes.append(report["separation"]["note"])
     notes.append(f"Intervals: bootstrap ({bs['implementation']}, method {bs['method']}, "
                  f"{bs['n_resamples']} resamples, seed {bs['seed']}, confidence "
                  f"{bs['confidence_level']:g}); share: {report['settings']['share_interval']}; "
                  f"std: {report['settings']['std']}; CoG jump height: "
                  f"{report['settings']['cog_jump_height']}.")
+    small = [g["hop_count"]["n"] for g in report["groups"] if g["hop_count"]["n"] < 10]
+    if small:
+        mw = (", and a Mann–Whitney p-value cannot get small (3 vs 3: never below 0.1)"
+              if report.get("comparisons") else "")
+        notes.append(f"Few trials (a group has only {min(small)}): bootstrap intervals are "
+                     f"too narrow below about 10 trials{mw}; the Wilson interval stays "
+                     "valid.")
     if report["not_summarised"]:
         notes.append("Killed trials have no summary and no metrics; `ramiel-lab recover "
                      "FOLDER` merges what they flushed and writes one (stats never writes to "
@@ -584,7 +595,7 @@ def render_markdown(report: Mapping[str, Any]) -> str:
 
 _TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
         "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
-        "^": r"\textasciicircum{}", "≥": r"$\geq$", "−": "--", "—": "---", "·": r"$\cdot$",
+        "^": r"\textasciicircum{}", "≥": r"$\geq$", "−": r"$-$", "—": "---", "·": r"$\cdot$",
         "…": r"\ldots{}", "–": "--"}
 
 
