@@ -473,6 +473,16 @@ def test_killed_trial_is_shown_not_recovered(damaged):
     assert not (damaged["killed"] / "summary.parquet").exists()
 
 
+def test_live_trial_is_running_not_killed(damaged):
+    import fcntl
+
+    with open(damaged["killed"] / ".ramiel_lab.lock", "rb") as fh:  # a live recorder's lock
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        rep = stats_json(damaged["root"])
+    (k,) = rep["not_summarised"]
+    assert k["status"] == "running" and "still being recorded" in k["hint"]
+
+
 def test_nothing_readable_exits_2(damaged, tmp_path):
     for args in ([tmp_path / "nothing-here"], [damaged["corrupt"], damaged["foreign"]],
                  [damaged["killed"]]):
@@ -668,8 +678,13 @@ def test_plot_killed_trial_from_its_parts(damaged, tmp_path):
 
 def test_stats_plots(runs, tmp_path):
     out = tmp_path / "figs"
-    r = stats(runs["root"], "--by", "trial.hops", "--plots", out)
+    root = tmp_path / "runs"
+    shutil.copytree(runs["root"], root)
+    bad_events = trial_dirs(next(root.glob("series-*")))[0] / "events.parquet"
+    bad_events.write_bytes(b"PAR1 not really")
+    r = stats(root, "--by", "trial.hops", "--plots", out)
     assert r.exit_code == 0, r.stderr
+    assert f"ramiel-lab: warning: {bad_events}: unreadable Parquet, skipped" in r.stderr
     names = ["hop_count_histogram.png", "apex_per_hop.png", "commanded_vs_reached.png"]
     for n in names:
         assert f"wrote {out / n}" in r.stderr
