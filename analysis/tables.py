@@ -62,7 +62,6 @@ FORMATS = ("markdown", "latex", "csv", "json")
 RECOVER_HINT = "ramiel-lab recover"
 
 
-
 class StatsInputError(ConfigError):
     """A bad ``stats`` request (unknown --by key, nothing readable): one line, exit 2."""
 
@@ -112,9 +111,9 @@ def group_label(key: Mapping[str, Any]) -> str:
     bits = [f"{key['side']}" if key.get("side") else None, key["trial"], key["backend"],
             f"robot {key['robot_instance']}",
             SOURCE_LABELS.get(key["event_source"], f"hop count from {key['event_source']}")]
+    found = key.get("by_found") or {}
     for k, v in (key.get("by") or {}).items():
-        bits.append(f"{k}={_fmt_value(v)}" if v is not None or k in key.get("by_found", {})
-                    else f"{k} not set")
+        bits.append(f"{k}={_fmt_value(v)}" if found.get(k, True) else f"{k} not set")
     return " · ".join(b for b in bits if b)
 
 
@@ -273,7 +272,8 @@ def _pair_groups(groups: Sequence[Mapping[str, Any]]
         if differs:
             notes.append("A and B differ in " + ", ".join(DIMENSION_NAMES.get(d, d)
                                                           for d in differs)
-                         + ": compared across them on purpose, each side pooled within itself.")
+                         + ": the comparison is across that difference (each side is one "
+                           "group); make sure that is the question.")
         return [(ga[0], gb[0], differs)], notes
     bmap = {rest(g): g for g in gb}
     pairs: list[tuple[Mapping[str, Any], Mapping[str, Any], list[str]]] = [
