@@ -23,11 +23,19 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .errors import CalibrationError
+from .errors import CalibrationError, describe_os_error, writable_dir_problem
 from .robot import N_WIRES
 
 SCHEMA_VERSION = 1
 STALE_RESIDUAL_M = 0.003  # RMS wire-length misfit above which a calibration looks stale
+#: in simulation a trial still runs (with a warning) on a calibration whose misfit is at
+#: most this many times the stale threshold (9 mm at the default 3 mm): the EKF turns such
+#: a misfit into pose offsets of a few mm / mrad, which is worth studying; beyond it, and
+#: on hardware beyond the threshold itself, the trial refuses (see control/loop.py)
+MILD_STALE_FACTOR = 3.0
+#: g(jig_pose) recomputed from the robot's wire geometry must match the record's
+#: ``wire_path_at_jig_m`` within this, or the record was made for another geometry
+GEOMETRY_TOL_M = 1e-4
 
 
 @dataclass
@@ -57,6 +65,56 @@ class Calibration:
     def wire_speeds(winding_speed_mps: np.ndarray) -> np.ndarray:
         return -np.asarray(winding_speed_mps)
 
+    def validate(self) -> None:
+        """Check the record on its own (types, sizes, signs, finiteness); raises
+        ValueError naming the field. :meth:`check_robot` checks it against a robot."""
+        if not isinstance(self.calibration_id, str) or not self.calibration_id.strip():
+            raise ValueError(f"calibration_id={self.calibration_id!r} must be a non-empty "
+                             "string")
+        if self.schema_version != SCHEMA_VERSION:
+            raise ValueError(f"schema_version={self.schema_version!r} is not "
+                             f"{SCHEMA_VERSION} (made by another version of ramiel-lab)")
+        for name in ("instance_key", "backend", "robot"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a string")
+        for name, n, required in (("jig_pose", 3, True), ("winding_at_jig_m", N_WIRES, True),
+                                  ("wire_path_at_jig_m", N_WIRES, True),
+                                  ("residual_m", N_WIRES, True), ("check_pose", 3, False),
+                                  ("check_pose_recovered", 3, False),
+                                  ("truth_error_m", N_WIRES, False)):
+            v = getattr(self, name)
+            if v is None and not required:
+                continue
+            try:
+                arr = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                arr = None
+            if arr is None or arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name}={v!r} must be {n} finite numbers")
+        path = np.asarray(self.wire_path_at_jig_m, float)
+        if np.any(path <= 0):
+            raise ValueError(f"wire_path_at_jig_m={self.wire_path_at_jig_m} must be > 0 m "
+                             "(wire path lengths)")
+
+    def check_robot(self, kin: Any, *, where: str = "") -> None:
+        """Check the record against the robot it is used on: the jig pose inside the joint
+        range and the wire paths at the jig pose equal to g(jig_pose) of this robot's
+        geometry. Raises :class:`CalibrationError` that says how to recalibrate."""
+        src = f" ({where})" if where else ""
+        redo = "run `ramiel-lab run trial=calibration` to make a new one"
+        q = np.asarray(self.jig_pose, float)
+        if np.any(q < kin.q_min) or np.any(q > kin.q_max):
+            raise CalibrationError(
+                f"calibration {self.calibration_id}{src}: jig_pose={q.tolist()} is outside "
+                f"the joint range {kin.q_min.tolist()}..{kin.q_max.tolist()}; {redo}")
+        err = np.abs(kin.lengths(q) - np.asarray(self.wire_path_at_jig_m, float))
+        if float(err.max()) > GEOMETRY_TOL_M:
+            raise CalibrationError(
+                f"calibration {self.calibration_id}{src} does not match this robot's wire "
+                f"geometry: wire_path_at_jig_m differs from g(jig_pose) by up to "
+                f"{err.max() * 1e3:.2f} mm (robot.wires changed, or the record was edited); "
+                f"{redo}")
+
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
 
@@ -71,15 +129,15 @@ class Calibration:
             raise CalibrationError(f"calibration file not found: {path}") from None
         except (OSError, ValueError) as e:
             raise CalibrationError(f"malformed calibration file {path}: {e}") from None
+        if not isinstance(data, dict):
+            raise CalibrationError(f"malformed calibration file {path}: not a JSON object")
         try:
             cal = Calibration(**data)
-            for name in ("winding_at_jig_m", "wire_path_at_jig_m"):
-                arr = np.asarray(getattr(cal, name), dtype=float)
-                if arr.shape != (N_WIRES,) or not np.all(np.isfinite(arr)):
-                    raise ValueError(f"{name} must be {N_WIRES} finite numbers")
-            if np.asarray(cal.jig_pose, dtype=float).shape != (3,):
-                raise ValueError("jig_pose must be 3 numbers")
-        except (TypeError, ValueError) as e:
+        except TypeError as e:
+            raise CalibrationError(f"malformed calibration file {path}: {e}") from None
+        try:
+            cal.validate()
+        except ValueError as e:
             raise CalibrationError(f"malformed calibration file {path}: {e}") from None
         return cal
 
@@ -93,15 +151,31 @@ def calibrations_dir(results_dir: Path) -> Path:
 
 
 def save(cal: Calibration, results_dir: Path) -> Path:
-    """Write the record and move this instance's ``latest`` pointer to it (atomically)."""
+    """Write the record and move this instance's ``latest`` pointer to it (atomically).
+    Raises :class:`CalibrationError` (one line) if the folder cannot be written."""
     d = calibrations_dir(results_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    path = d / f"{_safe(cal.calibration_id)}.json"
-    _atomic_write(path, cal.to_json())
-    pointer = {"calibration_id": cal.calibration_id, "path": path.name,
-               "instance_key": cal.instance_key}
-    _atomic_write(d / f"latest-{_safe(cal.instance_key)}.json", json.dumps(pointer, indent=2))
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        path = d / f"{_safe(cal.calibration_id)}.json"
+        _atomic_write(path, cal.to_json())
+        pointer = {"calibration_id": cal.calibration_id, "path": path.name,
+                   "instance_key": cal.instance_key}
+        _atomic_write(d / f"latest-{_safe(cal.instance_key)}.json",
+                      json.dumps(pointer, indent=2))
+    except OSError as e:
+        raise CalibrationError(f"cannot store the calibration in {d}: "
+                               f"{describe_os_error(d, e)}") from None
     return path
+
+
+def check_writable(results_dir: Path) -> None:
+    """Raise :class:`CalibrationError` unless a record can be stored under
+    ``results_dir`` (creates ``calibrations/`` and writes a probe file in it)."""
+    d = calibrations_dir(results_dir)
+    problem = writable_dir_problem(d)
+    if problem:
+        raise CalibrationError(f"cannot store calibrations in {d}: {problem}; make it "
+                               "writable or choose another results_dir")
 
 
 def find_latest(results_dir: Path, instance_key: str) -> Optional[Calibration]:

@@ -5,23 +5,13 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Any, NoReturn, Optional
+from typing import Any, Optional
 
 import click
 
 from . import __version__
-from .errors import RamielError
-
-USAGE_ERROR = 2
-
-
-def one_line(msg: str) -> str:
-    return "; ".join(part.strip() for part in str(msg).splitlines() if part.strip())
-
-
-def _fail(msg: str, code: int = USAGE_ERROR) -> NoReturn:
-    click.echo(f"ramiel-lab: error: {one_line(msg)}", err=True)
-    sys.exit(code)
+from .errors import (USAGE_ERROR, ConfigError, Interrupted, RamielError, describe_os_error,
+                     exit_interrupted, fail, install_sigterm_handler, was_interrupted)
 
 
 # --------------------------------------------------------------------------- config errors
@@ -74,57 +64,113 @@ def _valid_keys(e: Any) -> list[str]:
 
 
 def _validate(argv: list[str], *, check_results: bool = True) -> Any:
-    """Compose the first job of ``argv`` before Hydra runs, so that a config error is
-    one line and exit 2 instead of Hydra's multi-line report."""
+    """Compose every job of ``argv`` before Hydra runs and check it, so that a config
+    error is one line and exit 2 instead of Hydra's multi-line report, and so that
+    nothing (not even Hydra's ``.hydra/`` folder) is written for a run that cannot start.
+
+    ``check_results``: also the run's environment (:func:`ramiel_lab.runner.preflight`:
+    results folder, calibration record or room for one) and that Hydra's output folder
+    is not an existing trial or series folder."""
+    import copy
+
     from hydra._internal.utils import get_args_parser
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import DictConfig, OmegaConf
 
-    from .runner import compose_config, validate_config
+    from .runner import compose_config, preflight, validate_config
 
     args = get_args_parser().parse_args(argv)
+    parser = OverridesParser.create()
     try:
-        parsed = OverridesParser.create().parse_overrides(args.overrides)
+        parsed = parser.parse_overrides(args.overrides)
     except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
-        _fail(describe_config_error(e))
-    first, group_sweeps = [], []
+        fail(describe_config_error(e))
+    first, sweeps, hydra_keys = [], [], []
     for o in parsed:
-        if o.get_key_element().lstrip("+~").startswith("hydra"):
+        key = o.get_key_element()
+        if key.lstrip("+~").startswith("hydra"):
+            hydra_keys.append(key.lstrip("+~"))
             continue
         if o.is_sweep_override():
             if not args.multirun:
-                _fail(f"{o.input_line!r} is a sweep; add -m to run a series")
+                fail(f"{o.input_line!r} is a sweep; add -m to run a series")
             values = list(o.sweep_string_iterator())
-            first.append(f"{o.get_key_element()}={values[0]}")
-            if "." not in o.get_key_element():  # a group choice: every option must exist
-                group_sweeps.append((len(first) - 1, o.get_key_element(), values[1:]))
+            first.append(f"{key}={values[0]}")
+            sweeps.append((len(first) - 1, key, values[1:]))
         else:
             first.append(o.input_line)
     try:
         cfg = compose_config(first)
         validate_config(cfg)
-        for i, key, values in group_sweeps:
+        for i, key, values in sweeps:  # every value of every swept key, one at a time
+            node = OmegaConf.select(cfg, key.lstrip("+~"), default=None)
+            group = key[:1] in "+~" or "/" in key or isinstance(node, DictConfig)
             for v in values:
-                validate_config(compose_config([*first[:i], f"{key}={v}", *first[i + 1:]]))
+                if group:  # a group choice (or an addition): compose that job
+                    job = compose_config([*first[:i], f"{key}={v}", *first[i + 1:]])
+                else:  # a value: set it on a copy of the first job
+                    job = copy.deepcopy(cfg)
+                    OmegaConf.update(job, key, parser.parse_override(f"{key}={v}").value(),
+                                     merge=False)
+                validate_config(job)
+        if check_results:
+            preflight(cfg, echo=lambda _msg: None)  # its warnings come again in the run
+            if hydra_keys:
+                _check_output_dir(first + [a for a in args.overrides if a.lstrip("+~")
+                                           .startswith("hydra")], multirun=args.multirun)
     except RamielError as e:
-        _fail(str(e), e.exit_code)
+        fail(str(e), e.exit_code)
     except Exception as e:  # noqa: BLE001
-        _fail(describe_config_error(e))
-    if not check_results:
-        return cfg
-    results = Path(str(cfg.results_dir))
-    try:
-        results.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        _fail(f"results_dir={str(results)!r} cannot be created: {e.strerror or e}")
-    if not os.access(results, os.W_OK):
-        _fail(f"results_dir={str(results)!r} is not writable")
+        fail(describe_config_error(e))
     return cfg
+
+
+def _check_output_dir(overrides: list[str], *, multirun: bool) -> None:
+    """Refuse an overridden ``hydra.run.dir`` that is an existing trial folder (Hydra would
+    overwrite its ``.hydra/`` record before the trial could refuse), or an overridden
+    ``hydra.sweep.dir`` that already holds a series."""
+    from .runner import TRIAL_RECORD_FILES, compose_config
+
+    try:
+        hcfg = compose_config(overrides, return_hydra_config=True).hydra
+        out = Path(str(hcfg.sweep.dir if multirun else hcfg.run.dir))
+    except Exception:  # noqa: BLE001 - resolved by Hydra at run time (e.g. ${hydra.job...})
+        return
+    key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{key}={str(out)!r} is a file, not a folder")
+    if not out.is_dir():
+        return
+    held = [n for n in (*TRIAL_RECORD_FILES, ".hydra", "multirun.yaml") if (out / n).exists()]
+    if held:
+        what = "series" if multirun else "trial"
+        raise ConfigError(f"{key}={str(out)!r} already holds a {what} ({', '.join(held)}); "
+                          f"refusing to reuse a {what} folder (its records would be "
+                          f"overwritten): choose a new folder or leave {key} at its default")
 
 
 # --------------------------------------------------------------------------- commands
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """Ctrl-C / SIGTERM anywhere in a command (start-up imports, config composition, a
+    trial's start) ends it with one line and exit 130, not click's "Aborted!" and 1.
+    A trial's own loop handles its stop itself (status ``aborted``, data kept)."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            exit_interrupted()
+        except Interrupted as e:
+            exit_interrupted(e)
+        except Exception as e:
+            if was_interrupted(e):  # a stop that library code wrapped (e.g. mid-import)
+                exit_interrupted()
+            raise
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="ramiel-lab")
 def cli() -> None:
     """Run, record and compare RAMIEL experiments (simulation or the real robot).
@@ -161,7 +207,23 @@ def run(hydra_args: tuple[str, ...]) -> None:
     from .hydra_app import hydra_main
 
     sys.argv = ["ramiel-lab run", *argv]
-    hydra_main()
+    # Hydra re-raises instead of printing its own report and exiting 1: a stop that
+    # arrives while Hydra composes or sets up is then still exit 130, a config error one
+    # line (most are caught above, before Hydra starts), and a bug a plain traceback
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        hydra_main()
+    except Exception as e:
+        from hydra.errors import HydraException
+        from omegaconf.errors import OmegaConfBaseException
+
+        if was_interrupted(e):
+            exit_interrupted()
+        if isinstance(e, RamielError):
+            fail(str(e), e.exit_code)
+        if isinstance(e, (HydraException, OmegaConfBaseException)):
+            fail(describe_config_error(e))
+        raise
 
 
 @cli.command()
@@ -201,18 +263,37 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     from .registry import load_backend
     from .robot import robot_params
 
+    problem = _path_problem(path)  # before the (slow) model build
+    if problem:
+        fail(f"cannot write {path}: {problem}")
     cfg = _validate(list(overrides), check_results=False)
     backend_cls = load_backend(cfg.backend.name)
     export = getattr(backend_cls, "export_model", None)
     if export is None:
-        _fail(f"backend {cfg.backend.name!r} has no model to export")
-    xml = export(cfg.backend, robot_params(cfg.robot))
+        fail(f"backend {cfg.backend.name!r} has no model to export")
+    try:
+        xml = export(cfg.backend, robot_params(cfg.robot))
+    except RamielError as e:
+        fail(str(e), e.exit_code)
+    except ValueError as e:  # the simulator rejects the model built from this robot config
+        fail(f"backend {cfg.backend.name!r} cannot build the model from this config: {e}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(xml)
     except OSError as e:
-        _fail(f"cannot write {path}: {e.strerror or e}")
+        fail(f"cannot write {path}: {describe_os_error(path, e)}")
     click.echo(f"wrote {path} ({len(xml)} bytes)")
+
+
+def _path_problem(path: Path) -> Optional[str]:
+    """Why no file can be written at ``path``: it is a folder, or a component of its
+    folder is a file. None otherwise (creates nothing)."""
+    if path.is_dir():
+        return f"{str(path)!r} is a folder"
+    for part in reversed(path.parents):
+        if part.exists() and not part.is_dir():
+            return f"{str(part)!r} is a file, not a folder"
+    return None
 
 
 @cli.command()
@@ -224,10 +305,10 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
     Reading a folder with the library (or `stats`) recovers it automatically too.
     """
     from .registry import load_trial
-    from .results import read_provenance
+    from .results import NotATrialFolderError, read_provenance
     from .results import recover as _recover
 
-    failed = 0
+    failed = skipped = 0
     for d in run_dirs:  # one bad folder must not keep the others from being recovered
         summarize = None
         try:  # the trial's own metrics (hop counts, heights) for what was recorded
@@ -236,20 +317,35 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
             pass
         try:
             report = _recover(d, summarize=summarize)
+        except NotATrialFolderError as e:  # (branch defects) a glob also matches these
+            skipped += 1
+            click.echo(f"ramiel-lab: {'error' if len(run_dirs) == 1 else 'note'}: {d}: "
+                       f"{e}{'' if len(run_dirs) == 1 else '; skipped'}", err=True)
+            continue
         except RamielError as e:
             failed += 1
             click.echo(f"ramiel-lab: error: {d}: {e}", err=True)
             continue
         click.echo(f"{d}: {report}")
-    if failed:
+    if failed or skipped == len(run_dirs):
         sys.exit(USAGE_ERROR)
 
 
 def main() -> None:
+    """The ``ramiel-lab`` console script."""
+    install_sigterm_handler()  # first: a kill during start-up is a clean stop too
     try:
-        cli(standalone_mode=True)
+        rv = cli.main(standalone_mode=False)
+    except click.exceptions.Abort:  # Ctrl-C outside a command (while parsing arguments)
+        exit_interrupted()
+    except KeyboardInterrupt:
+        exit_interrupted()
+    except click.ClickException as e:
+        e.show()
+        sys.exit(e.exit_code)
     except RamielError as e:
-        _fail(str(e), e.exit_code)
+        fail(str(e), e.exit_code)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,6 +12,10 @@
 
 from __future__ import annotations
 
+import logging
+import os
+from typing import Any, Callable, NoReturn, Optional
+
 
 class RamielError(Exception):
     """Base class of every error ramiel-lab raises on purpose."""
@@ -51,3 +55,152 @@ class BackendStateError(BackendError):
 
 class BackendFault(BackendError):
     """The robot or simulator reported a fault; the drives have been disabled."""
+
+
+# --------------------------------------------------------------------------- user-facing exits
+# Shared by the CLI (``ramiel_lab.cli``) and the Hydra app (``ramiel_lab.hydra_app``): the
+# one place that decides how a user mistake or a stop looks on the terminal.
+
+USAGE_ERROR = 2  #: exit code of a usage / configuration error
+INTERRUPTED = 130  #: exit code of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT)
+
+
+def one_line(msg: object) -> str:
+    """``msg`` as one line: its non-blank lines joined with "; "."""
+    return "; ".join(part.strip() for part in str(msg).splitlines() if part.strip())
+
+
+def fail(msg: object, code: int = USAGE_ERROR) -> NoReturn:
+    """Print ``ramiel-lab: error: <msg>`` (one line) on stderr and exit with ``code``.
+    After a Ctrl-C/SIGTERM the stop wins: library code may have turned the
+    KeyboardInterrupt into the error being reported (see :func:`was_interrupted`)."""
+    import sys
+
+    if _interrupted:
+        exit_interrupted()
+
+    sys.stdout.flush()
+    sys.stderr.write(f"ramiel-lab: error: {one_line(msg)}\n")
+    sys.stderr.flush()
+    raise SystemExit(code)
+
+
+def exit_interrupted(msg: object = "interrupted (Ctrl-C/SIGTERM)") -> NoReturn:
+    """Print ``ramiel-lab: <msg>`` (one line) on stderr and exit 130."""
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.write(f"ramiel-lab: {one_line(msg)}\n")
+    sys.stderr.flush()
+    raise SystemExit(INTERRUPTED)
+
+
+_interrupted = False  # set by the handler below: a stop was asked for in this process
+
+
+def raise_keyboard_interrupt(signum: int, frame: object) -> None:  # noqa: ARG001
+    """Signal handler: note the stop (:func:`was_interrupted`), raise KeyboardInterrupt."""
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def note_interrupted() -> None:
+    """Record that the operator stopped this process (a stop handled elsewhere, e.g.
+    one that waited until a record was complete): :func:`was_interrupted` is then True."""
+    global _interrupted
+    _interrupted = True
+
+
+def install_sigterm_handler() -> bool:
+    """Make SIGTERM raise :class:`KeyboardInterrupt` (a ``kill`` stops a run the same safe
+    way as Ctrl-C), and note every such stop (and Ctrl-C's) for :func:`was_interrupted`.
+    A SIGINT the parent ignores (a background job) stays ignored. Only from the main
+    thread; returns whether the handlers were installed."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, raise_keyboard_interrupt)
+    return True
+
+
+def was_interrupted(exc: Optional[BaseException] = None) -> bool:
+    """Whether a Ctrl-C/SIGTERM stopped this process, or ``exc`` stems from one. Library
+    code sometimes turns the KeyboardInterrupt into another exception (Python wraps one
+    raised while a class is created in a RuntimeError; Hydra reports any exception of a
+    job), so a stop must be recognised by its cause, not only by its type."""
+    seen: list[BaseException] = []
+    e = exc
+    while e is not None and not any(e is x for x in seen):
+        if isinstance(e, (KeyboardInterrupt, Interrupted)):
+            return True
+        seen.append(e)
+        e = e.__cause__ or e.__context__
+    return _interrupted
+
+
+def describe_os_error(path: os.PathLike[str] | str, exc: OSError) -> str:
+    """Why ``path`` cannot be created or written, in words. Names the path component that
+    is a regular file, where the OS only says "File exists" or "Not a directory"."""
+    from pathlib import Path
+
+    p = Path(path)
+    for part in [*reversed(p.parents), p]:
+        if part.exists() and not part.is_dir() and (part != p or isinstance(
+                exc, (FileExistsError, NotADirectoryError))):
+            return f"{str(part)!r} is a file, not a folder"
+    reason = exc.strerror or str(exc)
+    name = getattr(exc, "filename", None)
+    return f"{reason}: {name}" if name and str(name) != str(p) else reason
+
+
+def writable_dir_problem(d: os.PathLike[str] | str) -> Optional[str]:
+    """Why no file could be written in folder ``d`` (which need not exist yet), in words;
+    None if one can. Writes (and removes) a probe file in ``d``, or in its nearest
+    existing ancestor if ``d`` does not exist yet: creates no folder. A probe, not
+    ``os.access``: permission bits do not stop root, an immutable or read-only-mounted
+    folder does."""
+    from pathlib import Path
+
+    d = Path(d)
+    here = d
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    for part in [*reversed(d.parents), d]:  # a file where a folder must be
+        if part.exists() and not part.is_dir():
+            return f"{str(part)!r} is a file, not a folder"
+    probe = here / f".ramiel-write-probe-{os.getpid()}"
+    try:
+        with open(probe, "w"):
+            pass
+        probe.unlink()
+    except OSError as e:
+        where = "in it" if here == d else f"in {str(here)!r}"
+        return f"no new file can be created {where} ({e.strerror or e})"
+    return None
+
+
+# --------------------------------------------------------------------------- warnings
+
+#: set on a log record whose text was also printed for the operator (see :func:`warn`)
+ECHOED = "ramiel_echoed"
+
+
+def warn(msg: str, *, echo: Callable[[str], Any] = print,
+         logger: Optional[logging.Logger] = None) -> None:
+    """Tell the operator once (``warning: <msg>`` through ``echo``) and keep it in the
+    log (the run's log file). The log record is marked :data:`ECHOED`, so a console log
+    handler with :class:`SkipEchoed` does not print it a second time."""
+    (logger or logging.getLogger("ramiel_lab")).warning(msg, extra={ECHOED: True})
+    echo(f"warning: {msg}")
+
+
+class SkipEchoed(logging.Filter):
+    """For console handlers: drop records that :func:`warn` already printed."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not getattr(record, ECHOED, False)

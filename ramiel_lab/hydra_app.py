@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import shutil
 import sys
 from pathlib import Path
 
@@ -11,13 +13,16 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from .cli import _fail
-from .errors import RamielError
+from .errors import (INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted,
+                     fail)
 from .registry import register_all_configs
-from .runner import register_resolvers, run_trial
+from .runner import TRIAL_RECORD_FILES, register_resolvers, run_trial
 
 register_all_configs()
 register_resolvers()
+
+#: what Hydra writes into a job's folder before the job runs
+HYDRA_FILES = (".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml")
 
 
 def print_result(result) -> None:
@@ -34,19 +39,65 @@ def print_result(result) -> None:
     click.echo(f"results: {result.run_dir}")
 
 
+def quiet_echoed_console_logs() -> None:
+    """Warnings the runner prints for the operator are also logged (for the run's log
+    file); keep Hydra's console handler from printing them a second time."""
+    for h in logging.getLogger().handlers:
+        if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler) \
+                and not any(isinstance(f, SkipEchoed) for f in h.filters):
+            h.addFilter(SkipEchoed())
+
+
+def remove_unrecorded_job_dir(run_dir: Path, *, multirun: bool) -> None:
+    """A job that stopped before its trial's recorder started leaves only what Hydra put
+    there (``.hydra/``, the job's log file): remove that, and the folder if it is then
+    empty (and a series folder left with only ``multirun.yaml``). A folder that holds a
+    trial record is never touched."""
+    if not run_dir.is_dir() or any((run_dir / n).exists() for n in TRIAL_RECORD_FILES):
+        return
+    root = logging.getLogger()
+    for h in list(root.handlers):  # Hydra's file handler writes the job's log in run_dir
+        if isinstance(h, logging.FileHandler) and Path(h.baseFilename).parent == run_dir:
+            h.close()
+            root.removeHandler(h)
+            Path(h.baseFilename).unlink(missing_ok=True)
+    for name in HYDRA_FILES:
+        (run_dir / name).unlink(missing_ok=True)
+    for d in (run_dir / ".hydra", run_dir):
+        try:
+            d.rmdir()  # only if empty: anything else in there stays
+        except OSError:
+            return
+    if multirun:
+        series = run_dir.parent
+        if sorted(p.name for p in series.iterdir()) == ["multirun.yaml"]:
+            shutil.rmtree(series, ignore_errors=True)
+
+
 @hydra.main(config_path="pkg://ramiel_lab_conf", config_name="config", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
-    if hc.mode == RunMode.MULTIRUN and cfg.series_id is None:
+    multirun = hc.mode == RunMode.MULTIRUN
+    quiet_echoed_console_logs()
+    if multirun and cfg.series_id is None:
         with open_dict(cfg):
             cfg.series_id = Path(hc.sweep.dir).name
     try:
         result = run_trial(cfg, run_dir, echo=click.echo)
+    except (Interrupted, KeyboardInterrupt) as e:
+        remove_unrecorded_job_dir(run_dir, multirun=multirun)
+        exit_interrupted(e if isinstance(e, Interrupted) else
+                         "interrupted (Ctrl-C/SIGTERM) before the trial started; nothing "
+                         "was recorded for it")
     except RamielError as e:
-        _fail(str(e), e.exit_code)
+        remove_unrecorded_job_dir(run_dir, multirun=multirun)
+        fail(e, e.exit_code)
+    except BaseException:  # a bug: keep any record, drop Hydra's litter, show the traceback
+        remove_unrecorded_job_dir(run_dir, multirun=multirun)
+        raise
     print_result(result)
     if result.interrupted:  # Ctrl-C also ends a series
-        sys.exit(130)
+        sys.exit(INTERRUPTED)
     if result.refused:
         sys.exit(2)

@@ -9,23 +9,35 @@ import datetime as _dt
 import logging
 import signal
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import calibration as calib
 from .backend import instance_key
-from .errors import BackendFault, CalibrationError, ConfigError, Interrupted
+from .errors import (BackendFault, CalibrationError, ConfigError, Interrupted,
+                     describe_os_error, note_interrupted, raise_keyboard_interrupt, warn,
+                     was_interrupted,
+                     writable_dir_problem)
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
 from .trial import TrialContext, TrialOutcome, TrialTimeout
+from .validation import validate_config
 
 log = logging.getLogger("ramiel_lab")
+# a library: say nothing unless the application configures logging (``ramiel-lab run``
+# does, through Hydra); what the operator must see goes through ``echo``
+log.addHandler(logging.NullHandler())
+
+#: what a trial folder holds once its recorder has started (Hydra's ``.hydra/`` and log
+#: file are not a record)
+TRIAL_RECORD_FILES = ("provenance.json", "summary.parquet", "timeseries.parquet",
+                      "timeseries.parts", "events.parquet")
 
 
 @dataclass
@@ -57,7 +69,7 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ramiel_series_dirname", series_dirname, use_cache=True)
 
 
-def compose_config(overrides: list[str] = ()) -> DictConfig:
+def compose_config(overrides: list[str] = (), *, return_hydra_config: bool = False) -> DictConfig:
     """Compose the config as ``ramiel-lab run`` would (for tests and scripts)."""
     from hydra import compose, initialize_config_module
 
@@ -68,19 +80,19 @@ def compose_config(overrides: list[str] = ()) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
 
     if GlobalHydra.instance().is_initialized():  # inside `ramiel-lab run` (hydra.main)
-        return compose("config", overrides=list(overrides))
+        return compose("config", overrides=list(overrides),
+                       return_hydra_config=return_hydra_config)
     with initialize_config_module("ramiel_lab_conf", version_base="1.3"):
-        return compose("config", overrides=list(overrides))
+        return compose("config", overrides=list(overrides),
+                       return_hydra_config=return_hydra_config)
 
 
 @contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops a trial the same safe way as Ctrl-C."""
-    def handler(signum, frame):  # noqa: ARG001
-        raise KeyboardInterrupt(f"signal {signum}")
-
+    """SIGTERM stops a trial the same safe way as Ctrl-C (the CLI installs the same
+    handler at start-up; this is for library callers)."""
     try:
-        old = signal.signal(signal.SIGTERM, handler)
+        old = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
     except ValueError:  # not in the main thread
         yield
         return
@@ -90,109 +102,230 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def resolve_calibration(cfg: DictConfig, backend_cls: type, robot, *,
-                        echo: Callable[[str], None]) -> calib.Calibration:
+def find_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
+                     echo: Callable[[str], None] = print) -> Optional[calib.Calibration]:
+    """The calibration record ``cfg.calibration`` names, checked against the robot; None
+    if ``latest`` is asked for and this simulated instance has none yet (the caller
+    calibrates first). Runs nothing. Raises :class:`CalibrationError` for a missing,
+    malformed or mismatched record, and on hardware when there is none."""
     results_dir = Path(cfg.results_dir)
     key = instance_key(backend_cls, robot)
+    kin = WireKinematics(robot)
     if cfg.calibration != "latest":
         cal = calib.Calibration.from_file(Path(cfg.calibration))
+        cal.check_robot(kin, where=f"calibration={cfg.calibration}")
         if cal.instance_key != key:
-            log.warning("calibration %s was made for %s, this robot is %s",
-                        cal.calibration_id, cal.instance_key, key)
-            echo(f"warning: calibration {cal.calibration_id} was made for {cal.instance_key}, "
-                 f"not {key}; expect large wire-length residuals")
+            warn(f"calibration {cal.calibration_id} was made for {cal.instance_key}, "
+                 f"not {key}; expect large wire-length residuals", echo=echo, logger=log)
         return cal
     cal = calib.find_latest(results_dir, key)
     if cal is not None:
+        cal.check_robot(kin, where=f"the latest for {key}")
         return cal
     if not backend_cls.is_simulation:
         raise CalibrationError(
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
+    return None
+
+
+@contextmanager
+def _stops_deferred() -> Iterator[list[int]]:
+    """Ctrl-C / SIGTERM wait until the block is done: going limp, the stop tick and
+    writing the record are never cut short by a stop. Yields the signals that came
+    (the caller acts on them after the block). Main thread only; elsewhere a no-op."""
+    came: list[int] = []
+
+    def note(signum: int, frame: Any) -> None:  # noqa: ARG001
+        came.append(signum)
+
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                old[sig] = signal.signal(sig, note)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        yield came
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def resolve_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
+                        echo: Callable[[str], None]) -> calib.Calibration:
+    """:func:`find_calibration`; in simulation, without one, run the jig routine first."""
+    cal = find_calibration(cfg, backend_cls, robot, echo=echo)
+    if cal is not None:
+        return cal
+    key = instance_key(backend_cls, robot)
     echo(f"no calibration for robot instance {key}: running the jig routine first")
     result = run_trial(cfg_with_trial(cfg, "calibration"), None, echo=echo)
+    if result.interrupted and result.status == "completed":  # stopped while it finished
+        raise Interrupted(f"interrupted (Ctrl-C/SIGTERM) right after the automatic "
+                          f"calibration (stored, see {result.run_dir}); the trial did not "
+                          "start")
     if result.interrupted:
         raise Interrupted(f"interrupted during the automatic calibration; data kept in "
                           f"{result.run_dir}")
     if result.status != "completed":
         raise CalibrationError(f"automatic calibration failed ({result.summary['status_reason']}); "
                                f"see {result.run_dir}")
-    cal = calib.find_latest(results_dir, key)
+    cal = calib.find_latest(Path(cfg.results_dir), key)
     assert cal is not None
     return cal
 
 
 def cfg_with_trial(cfg: DictConfig, trial: str) -> DictConfig:
-    """The same config (robot, backend, results root) with another trial's defaults."""
-    overrides = [f"trial={trial}", f"robot.instance.seed={cfg.robot.instance.seed}",
-                 f"results_dir={cfg.results_dir}", f"seed={cfg.seed}"]
-    sub = compose_config(overrides)
-    sub.robot = cfg.robot
-    sub.backend = cfg.backend
-    sub.control_rate_hz = cfg.control_rate_hz
+    """The same robot, backend, control rate, seed and results root with another trial's
+    defaults (and the default controller, estimator and settings otherwise).
+
+    Only the trial *choice* goes through an override; every value is set on the config
+    object, so a value that would need quoting in an override (``results_dir`` with
+    ``=``, ``,``, quotes or non-ASCII) is carried over unchanged."""
+    sub = compose_config([f"trial={trial}"])
+    with open_dict(sub):
+        sub.robot = cfg.robot
+        sub.backend = cfg.backend
+        sub.control_rate_hz = cfg.control_rate_hz
+        sub.results_dir = cfg.results_dir
+        sub.seed = cfg.seed
     return sub
 
 
-def validate_config(cfg: DictConfig) -> None:
-    """Checks the schemas cannot express (ranges); raises ConfigError naming the key."""
-    if not float(cfg.control_rate_hz) > 0:
-        raise ConfigError(f"control_rate_hz={cfg.control_rate_hz} must be > 0")
-    if int(cfg.seed) < 0:
-        raise ConfigError(f"seed={cfg.seed} must be >= 0")
-    if not float(cfg.trial.max_duration_s) > 0:
-        raise ConfigError(f"trial.max_duration_s={cfg.trial.max_duration_s} must be > 0")
+def holds_trial(run_dir: Path) -> list[str]:
+    """The trial-record files already in ``run_dir`` (empty: not a trial folder)."""
+    run_dir = Path(run_dir)
+    return [n for n in TRIAL_RECORD_FILES if (run_dir / n).exists()]
 
 
+def check_writable_dir(d: Path, what: str) -> None:
+    """Raise ConfigError unless folder ``d`` can be created and written."""
+    problem = writable_dir_problem(d)
+    if problem:
+        raise ConfigError(f"{what}={str(d)!r} cannot be written: {problem}")
+
+
+def preflight(cfg: DictConfig, *, run_dir: Optional[Path] = None,
+              echo: Callable[[str], None] = print) -> Optional[calib.Calibration]:
+    """Everything that can be checked before anything is written or moves: the config's
+    ranges, the results folder, the calibration (record checked against the robot, or
+    room to store the automatic one), and that ``run_dir`` is no trial folder yet.
+    Returns the calibration the trial will use if it exists already."""
+    trial_cls = load_trial(cfg.trial.name)
+    backend_cls = load_backend(cfg.backend.name)
+    validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
+    if run_dir is not None:
+        run_dir = Path(run_dir)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"trial folder {str(run_dir)!r} is a file")
+        held = holds_trial(run_dir)
+        if held:
+            raise ConfigError(f"{run_dir} already holds a trial ({', '.join(held)}); refusing "
+                              "to reuse a trial folder: choose a new one")
+    results_dir = Path(cfg.results_dir)
+    check_writable_dir(results_dir, "results_dir")
+    cal = None
+    if trial_cls.needs_calibration:
+        cal = find_calibration(cfg, backend_cls, robot_params(cfg.robot), echo=echo)
+    if trial_cls.writes_calibration or (trial_cls.needs_calibration and cal is None):
+        calib.check_writable(results_dir)
+    return cal
+
+
+def _sigterm_wrapped(fn: Callable[..., Any]) -> Callable[..., Any]:
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with _sigterm_as_interrupt():
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+@_sigterm_wrapped
 def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
               echo: Callable[[str], None] = print) -> TrialResult:
     """Run the trial ``cfg`` describes and record it in ``run_dir`` (default: a new folder
-    under ``cfg.results_dir``). Ctrl-C/SIGTERM stop it safely with status ``aborted``."""
+    under ``cfg.results_dir``). Ctrl-C/SIGTERM stop it safely with status ``aborted``.
+
+    Before anything is written or moves, :func:`preflight` checks the whole config, the
+    folders and the calibration (ConfigError, one line). The trial folder is created when
+    the recorder starts, after the backend is up: a stop before that raises
+    :class:`Interrupted` and leaves no folder for this trial."""
     from .provenance import base_provenance
     from .results import TrialRecorder
 
-    validate_config(cfg)
     trial_cls = load_trial(cfg.trial.name)
     backend_cls = load_backend(cfg.backend.name)
-    robot = robot_params(cfg.robot)
-    kin = WireKinematics(robot)
-    cal = resolve_calibration(cfg, backend_cls, robot, echo=echo) \
-        if trial_cls.needs_calibration else None
+    backend = None
+    try:
+        cal = preflight(cfg, run_dir=run_dir, echo=echo)
+        robot = robot_params(cfg.robot)
+        kin = WireKinematics(robot)
+        if trial_cls.needs_calibration and cal is None:
+            cal = resolve_calibration(cfg, backend_cls, robot, echo=echo)
 
-    if run_dir is None:
-        run_dir = Path(cfg.results_dir) / trial_dirname(cfg.trial.name, cfg.seed)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    trial_id = run_dir.name
-    resolved_yaml = OmegaConf.to_yaml(cfg, resolve=True)
-    prov = base_provenance(
-        trial_id=trial_id, trial=cfg.trial.name, backend=cfg.backend.name, seed=int(cfg.seed),
-        series_id=cfg.series_id, calibration_id=cal.calibration_id if cal else None,
-        robot_instance=instance_key(backend_cls, robot))
-    base = {"trial_id": trial_id, "trial": cfg.trial.name, "backend": cfg.backend.name,
-            "seed": int(cfg.seed), "series_id": cfg.series_id,
-            "calibration_id": cal.calibration_id if cal else None}
+        if run_dir is None:
+            run_dir = Path(cfg.results_dir) / trial_dirname(cfg.trial.name, cfg.seed)
+        run_dir = Path(run_dir)
+        trial_id = run_dir.name
+        resolved_yaml = OmegaConf.to_yaml(cfg, resolve=True)
+        prov = base_provenance(
+            trial_id=trial_id, trial=cfg.trial.name, backend=cfg.backend.name,
+            seed=int(cfg.seed), series_id=cfg.series_id,
+            calibration_id=cal.calibration_id if cal else None,
+            robot_instance=instance_key(backend_cls, robot))
+        base = {"trial_id": trial_id, "trial": cfg.trial.name, "backend": cfg.backend.name,
+                "seed": int(cfg.seed), "series_id": cfg.series_id,
+                "calibration_id": cal.calibration_id if cal else None}
+        rng = np.random.default_rng(int(cfg.seed))
+        try:  # a backend that cannot be built from this config is a config error
+            backend = backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz,
+                                  rng=rng)
+            backend.connect()
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"backend {cfg.backend.name!r} cannot be built from this "
+                              f"config: {e}") from e
+        prov["backend_info"] = backend.describe()
+        try:  # the recorder creates the trial folder; a stop meanwhile waits for it
+            with _stops_deferred() as stop_at_start:
+                rec_cm = TrialRecorder(run_dir, prov, resolved_yaml)
+        except OSError as e:
+            raise ConfigError(f"cannot record the trial in {run_dir}: "
+                              f"{describe_os_error(run_dir, e)}") from None
+    except KeyboardInterrupt:
+        if backend is not None:
+            _shutdown(backend)
+        raise Interrupted("interrupted (Ctrl-C/SIGTERM) before the trial started; nothing "
+                          "was recorded for it") from None
+    except BaseException as e:
+        if backend is not None:
+            _shutdown(backend)
+        if isinstance(e, Exception) and not isinstance(e, Interrupted) and \
+                was_interrupted(e):  # a stop that library code wrapped (e.g. mid-import)
+            raise Interrupted("interrupted (Ctrl-C/SIGTERM) before the trial started; "
+                              "nothing was recorded for it") from None
+        raise
 
     t_wall0 = time.monotonic()
-    rng = np.random.default_rng(int(cfg.seed))
     outcome: TrialOutcome
     interrupted = False
     partial = False  # the trial did not return its own outcome: summarise what was logged
     crash: Optional[BaseException] = None
-    try:  # a backend that cannot be built from this config is a config error, not a trial
-        backend = backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz, rng=rng)
-        backend.connect()
-    except (ValueError, TypeError) as e:
-        raise ConfigError(f"backend {cfg.backend.name!r} cannot be built from this config: "
-                          f"{e}") from e
-    with backend as be, _sigterm_as_interrupt():
-        prov["backend_info"] = be.describe()
-        with TrialRecorder(run_dir, prov, resolved_yaml) as rec:
+    trial = None
+    late: list[int] = []  # stops that came while the trial was finishing
+    with ExitStack() as stops, backend as be:  # (stops: closed last, see finally)
+        with rec_cm as rec:
             duration_s = float("nan")
-            ctx = TrialContext(cfg=cfg, robot=robot, kin=kin, backend=be, recorder=rec,
-                               rng=rng, run_dir=run_dir, calibration=cal, log=log,
-                               echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
-            trial = trial_cls(cfg.trial, ctx)
-            try:
+            try:  # from here every stop leaves a complete record
+                if stop_at_start:  # came while the folder was being made: record that
+                    raise KeyboardInterrupt(f"signal {stop_at_start[0]}")
+                ctx = TrialContext(cfg=cfg, robot=robot, kin=kin, backend=be, recorder=rec,
+                                   rng=rng, run_dir=run_dir, calibration=cal, log=log,
+                                   echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
+                trial = trial_cls(cfg.trial, ctx)
                 be.enable()
                 outcome = trial.run()
             except KeyboardInterrupt:
@@ -210,8 +343,10 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
             except Exception as e:  # a bug: go limp, keep the data, record it, re-raise
                 crash, partial = e, True
                 outcome = TrialOutcome("fault", f"internal error: {type(e).__name__}: {e}")
-            finally:
-                if partial and be.enabled:
+            finally:  # from here a stop waits: limp, stop tick and record come first
+                late = stops.enter_context(_stops_deferred())
+                if partial and be.enabled and trial is not None:
+                    ctx.stopping = True  # the stop tick is applied and logged, not re-raised
                     try:
                         trial.on_stop()
                     except BaseException as e:  # noqa: BLE001 - never delay going limp
@@ -237,11 +372,25 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
             if outcome.events is not None:
                 rec.write_events(outcome.events)
             rec.finish(summary)
+    if late:  # the record is complete (as the trial ended); the stop still ends the run
+        note_interrupted()
     if crash is not None:
         raise crash
     if interrupted:
         echo(f"aborted: {outcome.status_reason}; data kept in {run_dir}")
+    elif late:
+        interrupted = True
+        echo(f"stopped (Ctrl-C/SIGTERM) while the trial was finishing: its record was "
+             f"completed first (status {outcome.status}); data in {run_dir}")
     return TrialResult(run_dir, summary, interrupted, outcome.refused)
+
+
+def _shutdown(be: Any) -> None:
+    """Release a backend whose trial never started; never raises."""
+    try:
+        be.shutdown()
+    except BaseException as e:  # noqa: BLE001 - already on an error path
+        log.error("shutting the backend down failed: %s", e)
 
 
 def _limp(be: Any) -> str:

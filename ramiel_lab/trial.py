@@ -18,7 +18,7 @@ import numpy as np
 
 from .backend import AppliedCommand, Backend, Command, SensorReading
 from .calibration import Calibration
-from .errors import BackendFault
+from .errors import BackendFault, warn
 from .kinematics import WireKinematics
 from .robot import JOINT_NAMES, N_WIRES, RobotParams
 
@@ -52,6 +52,10 @@ class TrialContext:
     log: logging.Logger
     echo: Any = print  # user-facing progress lines
     max_duration_s: float = float("inf")  # trial time limit, enforced in tick()
+    #: set by the runner while the trial's stop hook runs: tick() then neither enforces
+    #: the time limit nor raises the backend's faults, so the zero-current tick that ends
+    #: a stopped trial is applied *and logged* (the runner goes limp right after)
+    stopping: bool = False
 
     @property
     def dt_s(self) -> float:
@@ -62,12 +66,19 @@ class TrialContext:
         applied = self.backend.command(cmd)
         self.backend.step()
         reading = self.backend.read()
+        if self.stopping:
+            return applied, reading
         if reading.faults:
             raise BackendFault("; ".join(reading.faults))
         if reading.t_s > self.max_duration_s:
             raise TrialTimeout(f"time limit trial.max_duration_s={self.max_duration_s:g} s "
                                "reached")
         return applied, reading
+
+    def warn(self, msg: str) -> None:
+        """A warning for the operator: printed once (``warning: ...``) and kept in the
+        run's log file (see :func:`ramiel_lab.errors.warn`)."""
+        warn(msg, echo=self.echo, logger=self.log)
 
     def log_tick(self, reading: SensorReading, applied: Optional[AppliedCommand], *,
                  phase: str, tension_cmd_n: np.ndarray = _NAN6,
@@ -127,6 +138,20 @@ class Trial(ABC):
     name: ClassVar[str] = "abstract"
     config_schema: ClassVar[type] = object
     needs_calibration: ClassVar[bool] = True
+    #: the trial stores a calibration record under ``<results_dir>/calibrations/``
+    writes_calibration: ClassVar[bool] = False
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Range checks of this trial's settings (``cfg.trial``, with the whole composed
+        config for context): raise :class:`ramiel_lab.errors.ConfigError` naming the key
+        and its valid range. Runs before anything is written or moves (``ramiel-lab run``
+        before Hydra starts, :func:`ramiel_lab.runner.run_trial` before the backend).
+        Subclasses extend it (call ``super().check_config(cfg)``) with the helpers of
+        :mod:`ramiel_lab.validation`."""
+        from .validation import number
+
+        number(cfg, "trial.max_duration_s", gt=0)
 
     def __init__(self, cfg: Any, ctx: TrialContext) -> None:
         self.cfg = cfg

@@ -41,7 +41,7 @@ def test_version_and_help(tmp_path):
     ("robot.leg.mass_kg=heavy", "robot.leg.mass_kg"),
     ("seed=[1", "seed=[1"),
     ("seed=-1", "seed=-1 must be >= 0"),
-    ("robot.leg.mass_kg=-1", "cannot be built"),
+    ("robot.leg.mass_kg=-1", "robot.leg.mass_kg=-1.0 must be > 0 kg"),
     ("trial.jig_pose=[5,0,0.4]", "outside the joint range"),
 ])
 def test_bad_override_is_one_line_exit_2(tmp_path, override, needle):

@@ -20,10 +20,12 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ramiel_lab import calibration as calib
+from ramiel_lab import validation as v
 from ramiel_lab.backend import Backend, Command, instance_key
 from ramiel_lab.config import TrialConfig
 from ramiel_lab.robot import N_WIRES
@@ -50,22 +52,24 @@ class CalibrationTrial(Trial):
     name = "calibration"
     config_schema = CalibrationTrialConfig
     needs_calibration = False
+    writes_calibration = True
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        v.pose_in_range(cfg, "trial.jig_pose")
+        v.pose_in_range(cfg, "trial.check_pose")
+        v.number(cfg, "trial.winding_tension_n", gt=0,
+                 le=(float(v.get(cfg, "robot.wire.max_tension_n")), "robot.wire.max_tension_n"))
+        for name in ("taut_speed_threshold_mps", "dwell_s", "timeout_s", "check_move_s",
+                     "check_settle_s", "max_pose_error_rad", "max_pose_error_m"):
+            v.number(cfg, f"trial.{name}", gt=0)
 
     def run(self) -> TrialOutcome:
         c, ctx = self.cfg, self.ctx
         be, kin = ctx.backend, ctx.kin
         q_jig = np.asarray(c.jig_pose, float)
         q_chk = np.asarray(c.check_pose, float)
-        for name, q in (("jig_pose", q_jig), ("check_pose", q_chk)):
-            if q.shape != (3,) or np.any(q < kin.q_min) or np.any(q > kin.q_max):
-                return TrialOutcome("aborted", f"refused: trial.{name}={q.tolist()} is outside "
-                                    f"the joint range {kin.q_min.tolist()}..{kin.q_max.tolist()}",
-                                    refused=True)
-        for name in ("winding_tension_n", "taut_speed_threshold_mps", "dwell_s", "timeout_s",
-                     "check_move_s", "check_settle_s"):
-            if not float(getattr(c, name)) > 0:
-                return TrialOutcome("aborted", f"refused: trial.{name}={getattr(c, name)} must "
-                                    "be > 0", refused=True)
         can_move_jig = type(be).move_jig is not Backend.move_jig
         be.attach_jig(q_jig)
         ctx.echo(f"calibration: jig at roll={q_jig[0]:+.3f} rad pitch={q_jig[1]:+.3f} rad "

@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from ramiel_lab import events as ev
+from ramiel_lab import validation as v
 from ramiel_lab.config import TrialConfig
 from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
@@ -88,6 +89,21 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        t = "trial"
+        v.number(cfg, f"{t}.tilt_limit_rad", gt=0, le=(math.pi / 2, "pi/2"))
+        q_lo, q_hi = v.joint_range(cfg)
+        half = min(q_hi[0] - q_lo[0], q_hi[1] - q_lo[1]) / 2
+        v.number(cfg, f"{t}.joint_margin_rad", ge=0, lt=(half, "half the roll/pitch range"))
+        v.number(cfg, f"{t}.fall_height_m", ge=0)
+        v.number(cfg, f"{t}.seated_tilt_rad", gt=0, le=(math.pi / 2, "pi/2"))
+        v.number(cfg, f"{t}.seated_height_tol_m", gt=0)
+        v.numbers(cfg, f"{t}.push_force_n", 3, what="x, y, z")
+        v.number(cfg, f"{t}.push_at_hop", ge=0, integer=True)
+        v.number(cfg, f"{t}.push_duration_s", ge=0)
 
     def _maybe_viewer(self) -> None:
         """``viewer=true``: open the backend's viewer (MuJoCo's passive viewer); a clear
@@ -203,7 +219,7 @@ class _HopTrial(ClosedLoopTrial):
 
     def _timeseries(self) -> pd.DataFrame:
         mem = dict(self.__dict__.get("_mem", {}))
-        if mem and all(v is None for v in mem["foot_contact"]):
+        if mem and all(x is None for x in mem["foot_contact"]):
             del mem["foot_contact"]  # hardware: no contact truth
         ts = pd.DataFrame(mem)
         ts["commanded_cog_height_m"] = self.extra_columns.get("commanded_cog_height_m",
@@ -238,6 +254,13 @@ class HighJumpTrial(_HopTrial):
     name = "high_jump"
     config_schema = HighJumpConfig
 
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        v.number(cfg, "trial.commanded_height", gt=0, unit="m")
+        v.choice(cfg, "trial.beyond_bound", ("refuse", "saturate"))
+        v.number(cfg, "trial.bound_margin", gt=0, unit="")
+
     def run(self) -> TrialOutcome:
         c, ctx = self.cfg, self.ctx
         self._maybe_viewer()
@@ -247,10 +270,7 @@ class HighJumpTrial(_HopTrial):
         b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(ctx.robot.cfg.seated_slide_m),
                           x_lo_m=x_lo, f_min_n=float(ctx.cfg.controller.qp.f_min_n))
         self.bound = b
-        limit = float(c.bound_margin) * b.bound_m
-        if not (h > 0 and math.isfinite(h)):
-            return TrialOutcome("aborted", f"refused: trial.commanded_height={h} must be > 0 m",
-                                self._extra_summary() | {"commanded_cog_height_m": h}, refused=True)
+        limit = float(c.bound_margin) * b.bound_m  # h itself: checked by check_config
         target = h
         if h > limit:
             msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
@@ -281,11 +301,14 @@ class ContinuousHopTrial(_HopTrial):
     name = "continuous_hop"
     config_schema = ContinuousHopConfig
 
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        v.number(cfg, "trial.hops", ge=1, integer=True)
+        v.number(cfg, "trial.hop_height_m", gt=0)
+
     def run(self) -> TrialOutcome:
         c = self.cfg
         self._maybe_viewer()
-        if int(c.hops) < 1:
-            return TrialOutcome("aborted", f"refused: trial.hops={c.hops} must be ≥ 1",
-                                refused=True)
         self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m")
         return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m))

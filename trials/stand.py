@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from ramiel_lab import validation as v
 from ramiel_lab.config import TrialConfig
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.control.stand import StandController, landing_leg_points_body, min_jerk
@@ -71,13 +73,27 @@ class StandTrial(ClosedLoopTrial):
     extra_columns = {"slide_ref": _NAN, "leg_roll_est": _NAN, "leg_pitch_est": _NAN,
                      "body_height_est": _NAN, "landing_clearance_est": _NAN}
 
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        t = "trial"
+        lo, hi = v.slide_range(cfg)
+        seated = float(v.get(cfg, "robot.seated_slide_m"))
+        v.number(cfg, f"{t}.slide_target_m", gt=(seated, "robot.seated_slide_m"),
+                 lt=(hi, "the slide range's end"))
+        for k in ("rise_s", "hold_s", "sit_s", "align_s"):
+            v.number(cfg, f"{t}.{k}", gt=0)
+        v.number(cfg, f"{t}.release_s", ge=0)
+        for k in ("max_body_tilt_rad", "max_leg_tilt_rad"):
+            v.number(cfg, f"{t}.{k}", gt=0, le=(math.pi / 2, "pi/2"))
+        v.number(cfg, f"{t}.align_lift_m", ge=0, lt=(seated - lo, "robot.seated_slide_m minus "
+                                                               "the slide range's start"))
+        for k in ("min_landing_clearance_m", "seated_clearance_m", "liftoff_clearance_m"):
+            v.number(cfg, f"{t}.{k}")
+
     def run(self) -> TrialOutcome:
         c, ctx = self.cfg, self.ctx
-        lo, hi = ctx.kin.q_min[2], ctx.kin.q_max[2]
-        x0 = float(c.slide_target_m)
-        if not lo < x0 < hi:
-            return TrialOutcome("fault", f"trial.slide_target_m={x0} outside the slide range "
-                                f"({lo}, {hi})")
+        x0 = float(c.slide_target_m)  # inside the slide range: check_config
         gains = ctx.cfg.controller.stand
         self.ctrl = ctrl = StandController(ctx.robot, ctx.kin, gains, x0, ctx.dt_s)
         self._ll_pts = landing_leg_points_body(ctx.robot)

@@ -8,7 +8,7 @@ defaults:
 qp:
   solver: daqp              # hot path; "cvxpy" = cvxpy + Clarabel reference (slow)
   f_min_n: 5.0              # keep every wire taut
-  f_max_n: 230.0            # drive limit (50 A)
+  f_max_n: ${robot.wire.max_tension_n}   # the wire/drive limit (one number: robot.wire); may only be lowered
   eq_tol: 1.0e-6
   fallback_weights: [1000.0, 1000.0, 1.0]   # infeasible tau: keep attitude over thrust
   fallback_reg: 1.0e-4

@@ -54,6 +54,16 @@ def _display_usable() -> bool:
     return ok
 
 
+def substeps(physics_rate_hz: float, control_rate_hz: float) -> int:
+    """Physics steps per control tick; ConfigError unless a whole number >= 1."""
+    ratio = float(physics_rate_hz) / float(control_rate_hz)
+    n = int(round(ratio)) if np.isfinite(ratio) else 0
+    if n < 1 or abs(ratio - n) > 1e-9:
+        raise ConfigError(f"backend.physics_rate_hz ({physics_rate_hz}) must be an integer "
+                          f"multiple of control_rate_hz ({control_rate_hz})")
+    return n
+
+
 class MujocoBackend(Backend):
     name = "mujoco"
     config_schema = MujocoBackendConfig
@@ -63,11 +73,7 @@ class MujocoBackend(Backend):
                  rng: np.random.Generator) -> None:
         super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng)
         cfg = self.cfg = _plain_config(cfg)  # attribute access on a DictConfig costs us
-        ratio = float(cfg.physics_rate_hz) / float(control_rate_hz)
-        n = int(round(ratio))
-        if n < 1 or abs(ratio - n) > 1e-9:
-            raise ConfigError(f"backend.physics_rate_hz ({cfg.physics_rate_hz}) must be an integer "
-                              f"multiple of control_rate_hz ({control_rate_hz})")
+        n = substeps(cfg.physics_rate_hz, control_rate_hz)
         if cfg.start_pose not in _START_POSES:
             raise ConfigError(f"backend.start_pose: {cfg.start_pose!r} not in {_START_POSES}")
         self.n_substeps = n
@@ -213,7 +219,43 @@ class MujocoBackend(Backend):
     @classmethod
     def export_model(cls, backend_cfg: Any, robot: RobotParams) -> str:
         """The compiled scene (robot + floor) as MJCF, for ``ramiel-lab model export``."""
-        return scene_xml(robot, backend_cfg)
+        try:
+            return scene_xml(robot, backend_cfg)
+        except ValueError as e:  # MuJoCo's compiler rejects the model
+            raise ConfigError(f"MuJoCo cannot compile the model from this config: "
+                              f"{'; '.join(str(e).split(chr(10)))}") from None
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Range checks of ``cfg.backend`` (the whole composed config for context), then
+        the model built and compiled from ``cfg.robot``: MuJoCo's own checks run before
+        anything is written. Raises ConfigError naming the key."""
+        from ramiel_lab import validation as v
+        from ramiel_lab.robot import robot_params
+
+        b = "backend"
+        v.number(cfg, f"{b}.physics_rate_hz", gt=0)
+        substeps(float(v.get(cfg, f"{b}.physics_rate_hz")), float(v.get(cfg, "control_rate_hz")))
+        v.number(cfg, f"{b}.solver_iterations", ge=1, integer=True)
+        v.number(cfg, f"{b}.solver_tolerance", gt=0)
+        v.number(cfg, f"{b}.spool_mass_kg", gt=0)
+        v.number(cfg, f"{b}.wire_reserve_m", ge=0)
+        v.number(cfg, f"{b}.spool_max_m", gt=0)
+        v.choice(cfg, f"{b}.start_pose", _START_POSES)
+        v.number(cfg, f"{b}.settle_time_s", ge=0)
+        v.number(cfg, f"{b}.jig_height_m", gt=0)
+        v.numbers(cfg, f"{b}.jig_solref", 2, gt=0, unit="", what="time constant, damping ratio")
+        v.numbers(cfg, f"{b}.jig_solimp", 5, unit="")
+        for k in ("encoder_noise_m", "encoder_speed_noise_mps", "current_noise_a",
+                  "imu_acc_noise_std_mps2", "imu_gyro_noise_std_radps", "imu_acc_bias_std_mps2",
+                  "imu_gyro_bias_std_radps", "t265_vel_noise_std_mps", "t265_vel_bias_std_mps",
+                  "t265_latency_s"):
+            v.number(cfg, f"{b}.{k}", ge=0, unit="")
+        try:
+            build_spec(robot_params(cfg.robot), _plain_config(cfg.backend)).compile()
+        except ValueError as e:
+            raise ConfigError(f"MuJoCo cannot compile the model from this config: "
+                              f"{'; '.join(str(e).split(chr(10)))}") from None
 
     def move_jig(self, q_jig: np.ndarray) -> None:
         """Move the attached jig's joint targets to ``q_jig`` (the joints follow through the

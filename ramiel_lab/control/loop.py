@@ -14,6 +14,8 @@ from typing import Any, ClassVar, Mapping, Optional
 import numpy as np
 
 from ..backend import Command
+from ..calibration import MILD_STALE_FACTOR
+from ..errors import CalibrationError
 from ..estimation import quat_from_accel, roll_pitch_rad
 from ..robot import JOINT_NAMES, N_WIRES
 from ..trial import Trial
@@ -28,6 +30,7 @@ class ClosedLoopTrial(Trial):
     extra_columns: ClassVar[Mapping[str, Any]] = {}
 
     state: RobotState
+    _ticking = False  # start() has commanded the wires
 
     # ---- start ---------------------------------------------------------------------
     def start(self) -> RobotState:
@@ -39,6 +42,7 @@ class ClosedLoopTrial(Trial):
         f = np.full(N_WIRES, float(ccfg.pretension_n))
         n = max(1, round(float(ccfg.pretension_s) / ctx.dt_s))
         reading = ctx.backend.read()
+        self._ticking = True
         acc_sum = np.zeros(3)  # the robot sits still: the mean specific force is gravity
         for _ in range(n):
             applied, reading = ctx.tick(Command.tensions(f))
@@ -47,18 +51,35 @@ class ClosedLoopTrial(Trial):
         q_guess = np.array([0.0, 0.0, float(ctx.robot.cfg.seated_slide_m)])
         q0, rms = initial_pose(ctx.kin, ctx.calibration, reading.winding_m, q_guess)
         self.initial_residual_m = rms
-        if rms > float(ccfg.stale_residual_m):
-            msg = (f"calibration {ctx.calibration.calibration_id} looks stale: the six wire "
-                   f"lengths fit no pose (residual {rms * 1e3:.1f} mm RMS > "
-                   f"{ccfg.stale_residual_m * 1e3:.1f} mm); re-run `ramiel-lab run "
-                   f"trial=calibration`")
-            ctx.log.warning(msg)
-            ctx.echo(f"warning: {msg}")
+        self._check_fit(rms, float(ccfg.stale_residual_m))
         self.est = StateEstimator(ctx.kin, ctx.calibration, ctx.cfg.estimator, ctx.dt_s, q0)
         # start the attitude filter from the averaged accelerometer, not one noisy sample
         self.est.att.reset(quat_from_accel(acc_sum / n))
         self.state = self.est.step(reading)
         return self.state
+
+    def _check_fit(self, rms: float, stale_m: float) -> None:
+        """The calibration must fit this power-up of the robot: with every wire taut the
+        six calibrated lengths must fit one pose. A misfit above ``stale_m`` refuses to
+        go on on hardware; in simulation only a mild one (up to
+        :data:`ramiel_lab.calibration.MILD_STALE_FACTOR` × ``stale_m``) runs, with a
+        warning — beyond that the estimate, and so every command, would be wrong."""
+        if not rms > stale_m:
+            return
+        ctx = self.ctx
+        be = ctx.backend
+        cal = ctx.calibration
+        what = (f"calibration {cal.calibration_id} does not fit this robot: the six wire "
+                f"lengths fit no pose (residual {rms * 1e3:.1f} mm RMS > "
+                f"controller.stale_residual_m={stale_m * 1e3:.1f} mm)")
+        how = (f"mount the jig and run `ramiel-lab run trial=calibration backend={be.name}`"
+               f", then run this trial again (calibration=latest)")
+        if not type(be).is_simulation or rms > MILD_STALE_FACTOR * stale_m:
+            raise CalibrationError(f"{what}; refused before any controlled motion "
+                                   f"(only the {ctx.cfg.controller.pretension_n} N "
+                                   f"pretension was applied); to recalibrate, {how}")
+        ctx.warn(f"{what}; simulation: running anyway (mildly stale, below "
+                 f"{MILD_STALE_FACTOR:g} x the threshold); to recalibrate, {how}")
 
     # ---- every tick ------------------------------------------------------------------
     def apply(self, tau: np.ndarray, phase: str, *, touchdown: bool = False,
@@ -82,7 +103,7 @@ class ClosedLoopTrial(Trial):
         return self.state
 
     def on_stop(self) -> None:
-        if hasattr(self, "est"):  # started: record the zero-current tick that ends it
+        if self._ticking:  # it commanded the wires: record the zero-current tick that ends it
             self.limp("stopped")
 
     def limp(self, phase: str = "limp") -> None:

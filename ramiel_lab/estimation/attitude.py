@@ -128,7 +128,7 @@ class AttitudeEstimator:
     """
 
     def __init__(self, cfg: Any, dt_s: float, quat0: Any = None) -> None:
-        from .ekf import _cfg_get
+        from .ekf import estimator_setting as _cfg_get
 
         self.dt_s = float(dt_s)
         self._beta = float(_cfg_get(cfg, "madgwick_beta"))

@@ -92,6 +92,9 @@ def _cfg_get(cfg: Any, name: str) -> Any:
     return getattr(EstimatorConfig(), name)
 
 
+estimator_setting = _cfg_get  # public: the attitude filter reads its settings through it
+
+
 def _vec(x: Any, n: int, what: str) -> np.ndarray:
     a = np.asarray(list(x) if not isinstance(x, np.ndarray) else x, dtype=float).reshape(-1)
     if a.shape != (n,):

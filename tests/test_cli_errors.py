@@ -1,0 +1,175 @@
+"""User mistakes at the command line: one line on stderr (``ramiel-lab: error: ...``),
+exit 2, no traceback, nothing written for a run that cannot start, nothing already
+recorded lost. Real subprocesses of the installed console script."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+EXE = shutil.which("ramiel-lab", path=str(Path(sys.executable).parent)) or "ramiel-lab"
+
+
+def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run([EXE, *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def one_error_line(r: subprocess.CompletedProcess) -> str:
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr + r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("ramiel-lab: error: "), lines[0]
+    return lines[0]
+
+
+# --------------------------------------------------------------------------- bad values
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["trial=continuous_hop", "trial.hop_height_m=-0.4"],
+     "trial.hop_height_m=-0.4 must be > 0 m"),
+    (["trial=continuous_hop", "robot.wire.max_tension_n=-230"],
+     "robot.wire.max_tension_n=-230.0 must be > 0 N"),
+    (["trial=high_jump", "trial.commanded_height=inf"],
+     "trial.commanded_height=inf must be finite and > 0 m"),
+    (["trial=continuous_hop", "trial.hops=0"], "trial.hops=0 must be >= 1"),
+    (["trial=stand", "trial.slide_target_m=2"], "trial.slide_target_m=2.0 must be in"),
+    (["robot.gimbal.roll_range_rad=[0.5,-0.5]"], "robot.gimbal.roll_range_rad"),
+    (["control_rate_hz=3000"], "integer multiple of control_rate_hz"),
+    (["trial=continuous_hop", "controller.qp.solver=osqp"],
+     "controller.qp.solver='osqp' must be one of"),
+    (["trial=continuous_hop", "calibration=/no/such/calibration.json"],
+     "calibration file not found"),
+    (["-m", "trial=continuous_hop", "trial.hop_height_m=0.3,-0.4"],
+     "trial.hop_height_m=-0.4 must be > 0 m"),
+    (["results_dir="], "results_dir='' must not be empty"),
+])
+def test_bad_value_is_one_line_and_nothing_is_written(tmp_path, args, needle):
+    line = one_error_line(cli("run", *args, cwd=tmp_path))
+    assert needle in line, line
+    assert not list(tmp_path.rglob("*.parquet")) and not list(tmp_path.rglob(".hydra"))
+    assert not list(tmp_path.rglob("*.log")) and not list(tmp_path.rglob("multirun.yaml"))
+
+
+def test_model_export_with_a_massless_leg_is_one_line(tmp_path):
+    out = tmp_path / "m.xml"
+    line = one_error_line(cli("model", "export", str(out), "robot.leg.mass_kg=0", cwd=tmp_path))
+    assert "robot.leg.mass_kg=0.0 must be > 0 kg" in line
+    assert not out.exists()
+
+
+def test_a_path_under_a_regular_file_names_the_file(tmp_path):
+    (tmp_path / "notes").write_text("a file, not a folder")
+    line = one_error_line(cli("model", "export", str(tmp_path / "notes" / "m.xml"),
+                              cwd=tmp_path))
+    assert f"{str(tmp_path / 'notes')!r} is a file, not a folder" in line
+    line = one_error_line(cli("run", f"results_dir={tmp_path / 'notes' / 'runs'}",
+                              cwd=tmp_path))
+    assert f"{str(tmp_path / 'notes')!r} is a file, not a folder" in line
+
+
+# --------------------------------------------------------------------------- folders
+
+
+def _fake_trial_folder(d: Path) -> dict[str, bytes]:
+    """A folder that looks like a recorded trial (what the checks look at)."""
+    (d / ".hydra").mkdir(parents=True)
+    files = {".hydra/config.yaml": b"seed: 42\n", ".hydra/hydra.yaml": b"hydra: {}\n",
+             ".hydra/overrides.yaml": b"- seed=42\n",
+             "provenance.json": json.dumps({"trial": "calibration"}).encode(),
+             "summary.parquet": b"PAR1"}
+    for name, data in files.items():
+        (d / name).write_bytes(data)
+    return files
+
+
+def test_hydra_run_dir_of_an_existing_trial_is_refused_untouched(tmp_path):
+    d = tmp_path / "runs" / "old-trial"
+    files = _fake_trial_folder(d)
+    line = one_error_line(cli("run", "trial=calibration", f"hydra.run.dir={d}", cwd=tmp_path))
+    assert "refusing to reuse a trial folder" in line and "hydra.run.dir" in line
+    for name, data in files.items():
+        assert (d / name).read_bytes() == data, name  # its .hydra/ record is not overwritten
+    assert sorted(p.name for p in d.iterdir()) == [".hydra", "provenance.json",
+                                                   "summary.parquet"]
+
+
+def test_hydra_sweep_dir_of_an_existing_series_is_refused(tmp_path):
+    s = tmp_path / "series"
+    s.mkdir()
+    (s / "multirun.yaml").write_text("old: series\n")
+    line = one_error_line(cli("run", "-m", "trial=calibration", "seed=0,1",
+                              f"hydra.sweep.dir={s}", cwd=tmp_path))
+    assert "refusing to reuse a series folder" in line
+    assert (s / "multirun.yaml").read_text() == "old: series\n"
+    assert sorted(p.name for p in s.iterdir()) == ["multirun.yaml"]
+
+
+def _make_unwritable(d: Path) -> bool:
+    """chmod 555 ``d``; as root that does not stop writes, so also try the immutable flag.
+    Returns whether ``d`` really refuses a new file."""
+    d.chmod(0o555)
+    probe = d / ".probe"
+    try:
+        probe.write_text("")
+        probe.unlink()
+    except OSError:
+        return True
+    if shutil.which("chattr"):
+        subprocess.run(["chattr", "+i", str(d)], capture_output=True)
+        try:
+            probe.write_text("")
+            probe.unlink()
+        except OSError:
+            return True
+    return False
+
+
+def _make_writable(d: Path) -> None:
+    if shutil.which("chattr"):
+        subprocess.run(["chattr", "-i", str(d)], capture_output=True)
+    d.chmod(0o755)
+
+
+@pytest.mark.parametrize("trial", ["calibration", "continuous_hop"])
+def test_read_only_calibrations_folder_is_one_line_before_anything_runs(tmp_path, trial):
+    cal_dir = tmp_path / "runs" / "calibrations"
+    cal_dir.mkdir(parents=True)
+    try:
+        if not _make_unwritable(cal_dir):
+            pytest.skip("cannot make a folder read-only here (root without chattr +i)")
+        r = cli("run", f"trial={trial}", cwd=tmp_path)
+    finally:
+        _make_writable(cal_dir)
+    line = one_error_line(r)
+    assert "cannot store calibrations in runs/calibrations" in line, line
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["calibrations"]
+    assert not any(cal_dir.iterdir())
+
+
+def test_recover_over_a_glob_skips_folders_that_are_no_trial(tmp_path):
+    r = cli("run", "trial=calibration", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    runs = tmp_path / "runs"
+    (runs / "empty-folder").mkdir()
+    trial = next(p for p in runs.iterdir() if p.name.endswith("calibration-s0"))
+    before = (trial / "summary.parquet").read_bytes()
+    r = cli("recover", *sorted(str(p) for p in runs.iterdir()), cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr
+    notes = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(notes) == 2 and all("not a trial folder" in n and "skipped" in n
+                                   for n in notes), notes
+    assert str(trial) in r.stdout
+    assert (trial / "summary.parquet").read_bytes() == before
+    assert pq.read_table(trial / "summary.parquet").to_pylist()[0]["status"] == "completed"
