@@ -119,7 +119,7 @@ class Calibration:
         return json.dumps(asdict(self), indent=2)
 
     @staticmethod
-    def from_file(path: Path) -> "Calibration":
+    def from_file(path: Path) -> Calibration:
         path = Path(path)
         if path.is_dir():
             path = path / "calibration.json"

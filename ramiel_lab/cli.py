@@ -79,7 +79,11 @@ def _validate(argv: list[str], *, check_results: bool = True) -> Any:
 
     from .runner import compose_config, preflight, validate_config
 
-    args = get_args_parser().parse_args(argv)
+    arg_parser = get_args_parser()
+    arg_parser.error = lambda msg: fail(  # type: ignore[method-assign] - one line, not usage
+        f"{msg} ({'flags go before the overrides; ' if 'unrecognized' in msg else ''}"
+        "see `ramiel-lab run --help`)")
+    args = arg_parser.parse_args(argv)
     parser = OverridesParser.create()
     try:
         parsed = parser.parse_overrides(args.overrides)
@@ -199,6 +203,9 @@ def run(hydra_args: tuple[str, ...]) -> None:
       ramiel-lab run --help                           # Hydra's help: groups, options
     """
     argv = list(hydra_args)
+    # -m takes no value: accept it anywhere (Hydra's parser wants it before the overrides)
+    flags = [a for a in argv if a in ("-m", "--multirun")]
+    argv = flags[:1] + [a for a in argv if a not in ("-m", "--multirun")]
     if not any(a in ("--shell-completion", "-sc") for a in argv):
         inspect_only = any(a in ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i")
                            for a in argv)
@@ -340,6 +347,9 @@ def main() -> None:
         exit_interrupted()
     except KeyboardInterrupt:
         exit_interrupted()
+    except click.UsageError as e:  # one line, with where to read more
+        where = e.ctx.command_path if e.ctx is not None else "ramiel-lab"
+        fail(f"{e.format_message()} (see `{where} --help`)", e.exit_code)
     except click.ClickException as e:
         e.show()
         sys.exit(e.exit_code)

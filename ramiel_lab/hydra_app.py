@@ -13,8 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from .errors import (INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted,
-                     fail)
+from .errors import INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted, fail
 from .registry import register_all_configs
 from .runner import TRIAL_RECORD_FILES, register_resolvers, run_trial
 

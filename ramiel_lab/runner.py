@@ -21,8 +21,7 @@ from . import calibration as calib
 from .backend import instance_key
 from .errors import (BackendFault, CalibrationError, ConfigError, Interrupted,
                      describe_os_error, note_interrupted, raise_keyboard_interrupt, warn,
-                     was_interrupted,
-                     writable_dir_problem)
+                     was_interrupted, writable_dir_problem)
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params

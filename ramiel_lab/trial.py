@@ -140,6 +140,8 @@ class Trial(ABC):
     needs_calibration: ClassVar[bool] = True
     #: the trial stores a calibration record under ``<results_dir>/calibrations/``
     writes_calibration: ClassVar[bool] = False
+    #: the trial opens the backend's viewer for ``viewer=true``
+    supports_viewer: ClassVar[bool] = False
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -149,9 +151,13 @@ class Trial(ABC):
         before Hydra starts, :func:`ramiel_lab.runner.run_trial` before the backend).
         Subclasses extend it (call ``super().check_config(cfg)``) with the helpers of
         :mod:`ramiel_lab.validation`."""
-        from .validation import number
+        from .errors import ConfigError
+        from .validation import get, number
 
         number(cfg, "trial.max_duration_s", gt=0)
+        if bool(get(cfg, "viewer", False)) and not cls.supports_viewer:
+            raise ConfigError(f"viewer=true: trial {cls.name!r} does not open a viewer "
+                              "(only the hopping trials do); drop viewer=true")
 
     def __init__(self, cfg: Any, ctx: TrialContext) -> None:
         self.cfg = cfg

@@ -53,6 +53,8 @@ def one_error_line(r: subprocess.CompletedProcess) -> str:
     (["-m", "trial=continuous_hop", "trial.hop_height_m=0.3,-0.4"],
      "trial.hop_height_m=-0.4 must be > 0 m"),
     (["results_dir="], "results_dir='' must not be empty"),
+    (["trial=stand", "viewer=true"], "viewer=true: trial 'stand' does not open a viewer"),
+    (["trial=calibration", "--cfg"], "argument --cfg/-c: expected one argument"),
 ])
 def test_bad_value_is_one_line_and_nothing_is_written(tmp_path, args, needle):
     line = one_error_line(cli("run", *args, cwd=tmp_path))
@@ -173,3 +175,31 @@ def test_recover_over_a_glob_skips_folders_that_are_no_trial(tmp_path):
     assert str(trial) in r.stdout
     assert (trial / "summary.parquet").read_bytes() == before
     assert pq.read_table(trial / "summary.parquet").to_pylist()[0]["status"] == "completed"
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["model", "export"], "Missing argument 'PATH'. (see `ramiel-lab model export --help`)"),
+    (["recover", "/no/such/folder"], "Directory '/no/such/folder' does not exist"),
+    (["bogus"], "No such command 'bogus'"),
+])
+def test_click_usage_errors_are_one_line(tmp_path, args, needle):
+    assert needle in one_error_line(cli(*args, cwd=tmp_path))
+
+
+def test_multirun_flag_after_the_overrides_works(tmp_path):
+    r = cli("run", "trial=calibration", "seed=0,1", "-m", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (series,) = list((tmp_path / "runs").glob("series-*"))
+    assert len([d for d in series.iterdir() if d.is_dir()]) == 2
+
+
+def test_continuous_hop_beyond_the_physics_bound_is_refused(tmp_path):
+    """Asked for 5 m hops the simulation used to snap a wire (status fault); like
+    high_jump, a height the motors cannot make is refused before anything moves."""
+    r = cli("run", "trial=continuous_hop", "trial.hop_height_m=5", cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "physics bound" in r.stdout and "Traceback" not in r.stderr
+    (d,) = list((tmp_path / "runs").glob("*-continuous_hop-s0"))
+    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
+    assert s["status"] == "aborted" and s["status_reason"].startswith("refused")
+    assert s["hop_count"] == 0 and s["commanded_cog_height_m"] == 5.0

@@ -21,7 +21,7 @@ def test_quoted_results_dir_survives_the_automatic_calibration(tmp_path):
                        text=True, timeout=300)
     assert r.returncode == 0, (r.stdout, r.stderr)
     assert "running the jig routine first" in r.stdout
-    (cal,) = list((root / "calibrations").glob("latest-*.json"))
+    assert len(list((root / "calibrations").glob("latest-*.json"))) == 1
     (d,) = list(root.glob("*-continuous_hop-s0"))
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     (c,) = list(root.glob("*-calibration-s0"))

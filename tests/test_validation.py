@@ -100,8 +100,8 @@ def test_hydra_app_does_not_import_the_cli():
     ("robot.wire.max_tension_n=-230", "robot.wire.max_tension_n=-230.0 must be > 0 N"),
     ("robot.leg.mass_kg=0", "robot.leg.mass_kg=0.0 must be > 0 kg"),
     ("robot.body.inertia_kgm2=[0.2,-0.2,0.2]", "robot.body.inertia_kgm2"),
-    ("robot.gimbal.slide_range_m=[0.8,0.0]", "robot.gimbal.slide_range_m=[0.8, 0.0] must be "
-                                            "ordered"),
+    ("robot.gimbal.slide_range_m=[0.8,0.0]",
+     "robot.gimbal.slide_range_m=[0.8, 0.0] must be ordered"),
     ("robot.motor.winding_resistance_ohm=0", "robot.motor.winding_resistance_ohm=0.0 must be > 0"),
     ("robot.wire.breaking_tension_n=100", "must be > 230 (robot.wire.max_tension_n) N"),
     ("robot.seated_slide_m=0.9", "robot.seated_slide_m=0.9"),
@@ -122,8 +122,8 @@ def test_bad_physical_value_names_key_and_range(override, needle):
 
 
 @pytest.mark.parametrize("trial, override, needle", [
-    ("high_jump", "trial.commanded_height=inf", "trial.commanded_height=inf must be finite and "
-                                                "> 0 m"),
+    ("high_jump", "trial.commanded_height=inf",
+     "trial.commanded_height=inf must be finite and > 0 m"),
     ("high_jump", "trial.commanded_height=-1", "trial.commanded_height=-1.0 must be > 0 m"),
     ("high_jump", "trial.beyond_bound=clip", "must be one of refuse, saturate"),
     ("stand", "trial.slide_target_m=2", "trial.slide_target_m=2.0 must be in"),
@@ -190,10 +190,10 @@ def _record(tmp_path: Path, **change) -> Path:
     cfg = compose_config([])
     kin = WireKinematics(robot_params(cfg.robot))
     jig = [0.0, 0.0, 0.4]
-    data = dict(calibration_id="c1", created_utc="2026-01-01T00:00:00+00:00",
-                backend="mujoco", robot="ramiel", instance_key="mujoco-ramiel-instance0",
-                jig_pose=jig, winding_at_jig_m=[0.1] * 6,
-                wire_path_at_jig_m=kin.lengths(np.array(jig)).tolist(), residual_m=[0.0] * 6)
+    data = {"calibration_id": "c1", "created_utc": "2026-01-01T00:00:00+00:00",
+            "backend": "mujoco", "robot": "ramiel", "instance_key": "mujoco-ramiel-instance0",
+            "jig_pose": jig, "winding_at_jig_m": [0.1] * 6,
+            "wire_path_at_jig_m": kin.lengths(np.array(jig)).tolist(), "residual_m": [0.0] * 6}
     data.update(change)
     p = tmp_path / "cal.json"
     p.write_text(json.dumps(data))

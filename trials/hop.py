@@ -89,6 +89,7 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
+    supports_viewer = True
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -308,7 +309,20 @@ class ContinuousHopTrial(_HopTrial):
         v.number(cfg, "trial.hop_height_m", gt=0)
 
     def run(self) -> TrialOutcome:
-        c = self.cfg
+        c, ctx = self.cfg, self.ctx
         self._maybe_viewer()
+        gains = ctx.cfg.controller.hop
+        h = float(c.hop_height_m)
+        b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(ctx.robot.cfg.seated_slide_m),
+                          x_lo_m=float(gains.x0_m) - float(gains.phase_threshold_m),
+                          f_min_n=float(ctx.cfg.controller.qp.f_min_n))
+        if h > b.bound_m:  # as high_jump refuses it: the drives would saturate (and, in
+            # simulation, the wires snapped at 5 m asked for)
+            msg = (f"hop height {h:.2f} m is beyond what the motors can make: physics bound "
+                   f"{b.bound_m:.2f} m ({b.how})")
+            ctx.echo(f"continuous_hop: refused: {msg}")
+            return TrialOutcome("aborted", f"refused: {msg}; use trial.hop_height_m ≤ "
+                                f"{b.bound_m:.2f}", {"commanded_cog_height_m": h,
+                                                     "hop_count": 0}, refused=True)
         self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m")
         return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m))

@@ -86,8 +86,8 @@ class StandTrial(ClosedLoopTrial):
         v.number(cfg, f"{t}.release_s", ge=0)
         for k in ("max_body_tilt_rad", "max_leg_tilt_rad"):
             v.number(cfg, f"{t}.{k}", gt=0, le=(math.pi / 2, "pi/2"))
-        v.number(cfg, f"{t}.align_lift_m", ge=0, lt=(seated - lo, "robot.seated_slide_m minus "
-                                                               "the slide range's start"))
+        v.number(cfg, f"{t}.align_lift_m", ge=0,
+                 lt=(seated - lo, "robot.seated_slide_m minus the slide range's start"))
         for k in ("min_landing_clearance_m", "seated_clearance_m", "liftoff_clearance_m"):
             v.number(cfg, f"{t}.{k}")
 

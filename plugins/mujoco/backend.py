@@ -54,6 +54,19 @@ def _display_usable() -> bool:
     return ok
 
 
+def missing_display() -> str:
+    """Why MuJoCo's viewer cannot open here ('' if it may): on Linux it needs DISPLAY or
+    WAYLAND_DISPLAY."""
+    import os
+    import sys
+
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        return ("viewer=true needs a display, and neither DISPLAY nor WAYLAND_DISPLAY is set "
+                "(run it in a desktop session or over `ssh -X`, or drop viewer=true)")
+    return ""
+
+
 def substeps(physics_rate_hz: float, control_rate_hz: float) -> int:
     """Physics steps per control tick; ConfigError unless a whole number >= 1."""
     ratio = float(physics_rate_hz) / float(control_rate_hz)
@@ -251,6 +264,8 @@ class MujocoBackend(Backend):
                   "imu_gyro_bias_std_radps", "t265_vel_noise_std_mps", "t265_vel_bias_std_mps",
                   "t265_latency_s"):
             v.number(cfg, f"{b}.{k}", ge=0, unit="")
+        if bool(v.get(cfg, "viewer", False)) and missing_display():
+            raise ConfigError(missing_display())
         try:
             build_spec(robot_params(cfg.robot), _plain_config(cfg.backend)).compile()
         except ValueError as e:
@@ -403,11 +418,9 @@ class MujocoBackend(Backend):
         import time
 
         self._require_model()
-        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                     or os.environ.get("WAYLAND_DISPLAY")):
-            raise ConfigError("viewer=true needs a display, and neither DISPLAY nor "
-                              "WAYLAND_DISPLAY is set (run it in a desktop session or over "
-                              "`ssh -X`, or drop viewer=true)")
+        problem = missing_display()
+        if problem:
+            raise ConfigError(problem)
         if not _display_usable():  # MuJoCo's viewer would end the process on a dead display
             raise ConfigError("viewer=true: cannot open the display "
                               f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}"
