@@ -186,8 +186,8 @@ def test_click_usage_errors_are_one_line(tmp_path, args, needle):
     assert needle in one_error_line(cli(*args, cwd=tmp_path))
 
 
-def test_multirun_flag_after_the_overrides_works(tmp_path):
-    r = cli("run", "trial=calibration", "seed=0,1", "-m", cwd=tmp_path)
+def test_multirun_flag_among_the_overrides_works(tmp_path):
+    r = cli("run", "trial=calibration", "-m", "seed=0,1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (series,) = list((tmp_path / "runs").glob("series-*"))
     assert len([d for d in series.iterdir() if d.is_dir()]) == 2
