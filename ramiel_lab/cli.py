@@ -63,14 +63,16 @@ def _valid_keys(e: Any) -> list[str]:
     return []
 
 
-def _validate(argv: list[str], *, check_results: bool = True) -> Any:
+def _validate(argv: list[str], *, check_results: bool = True,
+              check_ranges: bool = True) -> Any:
     """Compose every job of ``argv`` before Hydra runs and check it, so that a config
     error is one line and exit 2 instead of Hydra's multi-line report, and so that
     nothing (not even Hydra's ``.hydra/`` folder) is written for a run that cannot start.
 
     ``check_results``: also the run's environment (:func:`ramiel_lab.runner.preflight`:
     results folder, calibration record or room for one) and that Hydra's output folder
-    is not an existing trial or series folder."""
+    is not an existing trial or series folder. ``check_ranges=False`` (``--cfg``,
+    ``--help``, ``--info``: nothing runs) only composes, so a bad value can be inspected."""
     import copy
 
     from hydra._internal.utils import get_args_parser
@@ -105,6 +107,8 @@ def _validate(argv: list[str], *, check_results: bool = True) -> Any:
             first.append(o.input_line)
     try:
         cfg = compose_config(first)
+        if not check_ranges:
+            return cfg
         validate_config(cfg)
         for i, key, values in sweeps:  # every value of every swept key, one at a time
             node = OmegaConf.select(cfg, key.lstrip("+~"), default=None)
@@ -210,7 +214,7 @@ def run(hydra_args: tuple[str, ...]) -> None:
         inspect_only = any(a in ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i")
                            for a in argv)
         _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
-                  check_results=not inspect_only)
+                  check_results=not inspect_only, check_ranges=not inspect_only)
     from .hydra_app import hydra_main
 
     sys.argv = ["ramiel-lab run", *argv]

@@ -325,7 +325,7 @@ def pose_in_range(cfg: Any, key: str) -> list[float]:
     """``cfg.<key>``: a joint pose (roll rad, pitch rad, slide m) inside the joint range."""
     q = numbers(cfg, key, 3, unit="", what="roll rad, pitch rad, slide m")
     lo, hi = joint_range(cfg)
-    if any(x < a or x > b for x, a, b in zip(q, lo, hi)):
+    if any(x < a or x > b for x, a, b in zip(q, lo, hi, strict=True)):
         raise ConfigError(f"{key}={_fmt(q)} is outside the joint range {lo}..{hi} "
                           "(robot.gimbal)")
     return q

@@ -414,7 +414,6 @@ class MujocoBackend(Backend):
         without one (no ``DISPLAY``/``WAYLAND_DISPLAY`` on Linux) this raises
         :class:`ConfigError` with a one-line message. Not used in CI."""
         import os
-        import sys
         import time
 
         self._require_model()
