@@ -384,7 +384,7 @@ def stats(paths: tuple[str, ...], by: tuple[str, ...], threshold: int,
         code = stats_command(list(paths), by=by, threshold=threshold, compare=compare,
                              fmt=fmt, out_file=out_file, plots_dir=plots_dir, settings=settings)
     except RamielError as e:  # a bad request: one line, exit 2
-        _fail(str(e), e.exit_code)
+        fail(str(e), e.exit_code)
     sys.exit(code)
 
 

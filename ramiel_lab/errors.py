@@ -12,9 +12,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
-from typing import Any, Callable, NoReturn, Optional
+from typing import Any, Callable, Iterator, NoReturn, Optional
 
 
 class RamielError(Exception):
@@ -204,3 +205,29 @@ class SkipEchoed(logging.Filter):
 
     def filter(self, record: logging.LogRecord) -> bool:
         return not getattr(record, ECHOED, False)
+
+
+@contextlib.contextmanager
+def stops_deferred() -> Iterator[list[int]]:
+    """Ctrl-C / SIGTERM wait until the block is done: going limp, the stop tick and
+    writing the record are never cut short by a stop. Yields the signals that came
+    (the caller acts on them after the block). Main thread only; elsewhere a no-op."""
+    import signal
+
+    came: list[int] = []
+
+    def note(signum: int, frame: Any) -> None:  # noqa: ARG001
+        came.append(signum)
+
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                old[sig] = signal.signal(sig, note)
+    except ValueError:  # not the main thread
+        pass
+    try:
+        yield came
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)

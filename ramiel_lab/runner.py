@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import calibration as calib
 from .backend import instance_key
-from .errors import (BackendFault, CalibrationError, ConfigError, Interrupted,
+from .errors import (BackendFault, stops_deferred, CalibrationError, ConfigError, Interrupted,
                      describe_os_error, note_interrupted, raise_keyboard_interrupt, warn,
                      was_interrupted, writable_dir_problem)
 from .kinematics import WireKinematics
@@ -126,30 +126,6 @@ def find_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
     return None
-
-
-@contextmanager
-def _stops_deferred() -> Iterator[list[int]]:
-    """Ctrl-C / SIGTERM wait until the block is done: going limp, the stop tick and
-    writing the record are never cut short by a stop. Yields the signals that came
-    (the caller acts on them after the block). Main thread only; elsewhere a no-op."""
-    came: list[int] = []
-
-    def note(signum: int, frame: Any) -> None:  # noqa: ARG001
-        came.append(signum)
-
-    old = {}
-    try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if signal.getsignal(sig) is not signal.SIG_IGN:
-                old[sig] = signal.signal(sig, note)
-    except ValueError:  # not the main thread
-        pass
-    try:
-        yield came
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
 
 
 def resolve_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
@@ -289,7 +265,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
                               f"config: {e}") from e
         prov["backend_info"] = backend.describe()
         try:  # the recorder creates the trial folder; a stop meanwhile waits for it
-            with _stops_deferred() as stop_at_start:
+            with stops_deferred() as stop_at_start:
                 rec_cm = TrialRecorder(run_dir, prov, resolved_yaml)
         except OSError as e:
             raise ConfigError(f"cannot record the trial in {run_dir}: "
@@ -343,7 +319,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
                 crash, partial = e, True
                 outcome = TrialOutcome("fault", f"internal error: {type(e).__name__}: {e}")
             finally:  # from here a stop waits: limp, stop tick and record come first
-                late = stops.enter_context(_stops_deferred())
+                late = stops.enter_context(stops_deferred())
                 if partial and be.enabled and trial is not None:
                     ctx.stopping = True  # the stop tick is applied and logged, not re-raised
                     try:
@@ -381,7 +357,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
         raise crash
     if interrupted:
         echo(f"aborted: {outcome.status_reason}; data kept in {run_dir}")
-    elif late:
+    elif late or outcome.stopped:
         interrupted = True
         echo(f"stopped (Ctrl-C/SIGTERM) while the trial was finishing: its record was "
              f"completed first (status {outcome.status}); data in {run_dir}")

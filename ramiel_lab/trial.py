@@ -33,6 +33,9 @@ class TrialOutcome:
     summary: dict[str, Any] = field(default_factory=dict)  # extra / metric columns
     events: Optional[Any] = None  # pandas DataFrame of events.parquet rows, if any
     refused: bool = False  # the request itself was invalid (nothing moved): exit code 2
+    # a stop (Ctrl-C/SIGTERM) came while the trial was storing its result and waited for
+    # it (errors.stops_deferred): the record keeps this status, the run still ends 130
+    stopped: bool = False
 
 
 class TrialTimeout(Exception):

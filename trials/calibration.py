@@ -28,6 +28,7 @@ from ramiel_lab import calibration as calib
 from ramiel_lab import validation as v
 from ramiel_lab.backend import Backend, Command, instance_key
 from ramiel_lab.config import TrialConfig
+from ramiel_lab.errors import stops_deferred
 from ramiel_lab.robot import N_WIRES
 from ramiel_lab.trial import Trial, TrialOutcome
 
@@ -123,12 +124,13 @@ class CalibrationTrial(Trial):
         if not can_move_jig:  # a real jig holds one pose: record, say so, no check
             be.disable()
             be.release_jig()
-            path = calib.save(cal, ctx.cfg.results_dir)
-            (ctx.run_dir / "calibration.json").write_text(cal.to_json())
-            ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; saved {path} "
-                     f"(no check pose: backend {be.name} cannot move its jig)")
+            with stops_deferred() as came:  # a stored record is a completed calibration
+                path = calib.save(cal, ctx.cfg.results_dir)
+                (ctx.run_dir / "calibration.json").write_text(cal.to_json())
+                ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; saved "
+                         f"{path} (no check pose: backend {be.name} cannot move its jig)")
             return TrialOutcome("completed", "no check pose on this backend",
-                                {"calibration_id": cal.calibration_id})
+                                {"calibration_id": cal.calibration_id}, stopped=bool(came))
 
         # ---- check at a second pose, tension held ---------------------------------------
         n_move = max(1, round(c.check_move_s / ctx.dt_s))
@@ -168,7 +170,8 @@ class CalibrationTrial(Trial):
             return TrialOutcome("fault", f"check pose not recovered: error {err_rad:.4f} rad, "
                                 f"{err_m * 1e3:.2f} mm, residual {rms * 1e3:.2f} mm RMS; "
                                 "calibration NOT stored", summary)
-        path = calib.save(cal, ctx.cfg.results_dir)
-        ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; check pose "
-                 f"error {err_rad:.2e} rad / {err_m * 1e3:.3f} mm; saved {path}")
-        return TrialOutcome("completed", "", summary)
+        with stops_deferred() as came:  # a stored record is a completed calibration
+            path = calib.save(cal, ctx.cfg.results_dir)
+            ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; check pose "
+                     f"error {err_rad:.2e} rad / {err_m * 1e3:.3f} mm; saved {path}")
+        return TrialOutcome("completed", "", summary, stopped=bool(came))
