@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
+import re
 
+import mujoco
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -13,6 +16,18 @@ from ramiel_lab.errors import CalibrationError
 from ramiel_lab.registry import load_backend
 from ramiel_lab.robot import robot_params
 from ramiel_lab.runner import compose_config, resolve_calibration, run_trial
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
+
+# What the jig routine achieves over instance seeds 0-9 (measured 2026-12-16): initial-length
+# error vs the simulator's truth 4.4-5.1 um (systematic; probably the rope stretch at 0.5 N);
+# check-pose error <= 2.5e-6 rad and <= 0.46 um; six-wire residual <= 0.9 um. The bounds
+# are 10-20x that, so a real regression fails them (the trial's own acceptance, 0.005 rad /
+# 1 mm, is ~2000x looser and is what the trial itself enforces).
+MAX_TRUTH_ERROR_M = 5e-5
+MAX_CHECK_ERROR_RAD = 5e-5
+MAX_CHECK_ERROR_M = 1e-5
+MAX_RESIDUAL_M = 2e-5
+SHORT_STAND = ["trial=stand", "trial.hold_s=0.5", "trial.sit_s=0.5"]
 
 
 def _calibrate(tmp_path, instance_seed: int, *extra: str):
@@ -26,34 +41,108 @@ def test_calibration_accuracy_over_seeds(tmp_path, instance_seed):
     res = _calibrate(tmp_path, instance_seed)
     assert res.status == "completed", res.summary["status_reason"]
     cal = calib.Calibration.from_file(res.run_dir / "calibration.json")
-    # every wire's initial length within 1 mm of the truth (simulator's instance truth)
+    # every wire's initial length against the simulator's instance truth
     assert cal.truth_error_m is not None
-    assert np.max(np.abs(cal.truth_error_m)) < 1e-3, cal.truth_error_m
+    assert np.max(np.abs(cal.truth_error_m)) < MAX_TRUTH_ERROR_M, cal.truth_error_m
     # the joint pose recovered from the calibrated lengths, at a second (check) pose
     err = np.asarray(cal.check_pose_recovered) - np.asarray(cal.check_pose)
-    assert np.max(np.abs(err[:2])) < 0.005 and abs(err[2]) < 0.001, err
-    # record readable without the project's code
+    assert np.max(np.abs(err[:2])) < MAX_CHECK_ERROR_RAD and abs(err[2]) < MAX_CHECK_ERROR_M, err
+    assert np.max(np.abs(cal.residual_m)) < MAX_RESIDUAL_M, cal.residual_m
+    # record readable without the project's code; g(q_jig) in it is the wire path of the
+    # compiled MuJoCo model at the jig pose (MuJoCo's tendon lengths, not our kinematics)
     data = json.loads((tmp_path / "calibrations" / f"{cal.calibration_id}.json").read_text())
     assert len(data["winding_at_jig_m"]) == 6 and data["jig_pose"] == [0.0, 0.0, 0.4]
+    robot = robot_params(compose_config([f"robot.instance.seed={instance_seed}"]).robot)
+    model = build_model(robot)
+    g_jig, _ = pose_wire_kinematics(model, mujoco.MjData(model), ModelIndex.of(model, robot),
+                                    np.array(data["jig_pose"]))
+    np.testing.assert_allclose(data["wire_path_at_jig_m"], g_jig, rtol=0, atol=1e-9)
     s = pq.read_table(res.run_dir / "summary.parquet").to_pylist()[0]
     assert s["status"] == "completed" and s["calibration_id"] == cal.calibration_id
 
 
-def test_latest_pointer_per_instance_and_stale_warning(tmp_path):
-    a = _calibrate(tmp_path, 1)
-    b = _calibrate(tmp_path, 2)
-    cfg1 = compose_config(["robot.instance.seed=1", f"results_dir={tmp_path}"])
-    be = load_backend("mujoco")
-    robot1 = robot_params(cfg1.robot)
+@pytest.fixture(scope="module")
+def two_instances(tmp_path_factory):
+    """One results root with a calibration of robot instance 1 and one of instance 2."""
+    root = tmp_path_factory.mktemp("cal2")
+    return root, _calibrate(root, 1), _calibrate(root, 2)
+
+
+def _stale_residual_mm(msgs: list[str]) -> list[float]:
+    return [float(m) for x in msgs if "looks stale" in x
+            for m in re.findall(r"residual ([0-9.]+) mm RMS", x)]
+
+
+def test_latest_pointer_per_instance(two_instances):
+    root, a, b = two_instances
+    for seed, run in ((1, a), (2, b)):
+        cfg = compose_config([f"robot.instance.seed={seed}", f"results_dir={root}"])
+        msgs: list[str] = []
+        cal = resolve_calibration(cfg, load_backend("mujoco"), robot_params(cfg.robot),
+                                  echo=msgs.append)
+        assert cal.calibration_id == run.run_dir.name and cal.instance_key.endswith(
+            f"instance{seed}") and not msgs
+
+
+def test_other_instance_record_is_stale_in_a_real_trial(two_instances, caplog):
+    """Instance 2's record used on instance 1 through run_trial: the mismatch is named, the
+    closed loop's start (ClosedLoopTrial.start) finds that the six seated wire lengths fit
+    no pose (the encoder zero offsets differ by up to 2 m), and the estimate-based fall
+    detection stops the trial with the robot limp."""
+    root, a, b = two_instances
+    cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
+                          f"calibration={b.run_dir / 'calibration.json'}"])
     msgs: list[str] = []
-    cal = resolve_calibration(cfg1, be, robot1, echo=msgs.append)
-    assert cal.calibration_id == a.run_dir.name and not msgs
-    # instance 2's record used for instance 1: warned
-    cfg_wrong = compose_config(["robot.instance.seed=1", f"results_dir={tmp_path}",
-                                f"calibration={b.run_dir / 'calibration.json'}"])
-    cal = resolve_calibration(cfg_wrong, be, robot1, echo=msgs.append)
-    assert cal.calibration_id == b.run_dir.name
-    assert msgs and "residual" in msgs[0]
+    with caplog.at_level(logging.WARNING, logger="ramiel_lab"):
+        res = run_trial(cfg, echo=msgs.append)
+    assert any("was made for mujoco-ramiel-instance2, not mujoco-ramiel-instance1" in m
+               for m in msgs), msgs
+    (residual,) = _stale_residual_mm(msgs)
+    assert residual > 50.0  # measured 976 mm
+    assert any("looks stale" in r.getMessage() for r in caplog.records
+               if r.levelno == logging.WARNING)
+    assert res.summary["calibration_id"] == b.run_dir.name
+    assert res.status == "fell" and "(estimate)" in res.summary["status_reason"]
+    ts = pq.read_table(res.run_dir / "timeseries.parquet", columns=["phase"]).to_pandas()
+    assert ts["phase"].iloc[-1] == "limp"
+
+
+@pytest.mark.parametrize("rms_mm, warned", [(1.5, False), (6.0, True)])
+def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_mm, warned):
+    """Instance 1's own record with its initial lengths shifted by a pattern no pose can
+    absorb (orthogonal to the columns of J_m at the seated pose, from MuJoCo's tendon
+    Jacobian): the seated six-length fit misses by exactly that pattern's RMS, and the
+    loop warns above controller.stale_residual_m (3 mm) only. The warning comes at the
+    start (after 0.4 s of pretension): the quiet case stops at 1 s of trial time."""
+    root, a, b = two_instances
+    robot = robot_params(compose_config(["robot.instance.seed=1"]).robot)
+    model = build_model(robot)
+    _, jac = pose_wire_kinematics(model, mujoco.MjData(model), ModelIndex.of(model, robot),
+                                  np.array([0.0, 0.0, float(robot.cfg.seated_slide_m)]))
+    u, _, _ = np.linalg.svd(jac)
+    delta = u[:, 3:] @ np.array([1.0, -0.5, 0.7])  # the left null space of J_m
+    delta *= rms_mm * 1e-3 / np.sqrt(np.mean(delta**2))
+    rec = json.loads((a.run_dir / "calibration.json").read_text())
+    # l = g(q_jig) - (w - w_jig): a smaller w_jig makes every length delta shorter
+    rec["winding_at_jig_m"] = (np.asarray(rec["winding_at_jig_m"]) - delta).tolist()
+    rec["calibration_id"] = f"perturbed-{rms_mm}mm"
+    path = root / f"perturbed-{rms_mm}mm.json"
+    path.write_text(json.dumps(rec))
+    cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
+                          f"calibration={path}"]
+                         + ([] if warned else ["trial.max_duration_s=1.0"]))
+    msgs: list[str] = []
+    res = run_trial(cfg, echo=msgs.append)
+    assert res.summary["calibration_id"] == f"perturbed-{rms_mm}mm"
+    assert not any("was made for" in m for m in msgs)  # same instance: only the fit tells
+    if warned:
+        (residual,) = _stale_residual_mm(msgs)
+        assert residual == pytest.approx(rms_mm, abs=0.15)
+        # a stale calibration is only warned about: the trial runs (and here completes)
+        assert res.status == "completed", res.summary["status_reason"]
+    else:
+        assert _stale_residual_mm(msgs) == [] and not any("stale" in m for m in msgs), msgs
+        assert res.status == "aborted" and "time limit" in res.summary["status_reason"]
 
 
 def test_missing_instance_calibrates_first_in_simulation(tmp_path):
