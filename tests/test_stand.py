@@ -5,10 +5,12 @@ pandas/pyarrow (DESIGN.md §4)."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
@@ -19,13 +21,21 @@ from ramiel_lab.kinematics import WireKinematics
 from ramiel_lab.runner import compose_config, run_trial
 
 SHORT = ["trial.hold_s=2.0", "trial.sit_s=2.0"]  # ~7.5 s simulated (rise 2 s + align 0.6)
-TS_COLUMNS = (["t", "phase", "foot_contact"]
-              + [f"{p}_{j}" for p in ("q_est", "qd_est", "q_true", "qd_true")
-                 for j in ("roll", "pitch", "slide")]
-              + [f"{p}_{i}" for p in ("wire_len", "wire_speed", "tension_cmd", "tension_meas",
-                                      "current") for i in range(6)]
-              + [f"cog_{a}" for a in "xyz"] + [f"imu_acc_{a}" for a in "xyz"]
-              + [f"imu_gyro_{a}" for a in "xyz"])
+_J = ("roll", "pitch", "slide")
+# DESIGN.md §4, timeseries.parquet, written out: what every backend logs ...
+TS_COLUMNS = (["t", "phase"]
+              + [f"q_est_{j}" for j in _J] + [f"qd_est_{j}" for j in _J]
+              + [f"wire_len_{i}" for i in range(6)] + [f"wire_speed_{i}" for i in range(6)]
+              + [f"tension_cmd_{i}" for i in range(6)] + [f"tension_meas_{i}" for i in range(6)]
+              + [f"current_{i}" for i in range(6)]
+              + ["cog_x", "cog_y", "cog_z"]
+              + ["imu_acc_x", "imu_acc_y", "imu_acc_z", "imu_gyro_x", "imu_gyro_y", "imu_gyro_z"]
+              # ... and, in simulation, the truth beside it
+              + [f"q_true_{j}" for j in _J] + [f"qd_true_{j}" for j in _J] + ["foot_contact"])
+# §4 also names these truth columns (the rope force, and the CoG beside the sensor-based
+# cog_*); not logged yet: see test_timeseries_has_the_truth_columns_design_names
+TS_TRUTH_COLUMNS_MISSING = ([f"tension_true_{i}" for i in range(6)]
+                            + ["cog_true_x", "cog_true_y", "cog_true_z"])
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +57,10 @@ def test_stand_completes_and_holds_level(stand_run):
     assert "running the jig routine first" in out  # fresh results_dir → calibrated first
     summary = pq.read_table(run / "summary.parquet").to_pandas().iloc[0]
     assert summary["status"] == "completed", summary["status_reason"]
-    assert summary["calibration_id"] and summary["trial"] == "stand"
+    assert summary["trial"] == "stand"
+    # the record the automatic jig routine just wrote is the one the trial used
+    (record,) = (root / "calibrations").glob("*-calibration-s0.json")
+    assert summary["calibration_id"] == record.stem
     ts = pd.read_parquet(run / "timeseries.parquet")
     assert set(TS_COLUMNS) <= set(ts.columns)
     assert list(pd.unique(ts["phase"])) == ["pretension", "align", "rise", "hold", "sit",
@@ -81,7 +94,12 @@ def test_stand_completes_and_holds_level(stand_run):
         limp[[f"current_{i}" for i in range(6)]]
     # provenance in the Parquet key-value metadata
     md = pq.read_schema(run / "timeseries.parquet").metadata
-    assert b"ramiel_lab.config" in md and b"slide_target_m" in md[b"ramiel_lab.config"]
+    from omegaconf import OmegaConf
+
+    logged_cfg = OmegaConf.create(md[b"ramiel_lab.config"].decode())
+    assert logged_cfg.trial.name == "stand" and logged_cfg.seed == 0
+    assert logged_cfg.trial.hold_s == 2.0 and logged_cfg.trial.sit_s == 2.0  # the overrides
+    assert md[b"ramiel_lab.calibration_id"].decode() == summary["calibration_id"]
 
 
 def test_stand_fall_limit_from_estimates(stand_run):
@@ -113,55 +131,78 @@ def test_leg_world_tilt_composes_body_and_joint():
     assert r == pytest.approx(0.05, abs=1e-12) and p == pytest.approx(0.0, abs=1e-12)
 
 
-def test_loop_log_row_matches_log_tick(tmp_path):
-    """The closed loop's fast log row has log_tick's DESIGN.md §4 columns, same order and
-    values, followed by the loop's own columns."""
-    import logging
+@pytest.mark.xfail(strict=True, reason="DESIGN.md §4: tension_true_* (the simulator's rope "
+                   "force) and cog_true_* are not logged; cog_* holds the truth and "
+                   "tension_meas_* the rope force (issue: sensing contract)")
+def test_timeseries_has_the_truth_columns_design_names(stand_run):
+    _, run, _ = stand_run
+    names = set(pq.read_schema(run / "timeseries.parquet").names)
+    assert not set(TS_TRUTH_COLUMNS_MISSING) - names, sorted(set(TS_TRUTH_COLUMNS_MISSING) - names)
 
-    from ramiel_lab import calibration as calib
-    from ramiel_lab.backend import Command, instance_key
-    from ramiel_lab.registry import load_backend, load_trial
-    from ramiel_lab.robot import robot_params
-    from ramiel_lab.trial import TrialContext
 
-    class Rec:
-        rows: list = []
+def _cols(prefix: str) -> list[str]:
+    return [f"{prefix}_{i}" for i in range(6)]
 
-        def log(self, r):
-            self.rows.append(r)
 
-    cfg = compose_config(["trial=stand", f"results_dir={tmp_path}"])
-    robot = robot_params(cfg.robot)
-    kin = WireKinematics(robot)
-    be_cls = load_backend("mujoco")
-    be = be_cls(cfg.backend, robot, control_rate_hz=1000.0, rng=np.random.default_rng(0))
-    be.connect()
-    q_jig = np.array([0.0, 0.0, 0.4])
-    cal = calib.Calibration("c", "", "mujoco", robot.cfg.name, instance_key(be_cls, robot),
-                            q_jig.tolist(), be.truth_initial_winding_m(q_jig).tolist(),
-                            kin.lengths(q_jig).tolist(), [0.0] * 6)
-    rec = Rec()
-    ctx = TrialContext(cfg=cfg, robot=robot, kin=kin, backend=be, recorder=rec,
-                       rng=np.random.default_rng(0), run_dir=tmp_path, calibration=cal,
-                       log=logging.getLogger("t"), echo=lambda s: None)
-    trial = load_trial("stand")(cfg.trial, ctx)
-    try:
-        be.enable()
-        st = trial.start()
-        trial.apply(np.array([0.1, -0.2, 5.0]), "x", extra={"slide_ref": 0.2})
-        reading = be.read()
-        applied = be.command(Command.tensions(np.full(6, 5.0)))
-        st = trial.est.step(reading)  # the state of this very reading (as in apply)
-        trial._log(reading, applied, "y", np.full(6, 5.0), None, None, st, {})
-        fast = rec.rows[-1]
-        ctx.log_tick(reading, applied, phase="y", tension_cmd_n=np.full(6, 5.0), q_est=st.q,
-                     qd_est=st.qd)
-        ref = rec.rows[-1]
-    finally:
-        be.shutdown()
-    keys = list(fast)
-    assert keys[: len(ref)] == list(ref)
-    for k, v in ref.items():
-        w = fast[k]
-        assert (w == v) or (isinstance(v, float) and np.isnan(v) and np.isnan(w)) \
-            or w == pytest.approx(v, rel=1e-12, abs=1e-12), k
+def test_logged_values_trace_to_their_sources(stand_run, robot, backend_cfg):
+    """The logged row against the facts it came from, not against the code that wrote it:
+    the calibration record file, MuJoCo's own wire geometry at the true joint angles,
+    the encoder, Table I's 230 N at 50 A, gravity."""
+    from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
+
+    root, run, _ = stand_run
+    ts = pd.read_parquet(run / "timeseries.parquet")
+    cal_id = pq.read_table(run / "summary.parquet").to_pylist()[0]["calibration_id"]
+    rec = json.loads((root / "calibrations" / f"{cal_id}.json").read_text())
+    # one row per 1 kHz control tick, from the first tick on
+    t = ts["t"].to_numpy()
+    assert t[0] == pytest.approx(1e-3) and np.allclose(np.diff(t), 1e-3, rtol=0, atol=1e-9)
+
+    # wire_len_i = g_i(q_jig) - (winding_i - winding_i at the jig), from the record file
+    winding = ts[_cols("winding")].to_numpy()
+    wire_len = ts[_cols("wire_len")].to_numpy()
+    expect = np.asarray(rec["wire_path_at_jig_m"]) - (winding - np.asarray(rec["winding_at_jig_m"]))
+    np.testing.assert_allclose(wire_len, expect, rtol=0, atol=1e-12)
+
+    # ... and that is the true wire path (MuJoCo's tendon geometry at q_true) less the rope
+    # stretch: taut at 5-41 N, the model's rope stretches 0.01-0.17 mm; never longer
+    model = build_model(robot, backend_cfg)
+    data, idx = mujoco.MjData(model), ModelIndex.of(model, robot)
+    ctrl = ts[ts["phase"].isin(["align", "rise", "hold", "sit"])].iloc[::5]
+    q_true = ctrl[[f"q_true_{j}" for j in _J]].to_numpy()
+    path = np.array([pose_wire_kinematics(model, data, idx, q)[0] for q in q_true])
+    stretch = path - ctrl[_cols("wire_len")].to_numpy()
+    assert stretch.min() > -2e-5 and stretch.max() < 3e-4, (stretch.min(), stretch.max())
+    hold = (ctrl["phase"] == "hold").to_numpy()
+    tension = ctrl[_cols("tension_meas")].to_numpy()
+    # more load, more stretch: the lifting wires (~40 N while holding) vs the others (~5 N)
+    assert tension[hold][:, :3].min() > 3 * tension[hold][:, 3:].max()
+    assert stretch[hold][:, :3].min() > 3 * stretch[hold][:, 3:].max()
+
+    # wire_speed_i is the rate of wire_len_i: its time integral is the length change
+    for phase in ("rise", "hold", "sit"):
+        ph = ts[ts["phase"] == phase]
+        tt = ph["t"].to_numpy()
+        v = ph[_cols("wire_speed")].to_numpy()
+        length = ph[_cols("wire_len")].to_numpy() - ph[_cols("wire_len")].to_numpy()[0]
+        integral = np.vstack([np.zeros(6), np.cumsum(0.5 * (v[1:] + v[:-1])
+                                                     * np.diff(tt)[:, None], axis=0)])
+        assert np.abs(integral - length).max() < 5e-4, phase  # measured <= 0.07 mm
+    rise = ts[ts["phase"] == "rise"][_cols("wire_len")]
+    assert (rise.max() - rise.min()).min() > 0.1  # every wire moved > 10 cm while rising
+
+    # the current sent is the tension asked for at Table I's 230 N / 50 A, and the drive
+    # delivered it (wire speeds far below 10.7 m/s: the torque-speed limit never clips)
+    run_rows = ts[ts["phase"] != "limp"]
+    tension_cmd = run_rows[_cols("tension_cmd")].to_numpy()
+    np.testing.assert_allclose(run_rows[_cols("current_cmd")].to_numpy(),
+                               np.clip(tension_cmd * 50.0 / 230.0, -50.0, 50.0), rtol=1e-9)
+    np.testing.assert_allclose(run_rows[_cols("current")].to_numpy(),
+                               run_rows[_cols("current_cmd")].to_numpy(), rtol=0, atol=1e-9)
+
+    # the IMU of the seated, level body: specific force = g straight up, no rotation
+    seated = ts[ts["phase"] == "pretension"]
+    acc = seated[["imu_acc_x", "imu_acc_y", "imu_acc_z"]].mean().to_numpy()
+    np.testing.assert_allclose(acc, [0.0, 0.0, 9.81], atol=0.03)
+    gyro = seated[["imu_gyro_x", "imu_gyro_y", "imu_gyro_z"]].mean().to_numpy()
+    np.testing.assert_allclose(gyro, 0.0, atol=0.003)
