@@ -52,11 +52,21 @@ def test_seated_one_second_without_warnings(make_backend):
     r = be.read()
     assert r.t_s == pytest.approx(1.0)
     assert _no_warnings(be.data), be.warning_counts()
-    assert np.all(r.tension_meas_n == 0.0)  # slack ropes carry exactly nothing
+    assert np.all(r.truth.wire_tension_n == 0.0)  # slack ropes carry exactly nothing
     assert np.abs(be.data.qvel).max() < 1e-3  # settled
     np.testing.assert_allclose(r.truth.body_pos_m, t0.body_pos_m, atol=1e-4)
-    assert abs(r.imu_acc_mps2[2] - 9.81) < 0.5 and np.abs(r.imu_gyro_radps).max() < 0.05
-    assert r.truth.cog_m[2] > 0.2 and r.faults == ()
+    # level and still: gravity straight up, no rate (5 sigma of the configured noise)
+    acc_tol = 5 * be.cfg.imu_acc_noise_std_mps2 + 1e-9
+    gyro_tol = 5 * be.cfg.imu_gyro_noise_std_radps + 1e-9
+    np.testing.assert_allclose(r.imu_acc_mps2, [0.0, 0.0, 9.81], atol=acc_tol)
+    assert np.abs(r.imu_gyro_radps).max() < gyro_tol
+    # MuJoCo's CoG = Table I's masses placed by the pose: the 9.8 kg body at the gimbal
+    # centre, the 0.5 kg leg (CoM com_z_m up the leg frame, `slide` below the gimbal);
+    # 0.05 mm off because the seated landing legs (3 x 50 g of the body) splay
+    tr = r.truth
+    leg_z = tr.body_pos_m[2] - tr.q[2] + float(be.robot.cfg.leg.com_z_m)
+    assert tr.cog_m[2] == pytest.approx((9.8 * tr.body_pos_m[2] + 0.5 * leg_z) / 10.3, abs=2e-4)
+    assert r.faults == ()
 
 
 def test_scene_xml_round_trip(robot, backend_cfg, tmp_path):
@@ -82,7 +92,7 @@ def test_scene_xml_round_trip(robot, backend_cfg, tmp_path):
     assert _no_warnings(d2)
 
 
-def test_rope_zero_when_slack_tension_when_taut(make_backend, robot):
+def test_rope_zero_when_slack_tension_when_taut(make_backend):
     be = make_backend()
     be.attach_jig(np.array([0.0, 0.0, 0.4]))
     be.enable()
@@ -92,19 +102,22 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend, robot):
     be.command(Command.currents(cur))
     be.step()
     r = be.read()
-    assert r.tension_meas_n[i] == 0.0 and r.winding_speed_mps[i] > 0  # still slack, moving
+    rope = r.truth.wire_tension_n  # the simulator's rope force
+    assert rope[i] == 0.0 and r.winding_speed_mps[i] > 0  # still slack, moving
     for _ in range(300):
         be.step()
     r = be.read()
-    assert r.tension_meas_n[i] == pytest.approx(robot.wire_force_per_amp_n, rel=0.02)
+    rope = r.truth.wire_tension_n
+    # 1 A makes 230 N / 50 A = 4.6 N (Table I), less at most the 0.05 N spool friction
+    assert rope[i] == pytest.approx(230.0 / 50.0, abs=0.06)
     # the spool has stopped (reading = truth + the configured speed noise)
     assert abs(r.winding_speed_mps[i]) < 5 * be.cfg.encoder_speed_noise_mps + 1e-6
-    others = np.delete(r.tension_meas_n, i)
-    assert np.all(others == 0.0)
+    assert np.all(np.delete(rope, i) == 0.0)
+    # a taut rope stretches a measurable, bounded amount: at 4.6 N this model's rope
+    # (solreflimit 3 ms) stretches 13 um on wire 3 (20 um on a lifting wire); a rigid
+    # rope, or half / double the time constant (3 / 52 um), fails. 230 N: test_table1.py.
     stretch = r.truth.winding_m[i] + r.truth.wire_path_m[i] - be.idx.l_ref_m[i]
-    w = robot.cfg.wire  # a taut rope stretches, but only by a rope's amount (Table I: ~1 %)
-    rope = w.elongation_at_max_tension * r.truth.wire_path_m[i] * 4.6 / w.max_tension_n
-    assert 0.0 < stretch < 2 * rope
+    assert 6e-6 < stretch < 3e-5, stretch
 
 
 def test_same_seed_same_instance(robot, backend_cfg):
@@ -121,37 +134,55 @@ def test_same_seed_same_instance(robot, backend_cfg):
 
 
 def test_drive_limits_follow_the_torque_speed_formula(robot):
-    """I in [max(-Imax, (-V - Ke w)/R), min(Imax, (V - Ke w)/R)], w = motor rad/s."""
-    m = robot.cfg.motor
-    v = np.linspace(-20, 20, 81)
-    w = v * m.reduction / m.pulley_radius_m
-    hi = np.minimum(m.current_limit_a, (m.supply_voltage_v - m.back_emf_v_s_per_rad * w)
-                    / m.winding_resistance_ohm)
-    lo = np.maximum(-m.current_limit_a, (-m.supply_voltage_v - m.back_emf_v_s_per_rad * w)
-                    / m.winding_resistance_ohm)
-    lo_r, hi_r = robot.current_limits_a(v)
-    np.testing.assert_allclose(lo_r, lo, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(hi_r, hi, rtol=1e-12, atol=1e-12)
-    assert hi_r[v == 0] == m.current_limit_a and hi_r[-1] < 0  # no winding torque at 20 m/s
+    """The current the drive can push against wire speed, at Table I's corner points: the
+    full 50 A up to 10.7 m/s, nothing left at the 15 m/s no-load speed, linear between
+    (a DC motor: I = (V - Ke w)/R); the same mirrored for paying out."""
+    v = np.array([0.0, 5.0, 10.0, 10.7, 11.775, 12.85, 13.925, 15.0])
+    lo, hi = robot.current_limits_a(v)
+    want = np.array([50.0, 50.0, 50.0, 50.0, 37.5, 25.0, 12.5, 0.0])
+    np.testing.assert_allclose(hi, want, atol=0.05)  # the config's rounded Ke, R: 3 mA
+    np.testing.assert_allclose(lo[:4], -50.0, atol=1e-12)  # braking: the full -50 A
+    lo_m, hi_m = robot.current_limits_a(-v)  # paying out: mirror image
+    np.testing.assert_allclose(lo_m, -want, atol=0.05)
+    np.testing.assert_allclose(hi_m, 50.0, atol=1e-12)
+    assert robot.current_limits_a(np.array([20.0]))[1][0] < 0  # beyond no-load: no winding
 
 
-def test_encoder_offset_and_quantisation(make_backend, robot):
+def test_encoder_offset_and_quantisation(make_backend):
+    """Encoder counts of 2 pi * 10 mm / 2.5 / 16384 = 1.534 um of wire (Table I's 20 mm
+    pulley and 2.5:1; robot.motor.encoder_counts_per_rev = 16384): a slowly winding spool
+    reads in steps of exactly one count, and the reading is the true winding plus the
+    instance's zero offset, rounded to a count."""
+    res = 2 * np.pi * 0.010 / 2.5 / 16384
     be = make_backend()
-    r = be.read()
-    res = be.encoder_resolution_m
-    m = robot.cfg.motor
-    assert res == pytest.approx(2 * np.pi * m.pulley_radius_m / m.reduction / m.encoder_counts_per_rev)
-    np.testing.assert_allclose(r.winding_m, r.truth.winding_m + be.encoder_offset_m, atol=res)
-    np.testing.assert_allclose(np.round(r.winding_m / res), r.winding_m / res, atol=1e-6)
+    be.attach_jig(np.array([0.0, 0.0, 0.4]))
+    be.enable()
+    cur = np.zeros(N_WIRES)
+    cur[3] = 0.012  # 0.055 N against 0.05 N of friction: creeps, < 1 count per tick
+    be.command(Command.currents(cur))
+    readings, truth = [], []
+    for _ in range(200):
+        be.step()
+        r = be.read()
+        readings.append(r.winding_m)
+        truth.append(r.truth.winding_m)
+    w = np.asarray(readings)
+    steps = np.diff(w[:, 3])
+    np.testing.assert_allclose(steps / res, np.round(steps / res), atol=1e-6)
+    assert set(np.round(steps[:150] / res).astype(int)) == {0, 1}  # count by count
+    assert np.count_nonzero(np.round(steps / res)) > 10
+    err = w - (np.asarray(truth) + be.encoder_offset_m)
+    assert np.abs(err).max() <= res / 2 + 1e-12
+    assert np.abs(err).max() > res / 10  # it is quantised, not exact
 
 
-def test_tension_command_and_clip(make_backend, robot):
+def test_tension_command_and_clip(make_backend):
     be = make_backend()
     be.enable()
     f = np.array([10.0, 0, 0, 0, 0, 500.0])
     a = be.command(Command.tensions(f))
-    assert a.current_a[0] == pytest.approx(10.0 / robot.wire_force_per_amp_n)
-    assert a.current_a[5] == pytest.approx(robot.cfg.motor.current_limit_a)
+    assert a.current_a[0] == pytest.approx(10.0 / (230.0 / 50.0))  # Table I: 4.6 N/A
+    assert a.current_a[5] == 50.0  # 500 N asked: the 50 A peak current
     assert list(a.clipped) == [False] * 5 + [True]
 
 

@@ -19,31 +19,6 @@ def posed(robot, backend_cfg):
     return m, d, ModelIndex.of(m, robot)
 
 
-def _composite_inertia(m, d, bodies):
-    """Mass, CoM and 3x3 inertia (world axes, about the CoM) of a set of bodies."""
-    mass = m.body_mass[bodies]
-    com = (mass[:, None] * d.xipos[bodies]).sum(0) / mass.sum()
-    total = np.zeros((3, 3))
-    for b in bodies:
-        r = d.ximat[b].reshape(3, 3)
-        own = r @ np.diag(m.body_inertia[b]) @ r.T
-        dv = d.xipos[b] - com
-        total += own + m.body_mass[b] * (dv @ dv * np.eye(3) - np.outer(dv, dv))
-    return mass.sum(), com, total
-
-
-def _subtree(m, root):
-    out = [root]
-    for b in range(m.nbody):
-        p = b
-        while p > 0 and b != root:
-            p = m.body_parentid[p]
-            if p == root:
-                out.append(b)
-                break
-    return sorted(set(out))
-
-
 def test_masses(posed, robot):
     m, d, ix = posed
     total = m.body_subtreemass[ix.body]
@@ -55,15 +30,33 @@ def test_masses(posed, robot):
 
 
 def test_inertias(posed, robot):
+    """Table I's moments of inertia as MuJoCo's own joint-space mass matrix (mj_fullM) shows
+    them at qpos0 (level, roll = pitch = slide = 0, the leg's CoM com_z_m above the gimbal
+    centre): the free joint's rotational block is the whole robot's inertia about the body
+    origin, body 0.225 plus the leg's 0.074 and its parallel-axis term; the gimbal hinges
+    see the leg alone; the slide moves the 0.5 kg leg."""
     m, d, ix = posed
-    body_parts = [b for b in _subtree(m, ix.body) if b not in _subtree(m, ix.leg)]
-    mass, com, inertia = _composite_inertia(m, d, body_parts)
-    com_body = d.xpos[ix.body] + np.asarray(robot.cfg.body.com_m)
-    print(f"\nbody inertia diag {np.diag(inertia)}, max off-diag "
-          f"{np.abs(inertia - np.diag(np.diag(inertia))).max():.2e}; leg {m.body_inertia[ix.leg]}")
-    assert mass == pytest.approx(9.8, abs=1e-9)
-    np.testing.assert_allclose(com, com_body, atol=1e-12)
-    np.testing.assert_allclose(inertia, 0.225 * np.eye(3), atol=1e-9)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    print(f"\nmj_fullM: free joint rotational block diag {np.diag(full[3:6, 3:6])}; "
+          f"roll {full[ix.joint_dof[0], ix.joint_dof[0]]:.6f}, slide "
+          f"{full[ix.joint_dof[2], ix.joint_dof[2]]:.6f}")
+    r = ix.root_dof
+    lc = float(robot.cfg.leg.com_z_m)  # the leg's CoM, not in Table I (0.30 m)
+    leg_zz = float(robot.cfg.leg.inertia_kgm2[2])  # a pipe's own axis: not in Table I
+    np.testing.assert_allclose(full[r:r + 3, r:r + 3], 10.3 * np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(full[r + 3:r + 6, r + 3:r + 6],
+                               np.diag([0.225 + 0.074 + 0.5 * lc**2] * 2 + [0.225 + leg_zz]),
+                               atol=1e-9)
+    # the 9.8 kg body has its CoM at the gimbal centre (robot.body.com_m = 0): the whole
+    # robot's CoM is only the leg's share above it
+    np.testing.assert_allclose(d.subtree_com[ix.body] - d.xpos[ix.body],
+                               [0.0, 0.0, 0.5 * lc / 10.3], atol=1e-12)
+    rings = 1e-5  # two 1 g gimbal rings of 4 cm radius, ~1.6e-6 kg m^2
+    for k in (0, 1):
+        dof = ix.joint_dof[k]
+        assert full[dof, dof] == pytest.approx(0.074 + 0.5 * lc**2, abs=rings)
+    assert full[ix.joint_dof[2], ix.joint_dof[2]] == pytest.approx(0.5, abs=1e-12)
     np.testing.assert_allclose(m.body_inertia[ix.leg][:2], [0.074, 0.074], rtol=1e-12)
 
 
@@ -72,7 +65,6 @@ def test_joint_ranges_in_radians_and_stroke(posed):
     for name in ("roll", "pitch"):
         np.testing.assert_allclose(m.joint(name).range, [-0.79, 0.79], rtol=0, atol=0)
     np.testing.assert_allclose(m.joint("slide").range, [0.0, 0.8], rtol=0, atol=0)
-    assert m.joint("slide").range[1] - m.joint("slide").range[0] == pytest.approx(0.8)
 
 
 def test_gimbal_really_reaches_079_rad(make_backend):
@@ -96,7 +88,7 @@ def test_50A_on_held_leg_gives_230N(make_backend, robot):
     be.attach_jig(np.array([0.0, 0.0, 0.4]))
     be.enable()
     cur = np.zeros(N_WIRES)
-    measured, elongation = [], []
+    measured, rope, stretch, elongation = [], [], [], []
     for i in range(N_WIRES):
         cur[:] = 0.0
         cur[i] = 1.0  # take up the slack gently (a 50 A jerk on a slack rope snaps it)
@@ -111,19 +103,28 @@ def test_50A_on_held_leg_gives_230N(make_backend, robot):
             be.step()
         r = be.read()
         measured.append(r.tension_meas_n[i])
+        rope.append(r.truth.wire_tension_n[i])
         assert r.current_a[i] == pytest.approx(50.0)
         path = r.truth.wire_path_m[i]
-        elongation.append((r.truth.winding_m[i] + path - be.idx.l_ref_m[i]) / path)
+        stretch.append(r.truth.winding_m[i] + path - be.idx.l_ref_m[i])
+        elongation.append(stretch[-1] / path)
         be.command(Command.zero())
         for _ in range(50):
             be.step()
-    print(f"\n50 A on a held leg: rope tension {np.round(measured, 3)} N, "
-          f"elongation {np.round(np.asarray(elongation) * 100, 2)} %")
-    np.testing.assert_allclose(measured, 230.0, rtol=0.03)
-    # Table I: ~1 % elongation at 230 N. The model's rope is stiffer (0.06-0.1 %, see
-    # plugins/mujoco/README.md); it must stretch, and never more than the real wire.
-    el = np.asarray(elongation)
-    assert np.all((el > 0.0) & (el < robot.cfg.wire.elongation_at_max_tension * 1.5))
+    stretch, el = np.asarray(stretch), np.asarray(elongation)
+    print(f"\n50 A on a held leg: rope tension {np.round(rope, 3)} N, stretch "
+          f"{np.round(stretch * 1e3, 3)} mm, elongation {np.round(el * 100, 3)} %")
+    # 230 N at 50 A (Table I), less at most the spool's 0.05 N Coulomb friction
+    np.testing.assert_allclose(rope, 230.0, atol=1.0)
+    np.testing.assert_allclose(measured, 230.0, atol=1.0)
+    # The rope stretches a measurable, bounded amount. Table I says ~1 % at 230 N; this
+    # model is deliberately stiffer (plugins/mujoco/README.md, "Known deviation"): its
+    # solreflimit 3 ms gives ~0.6 mm at 231 N (DESIGN.md §5), measured 0.48 mm (the longer
+    # retracting wires) to 0.62 mm, 0.07-0.11 %. Pinned both ways around that: a rigid
+    # rope, a softer one (2 ms: 0.37 mm, 5 ms: 1.24 mm) or a faithful 1 % one fail here
+    # and must update this band and the README together.
+    assert np.all((stretch > 0.42e-3) & (stretch < 0.70e-3)), stretch
+    assert np.all((el > 0.0006) & (el < 0.0013)), el
     assert be.faults == ()
 
 
@@ -149,15 +150,45 @@ def test_free_spool_speed_no_load_and_at_50A(make_backend, robot):
     r = be.read()
     v_50, i_50 = r.winding_speed_mps[i], r.current_a[i]
     print(f"\nfree spool: {v_free:.4f} m/s at no load; {v_50:.4f} m/s drawing {i_50:.3f} A")
-    assert v_free == pytest.approx(15.0, rel=0.03)
-    assert v_50 == pytest.approx(10.7, rel=0.05)
-    assert i_50 == pytest.approx(50.0, rel=0.01)
+    # Table I: 15 m/s at no load, 10.7 m/s at 50 A (measured 14.999 / 10.700 m/s): a 10 %
+    # error in the winding resistance moves v_50 by 4 %, in Ke v_free by 10 %
+    assert v_free == pytest.approx(15.0, rel=0.003)
+    assert v_50 == pytest.approx(10.7, rel=0.005)
+    assert i_50 == pytest.approx(50.0, rel=0.005)
     assert be.warning_counts() == {}
 
 
-def test_motor_constants(robot):
+def test_motor_constants(robot, posed, make_backend):
+    """The drive constants against Table I (70 V, 50 A, 230 N at 50 A, 15 m/s at no load,
+    10.7 m/s at 50 A, 2.5:1, 20 mm winding pulley: 10 mm lever), derived as DESIGN.md §1
+    does; and the spool inertia as MuJoCo shows it."""
     m = robot.cfg.motor
-    assert robot.wire_force_per_amp_n == pytest.approx(4.6, rel=1e-3)  # 230 N / 50 A
-    assert robot.spool_armature_kg == pytest.approx(m.rotor_inertia_kgm2 * 250.0**2)
-    ke_w = m.back_emf_v_s_per_rad * robot.motor_rad_per_wire_m
-    assert m.supply_voltage_v / ke_w == pytest.approx(15.0, rel=1e-3)  # no-load wire speed
+    assert (m.supply_voltage_v, m.current_limit_a, m.reduction) == (70.0, 50.0, 2.5)
+    assert m.pulley_radius_m == 0.010
+    kt = 230.0 * 0.010 / 2.5 / 50.0  # N m/A
+    ke = 70.0 / (15.0 / 0.010 * 2.5)  # V s/rad
+    r_ohm = (70.0 - ke * 10.7 / 0.010 * 2.5) / 50.0
+    assert m.torque_constant_nm_per_a == pytest.approx(kt, rel=1e-4)
+    assert m.back_emf_v_s_per_rad == pytest.approx(ke, rel=1e-4)
+    assert m.winding_resistance_ohm == pytest.approx(r_ohm, rel=1e-3)
+    mdl, d, ix = posed
+    np.testing.assert_allclose(mdl.actuator_gear[:, 0], 230.0 / 50.0, rtol=1e-4)  # N per A
+    # the spool's effective inertia: the rotor inertia reflected through 2.5:1 and the 10 mm
+    # lever (0.5 kg, plugins/mujoco/README.md), in MuJoCo's mass matrix ...
+    reflected = m.rotor_inertia_kgm2 * (2.5 / 0.010) ** 2
+    assert reflected == pytest.approx(0.5)
+    full = np.zeros((mdl.nv, mdl.nv))
+    mujoco.mj_fullM(mdl, d, full)
+    np.testing.assert_allclose(full[ix.spool_dof, ix.spool_dof], reflected, rtol=1e-4)
+    # ... and pushed: 10 N on a free spool (wire cut, zero current) for 50 ms
+    be = make_backend()
+    be.enable()
+    be.cut_wire(0, "removed for the inertia test")
+    be.command(Command.zero())
+    be.data.qfrc_applied[be.idx.spool_dof[0]] = 10.0
+    for _ in range(50):
+        be.step()
+    speed = float(be.data.qvel[be.idx.spool_dof[0]])
+    m_eff = (10.0 - m.spool_friction_n) * 0.050 / speed
+    print(f"\nspool pushed with 10 N: {speed:.4f} m/s after 50 ms -> {m_eff:.5f} kg")
+    assert m_eff == pytest.approx(reflected, rel=1e-3)
