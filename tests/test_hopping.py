@@ -73,12 +73,16 @@ def _summary(run_dir: Path) -> dict:
 
 
 def _assert_seated(run_dir: Path) -> None:
-    ts = pd.read_parquet(run_dir / "timeseries.parquet",
-                         columns=["phase", "q_true_slide", "body_roll_true", "body_pitch_true"])
+    """Back on the landing legs as at the start (truth): measured at the end slide
+    0.163-0.166 m vs 0.161 m at the start, CoG within 1 mm, body tilt < 0.002 rad."""
+    ts = pd.read_parquet(run_dir / "timeseries.parquet")
     assert "sit" in set(ts["phase"]), "never reached the sit phase"
-    last = ts.iloc[-1]
-    assert last["q_true_slide"] < 0.25  # leg back in, body on the landing legs
-    assert abs(last["body_roll_true"]) < 0.2 and abs(last["body_pitch_true"]) < 0.2
+    first, last = ts.iloc[0], ts.iloc[-1]
+    assert first["body_contact"] and last["body_contact"] and last["foot_contact"]
+    assert abs(last["q_true_slide"] - first["q_true_slide"]) < 0.01
+    z = _cog_true_z(ts)
+    assert abs(z.iloc[-1] - z.iloc[0]) < 0.005
+    assert np.hypot(last["body_roll_true"], last["body_pitch_true"]) < 0.02
 
 
 def _cog_true_z(ts: pd.DataFrame) -> pd.Series:
