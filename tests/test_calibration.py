@@ -113,7 +113,9 @@ def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_m
     absorb (orthogonal to the columns of J_m at the seated pose, from MuJoCo's tendon
     Jacobian): the seated six-length fit misses by exactly that pattern's RMS, and the
     loop warns above controller.stale_residual_m (3 mm) only. The warning comes at the
-    start (after 0.4 s of pretension): the quiet case stops at 1 s of trial time."""
+    start (after 0.4 s of pretension), so the trial is stopped at 1 s of trial time.
+    (Run to the end, the 6 mm case still reports completed, with a true body tilt of
+    0.11 rad while holding: the warning is the only sign of it.)"""
     root, a, b = two_instances
     robot = robot_params(compose_config(["robot.instance.seed=1"]).robot)
     model = build_model(robot)
@@ -129,8 +131,7 @@ def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_m
     path = root / f"perturbed-{rms_mm}mm.json"
     path.write_text(json.dumps(rec))
     cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
-                          f"calibration={path}"]
-                         + ([] if warned else ["trial.max_duration_s=1.0"]))
+                          f"calibration={path}", "trial.max_duration_s=1.0"])
     msgs: list[str] = []
     res = run_trial(cfg, echo=msgs.append)
     assert res.summary["calibration_id"] == f"perturbed-{rms_mm}mm"
@@ -138,11 +139,10 @@ def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_m
     if warned:
         (residual,) = _stale_residual_mm(msgs)
         assert residual == pytest.approx(rms_mm, abs=0.15)
-        # a stale calibration is only warned about: the trial runs (and here completes)
-        assert res.status == "completed", res.summary["status_reason"]
     else:
         assert _stale_residual_mm(msgs) == [] and not any("stale" in m for m in msgs), msgs
-        assert res.status == "aborted" and "time limit" in res.summary["status_reason"]
+    # only warned about: the trial goes on until the time limit stops it
+    assert res.status == "aborted" and "time limit" in res.summary["status_reason"]
 
 
 def test_missing_instance_calibrates_first_in_simulation(tmp_path):

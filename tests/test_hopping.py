@@ -72,10 +72,9 @@ def _summary(run_dir: Path) -> dict:
     return pq.read_table(run_dir / "summary.parquet").to_pylist()[0]
 
 
-def _assert_seated(run_dir: Path) -> None:
+def _assert_seated(ts: pd.DataFrame) -> None:
     """Back on the landing legs as at the start (truth): measured at the end slide
     0.163-0.166 m vs 0.161 m at the start, CoG within 1 mm, body tilt < 0.002 rad."""
-    ts = pd.read_parquet(run_dir / "timeseries.parquet")
     assert "sit" in set(ts["phase"]), "never reached the sit phase"
     first, last = ts.iloc[0], ts.iloc[-1]
     assert first["body_contact"] and last["body_contact"] and last["foot_contact"]
@@ -298,7 +297,7 @@ def test_high_jump_reaches_commanded_height_and_sits(runs, height):
     assert list(events.columns[:6]) == ev.EVENT_COLUMNS
     fl = _check_events_against_truth(ts, events, s)
     _check_detector(ts, fl, s)
-    _assert_seated(d)
+    _assert_seated(ts)
 
 
 def test_high_jump_beyond_physics_is_refused(runs):
@@ -324,7 +323,7 @@ def test_high_jump_beyond_physics_saturates_when_asked(runs):
     _check_events_against_truth(ts, events, s)
 
 
-def _check_continuous(d: Path) -> dict:
+def _check_continuous(d: Path) -> tuple[dict, pd.DataFrame]:
     s, ts, events = _read(d)
     assert s["status"] == "completed", s["status_reason"]
     assert s["event_source"] == "contact"
@@ -340,8 +339,8 @@ def _check_continuous(d: Path) -> dict:
     # drift: the largest horizontal distance of the CoG from where it started
     assert s["drift_m"] == pytest.approx(_drift(ts), abs=1e-9)
     assert s["drift_m"] < CONT_DRIFT_MAX_M
-    _assert_seated(d)
-    return s
+    _assert_seated(ts)
+    return s, ts
 
 
 def test_continuous_hop_front_door_seed0(runs):
@@ -355,12 +354,11 @@ def test_continuous_hop_front_door_seed0(runs):
     assert "status=completed" in out and "hops=7" in out
     folder = Path(out.strip().splitlines()[-1].removeprefix("results: ").strip())
     assert folder.is_dir()
-    s = _check_continuous(folder)
+    s, ts = _check_continuous(folder)
     assert f"best CoG jump={s['cog_jump_height_m']:.3f} m" in out
     # recovery path: summarize() from the time series alone gives the same metrics
     from ramiel_lab_trials.hop import ContinuousHopTrial
 
-    ts = pd.read_parquet(folder / "timeseries.parquet")
     got = ContinuousHopTrial.summarize(ts, {})
     assert got["hop_count"] == s["hop_count"]
     assert got["cog_jump_height_m"] == pytest.approx(s["cog_jump_height_m"])
