@@ -12,7 +12,14 @@ legs back to seated.
   (``trial.beyond_bound=refuse``, status ``aborted``) or saturated to the bound
   (``beyond_bound=saturate``), with the reason in ``status_reason``.
 * ``continuous_hop``: ``trial.hops`` hops (lift-offs) in place at ``trial.hop_height_m``,
-  then land and sit.
+  then land and sit. ``trial.until_failure=true``: the controller's early-warning detector
+  (estimates only) may end the hopping sooner, when it sees a failing hop coming — then it
+  lands and sits too (status ``fell``: the series failed), limp only if a hard limit is
+  crossed. docs/hopping.md 'Until failure'.
+
+Summary columns ``end_reason`` (:data:`END_REASONS`: what ended the trial, the first cause)
+and ``end_state`` (:data:`END_STATES`: seated, not seated, limp) let a series table count
+how trials ended; the trial sets them whenever it ends itself (not on a fault or Ctrl-C).
 
 Status: ``completed`` (seated again); ``fell`` (estimated body tilt beyond
 ``trial.tilt_limit_rad`` or a joint at its range — these make the robot go limp — or not
@@ -44,7 +51,7 @@ from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
 from ramiel_lab.estimation import tilt_rad
 from ramiel_lab.schemas import TrialConfig, as_dataclass
-from ramiel_lab.trial import TrialOutcome
+from ramiel_lab.trial import TrialOutcome, TrialTimeout
 
 from .falls import TruthFalls
 
@@ -76,8 +83,19 @@ class ContinuousHopConfig(HopTrialConfig):
     name: str = "continuous_hop"
     hops: int = 7
     hop_height_m: float = 0.4  # CoG jump height of each hop [m]
+    # hop until the controller's early-warning detector sees a failing hop coming (then
+    # land and sit) or the planned count; false: today's behaviour (docs/hopping.md)
+    until_failure: bool = False
 
 
+#: ``end_reason`` (summary column): why the trial ended (docs/hopping.md, 'How it ended')
+END_REASONS = ("planned_hops", "horizontal_speed", "joint_range", "tilt", "body_on_ground",
+               "not_seated", "time_limit", "refused")
+#: ``end_state``: how the robot was left
+END_STATES = ("seated", "not_seated", "limp")
+
+
+_NAN = float("nan")
 _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 
@@ -96,14 +114,15 @@ class _HopTrial(ClosedLoopTrial):
         opener()
 
     # ---- the loop ------------------------------------------------------------------
-    def _run_hops(self, height_m: float, hops: int, commanded_m: float) -> TrialOutcome:
+    def _run_hops(self, height_m: float, hops: int, commanded_m: float, *,
+                  until_failure: bool = False) -> TrialOutcome:
         ctx = self.ctx
         c = as_dataclass(self.cfg, self.config_schema)  # read every tick: DictConfig costs µs
         robot = ctx.robot
         self.extra_columns = {**_STATIC_COLUMNS, "commanded_cog_height_m": float(commanded_m)}
         state = self.start()
         ctrl = HopController(ctx.cfg.controller.hop, robot, ctx.kin, ctx.dt_s,
-                             height_m=height_m, hops=hops)
+                             height_m=height_m, hops=hops, until_failure=until_failure)
         self.ctrl = ctrl
         be = ctx.backend
         can_push = hasattr(be, "set_external_wrench") and any(float(f) for f in c.push_force_n)
@@ -115,8 +134,15 @@ class _HopTrial(ClosedLoopTrial):
         falls = TruthFalls()  # first truth-based fall (simulation), for the final status
         while not ctrl.done:
             cmd = ctrl.step(state)
-            state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
-                               tension_extra_n=cmd.tension_extra_n, extra=cmd.log)
+            try:
+                state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
+                                   tension_extra_n=cmd.tension_extra_n, extra=cmd.log)
+            except TrialTimeout as e:  # TrialContext.tick's limit (it counts the pretension)
+                try:
+                    self.limp("timeout")
+                except TrialTimeout:  # past the limit too: its zero command went out
+                    pass
+                return self._finish("aborted", str(e), "time_limit", "limp")
             t = state.t_s
             # ---- disturbance (simulation only) ----
             if can_push:
@@ -131,9 +157,11 @@ class _HopTrial(ClosedLoopTrial):
             reason = None
             if tilt > c.tilt_limit_rad:
                 reason = f"body tilt {tilt:.2f} rad > trial.tilt_limit_rad={c.tilt_limit_rad}"
+                kind = "tilt"
             elif np.any(state.q[:2] < q_lo) or np.any(state.q[:2] > q_hi):
                 reason = (f"joint range exceeded: roll {state.q[0]:+.2f}, pitch "
                           f"{state.q[1]:+.2f} rad (range ±{robot.q_max[0]:.2f})")
+                kind = "joint_range"
             # simulator truth: recorded (first time, reason) for the final status only; it
             # never changes the commands. A floor contact counts while hopping, near the
             # seated height (higher up the contact flag is the leg pipe of a hard landing)
@@ -142,25 +170,47 @@ class _HopTrial(ClosedLoopTrial):
             if falls.check(self._last_truth, t, cmd.phase, min_body_height_m=c.fall_height_m,
                            contact_below_m=contact_below):
                 ctx.log.info("hop: %s", falls.reason)
-            if reason:
+            if reason:  # a hard limit: limp at once (after an early warning too)
                 self.limp("fell")
-                return self._finish("fell", f"{reason} at t={t:.2f} s (mode {cmd.phase})")
+                reason = f"{reason} at t={t:.2f} s (mode {cmd.phase})"
+                if ctrl.end_cause is not None:
+                    return self._finish("fell", f"{self._stopped(ctrl)}; then {reason}, limp",
+                                        ctrl.end_cause, "limp")
+                return self._finish("fell", reason, kind, "limp")
             if t - t0 > c.max_duration_s:
                 self.limp("timeout")
                 return self._finish("aborted", f"time limit trial.max_duration_s="
-                                    f"{c.max_duration_s} s reached (mode {ctrl.mode})")
+                                    f"{c.max_duration_s} s reached (mode {ctrl.mode})",
+                                    "time_limit", "limp")
         # ---- seated at the end? ----
         tilt = tilt_rad(state.quat)
         tr = self._last_truth
         self.limp("done")
+        not_seated = ""
         if tilt > c.seated_tilt_rad:
-            return self._finish("fell", f"not seated at the end: body tilt {tilt:.2f} rad")
+            not_seated = f"not seated at the end: body tilt {tilt:.2f} rad"
+        elif tr is not None and abs(tr.body_pos_m[2] - seated_z) > c.seated_height_tol_m:
+            not_seated = (f"truth: not seated at the end: gimbal at "
+                          f"{tr.body_pos_m[2]:.3f} m (seated {seated_z:.3f} m)")
+        end_state = "not_seated" if not_seated else "seated"
+        if ctrl.end_cause is not None:  # until_failure: the detector ended the hopping
+            how = not_seated or falls.reason or "landed and sat"
+            if not not_seated and falls.reason:
+                how = f"landed and sat, but {falls.reason}"
+            return self._finish("fell", f"{self._stopped(ctrl)}; {how}", ctrl.end_cause,
+                                end_state)
+        if not_seated.startswith("not seated"):  # (the estimate's verdict comes first)
+            return self._finish("fell", not_seated, "not_seated", end_state)
         if falls.reason:
-            return self._finish("fell", falls.reason)
-        if tr is not None and abs(tr.body_pos_m[2] - seated_z) > c.seated_height_tol_m:
-            return self._finish("fell", f"truth: not seated at the end: gimbal at "
-                                f"{tr.body_pos_m[2]:.3f} m (seated {seated_z:.3f} m)")
-        return self._finish("completed", "")
+            return self._finish("fell", falls.reason, "body_on_ground", end_state)
+        if not_seated:
+            return self._finish("fell", not_seated, "not_seated", end_state)
+        return self._finish("completed", "", "planned_hops", end_state)
+
+    @staticmethod
+    def _stopped(ctrl: HopController) -> str:
+        return (f"hopping stopped after {ctrl.hops} lift-off(s): {ctrl.end_detail} at "
+                f"t={ctrl.end_t:.2f} s (until_failure)")
 
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         tr = self._last_truth = reading.truth
@@ -174,12 +224,16 @@ class _HopTrial(ClosedLoopTrial):
         mem["cog_x"].append(float(cog[0]))
         mem["cog_y"].append(float(cog[1]))
         mem["cog_z"].append(float(cog[2]))
+        # the true gimbal-centre height (how high the body is; NaN without truth)
+        extra = {**extra, "body_z_true": float(tr.body_pos_m[2]) if tr is not None else _NAN}
         super()._log(reading, applied, phase, f, tau, sol, state, extra)
 
-    def _finish(self, status: str, reason: str) -> TrialOutcome:
+    def _finish(self, status: str, reason: str, end_reason: str,
+                end_state: str) -> TrialOutcome:
         ts = self._timeseries()
         summary, events = summarize_hops(ts)
         summary.update(self._extra_summary())
+        summary.update(end_reason=end_reason, end_state=end_state)
         prefix = getattr(self, "_reason_prefix", "")
         if prefix:
             reason = f"{prefix}; {reason}" if reason else prefix
@@ -237,7 +291,9 @@ class HighJumpTrial(_HopTrial):
         limit = float(c.bound_margin) * b.bound_m
         if not (h > 0 and math.isfinite(h)):
             return TrialOutcome("aborted", f"refused: trial.commanded_height={h} must be > 0 m",
-                                self._extra_summary() | {"commanded_cog_height_m": h}, refused=True)
+                                self._extra_summary() | {"commanded_cog_height_m": h,
+                                                         "end_reason": "refused"},
+                                refused=True)
         target = h
         if h > limit:
             msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
@@ -251,7 +307,8 @@ class HighJumpTrial(_HopTrial):
                 return TrialOutcome("aborted", f"refused: {msg}; use a height ≤ {limit:.2f} m "
                                     "or trial.beyond_bound=saturate",
                                     self._extra_summary() | {"commanded_cog_height_m": h,
-                                                             "hop_count": 0},
+                                                             "hop_count": 0,
+                                                             "end_reason": "refused"},
                                     refused=True)
         ctx.echo(f"high_jump: commanded CoG jump {h:.2f} m (physics bound {b.bound_m:.2f} m)")
         return self._run_hops(target, 1, h)
@@ -273,6 +330,9 @@ class ContinuousHopTrial(_HopTrial):
         self._maybe_viewer()
         if int(c.hops) < 1:
             return TrialOutcome("aborted", f"refused: trial.hops={c.hops} must be ≥ 1",
-                                refused=True)
-        self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m")
-        return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m))
+                                {"end_reason": "refused"}, refused=True)
+        until = bool(c.until_failure)
+        self.ctx.echo(f"continuous_hop: {c.hops} hops of {c.hop_height_m:.2f} m"
+                      + (", until failure" if until else ""))
+        return self._run_hops(float(c.hop_height_m), int(c.hops), float(c.hop_height_m),
+                              until_failure=until)

@@ -67,6 +67,16 @@ w_des = −J_i q̇ (keep up with the path) + min(k_slack·slack, slack_close_max
 follows its wire and closes the slack slowly, so the rope never snaps taut against a
 spool that runs the wrong way or far too fast (788 N peaks at a 1 m landing without it).
 
+Until failure (``until_failure=True``, ``trial.until_failure``): :meth:`HopController.failing_hop`
+watches the estimates in stance and flight — the T265 horizontal speed in flight (what the
+next stance must absorb) above ``warn_speed_mps``, a gimbal joint within
+``warn_joint_margin_rad`` of its range, the body tilt above ``warn_tilt_rad``, each held for
+``warn_persist_s``. The first one (``end_cause``) ends the hopping: in flight the gimbal
+target is clipped to the warning range and the touchdown becomes ``land``; in stance the
+robot lands at once. Once nearly seated after such a landing, the slide is held at the
+seated slide with at most ``land_min_force_n`` (a trailing leg pushed along the floor would
+creep to its joint range). Without the flag none of this runs.
+
 Position loop (DESIGN.md §5: without one the robot drifts 0.4–1.9 m): the controller
 integrates the T265 velocity to a position estimate p̂ (what a T265 reports anyway), asks
 for v_des = −k_pos (p̂ − p_start) (|v_des| ≤ v_des_max) and places the foot at
@@ -213,10 +223,16 @@ class HopController:
 
     ``hops``: number of lift-offs before the landing (``None`` = hop until told).
     ``height_m``: the target CoG jump height of each hop (the first from seated too).
+    ``until_failure``: run the early-warning detector (:meth:`failing_hop`): a failing hop
+    seen coming ends the hopping with land-and-sit (``end_cause`` says why). Off, the
+    controller behaves exactly as without it.
     """
 
+    #: early-warning categories (``end_cause``), see :meth:`failing_hop`
+    WARNINGS = ("horizontal_speed", "joint_range", "tilt")
+
     def __init__(self, gains: Any, robot: RobotParams, kin: Any, dt_s: float, *,
-                 height_m: float, hops: Optional[int]) -> None:
+                 height_m: float, hops: Optional[int], until_failure: bool = False) -> None:
         self.g = gains = as_gains(gains)
         self.robot = robot
         self.kin = kin
@@ -239,6 +255,13 @@ class HopController:
         self.done = False
         self.p_est = np.zeros(2)
         self._seated_t = 0.0
+        self.until_failure = bool(until_failure)
+        self.end_cause: Optional[str] = None  # a WARNINGS category once one has fired
+        self.end_detail = ""  # … what was seen, for the status reason
+        self.end_t: Optional[float] = None
+        self._warn_since: dict[str, float] = {}
+        self._q_soft = robot.q_max[:2] - float(gains.warn_joint_margin_rad)  # (> 0)
+        self._q_soft_lo = robot.q_min[:2] + float(gains.warn_joint_margin_rad)
 
     # ---- helpers ---------------------------------------------------------------------
     def m_eff(self, x: float) -> float:
@@ -256,6 +279,40 @@ class HopController:
     def stop(self) -> None:
         """Land after the current hop (at the next touchdown; now if on the ground)."""
         self.finishing = True
+
+    def failing_hop(self, t: float, q: np.ndarray, rot: np.ndarray,
+                    vel: np.ndarray) -> Optional[tuple[str, str]]:
+        """The early-warning detector (``until_failure``), estimates only: a
+        (category, detail) once a warning has held for ``warn_persist_s``, else None.
+
+        * ``horizontal_speed`` (flight only: the speed the next stance must absorb) —
+          |v_H| (T265) > ``warn_speed_mps``;
+        * ``joint_range`` — a gimbal estimate within ``warn_joint_margin_rad`` of its range;
+        * ``tilt`` — estimated body tilt > ``warn_tilt_rad``.
+        """
+        g = self.g
+        v_h = float(np.hypot(vel[0], vel[1]))
+        tilt = math.atan2(math.hypot(rot[0, 2], rot[1, 2]), rot[2, 2])
+        seen = {
+            "horizontal_speed": (self.mode == "flight" and v_h > g.warn_speed_mps,
+                                 f"horizontal speed {v_h:.2f} m/s > "
+                                 f"controller.hop.warn_speed_mps={g.warn_speed_mps}"),
+            "joint_range": (bool(np.any(q[:2] > self._q_soft) or np.any(q[:2] < self._q_soft_lo)),
+                            f"gimbal near its range: roll {q[0]:+.2f}, pitch {q[1]:+.2f} rad "
+                            f"(range ±{self.robot.q_max[0]:.2f}, "
+                            f"controller.hop.warn_joint_margin_rad={g.warn_joint_margin_rad})"),
+            "tilt": (tilt > g.warn_tilt_rad,
+                     f"body tilt {tilt:.2f} rad > controller.hop.warn_tilt_rad={g.warn_tilt_rad}"),
+        }
+        for cat in self.WARNINGS:
+            on, detail = seen[cat]
+            if not on:
+                self._warn_since.pop(cat, None)
+                continue
+            t0 = self._warn_since.setdefault(cat, t)
+            if t - t0 >= g.warn_persist_s - 1e-9:
+                return cat, detail
+        return None
 
     @staticmethod
     def _leg_world(rot: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -280,6 +337,16 @@ class HopController:
         t_in = t - self._t_mode0
         touchdown = False
         log: dict[str, Any] = {}
+
+        # ---- until failure: a failing hop seen coming ends the hopping ----------------
+        if self.until_failure and self.end_cause is None and self.mode in ("stance", "flight"):
+            why = self.failing_hop(t, q, rot, vel)
+            if why is not None:
+                self.end_cause, self.end_detail = why
+                self.end_t = t
+                self.finishing = True  # flight: land at the touchdown (below)
+                if self.mode == "stance":  # no further push-off: land from this stance
+                    self._set_mode("land", t)
 
         # ---- phase transitions (estimated slide against x0) ------------------------
         if self.mode == "align":
@@ -348,6 +415,8 @@ class HopController:
             p0 = g.k_foot_s * v_h + g.k_vel_s * (v_h - v_des)
             length = x - self.foot_z
             q_des = self._gimbal_for_leg(rot, p0 / length)
+            if self.end_cause is not None:  # landing next: keep the gimbal off its range
+                q_des = np.clip(q_des, self._q_soft_lo, self._q_soft)
             tau[0] = g.kp_leg_nm_per_rad * (q_des[0] - q[0]) - g.kd_leg_nms_per_rad * qd[0]
             tau[1] = g.kp_leg_nm_per_rad * (q_des[1] - q[1]) - g.kd_leg_nms_per_rad * qd[1]
             tau[2] = g.kp_slide_n_per_m * (g.x0_m - x) - g.kd_slide_ns_per_m * xd
@@ -358,6 +427,12 @@ class HopController:
             else:  # nearly seated: the landing legs carry the body; let the gimbal go
                 tau[:2] = -g.kd_leg_nms_per_rad * qd[:2]
             tau[2] = max(g.land_min_force_n, -g.land_kd_ns_per_m * (xd + g.land_descent_mps))
+            if self.end_cause is not None and x <= self.seated_slide + g.land_leg_hold_m:
+                # the body sits on its landing legs: hold the seated slide gently (a
+                # pressing foot would drive a trailing leg out along the floor)
+                tau[2] = float(np.clip(g.kp_slide_n_per_m * (self.seated_slide - x)
+                                       - g.kd_slide_ns_per_m * xd,
+                                       -g.land_min_force_n, g.land_min_force_n))
         # end-stop guard (any phase): brake hard near the end of the stroke
         room = self.slide_max - x
         if room < g.endstop_guard_m and xd > 0:

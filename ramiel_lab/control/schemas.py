@@ -130,6 +130,11 @@ class HopGains:
     slack_close_max_mps: float = 0.3  # … at most this fast relative to the path
     slack_deadband_m: float = 0.003  # calibration / stretch: below this a wire is taut
     wire_extra_max_n: float = 150.0
+    # ---- until failure (trial.until_failure=true only): early warnings, estimates only ----
+    warn_speed_mps: float = 0.8  # flight: T265 horizontal speed above this …
+    warn_joint_margin_rad: float = 0.15  # … or a gimbal joint within this of its range …
+    warn_tilt_rad: float = 0.5  # … or the body tilted more than this (stance/flight) …
+    warn_persist_s: float = 0.02  # … for this long: stop hopping, land and sit
 
 
 @dataclass

@@ -55,3 +55,10 @@ k_slack_per_s: 5.0
 slack_close_max_mps: 0.3
 slack_deadband_m: 0.003
 wire_extra_max_n: 150.0
+# ---- until failure (trial.until_failure=true only): the early-warning detector ----
+# a failing hop seen coming (estimates only) ends the hopping with land-and-sit instead of
+# limp; the hard limits (trial.tilt_limit_rad, trial.joint_margin_rad) still go limp
+warn_speed_mps: 0.8         # flight: T265 horizontal speed above this ...
+warn_joint_margin_rad: 0.15 # ... or a gimbal joint within this of its range ...
+warn_tilt_rad: 0.5          # ... or the estimated body tilt above this ...
+warn_persist_s: 0.02        # ... for this long
