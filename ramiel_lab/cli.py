@@ -215,15 +215,18 @@ def run(hydra_args: tuple[str, ...]) -> None:
                            for a in argv)
         _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
                   check_results=not inspect_only, check_ranges=not inspect_only)
-    from .hydra_app import hydra_main
+    from .hydra_app import hold_stops_until_the_job_starts, hydra_main, release_held_stops
 
     sys.argv = ["ramiel-lab run", *argv]
     # Hydra re-raises instead of printing its own report and exiting 1: a stop that
     # arrives while Hydra composes or sets up is then still exit 130, a config error one
     # line (most are caught above, before Hydra starts), and a bug a plain traceback
     os.environ["HYDRA_FULL_ERROR"] = "1"
+    hold_stops_until_the_job_starts()
     try:
         hydra_main()
+        if release_held_stops():  # e.g. --cfg job: no job ran to act on the stop
+            exit_interrupted()
     except Exception as e:
         from hydra.errors import HydraException
         from omegaconf.errors import OmegaConfBaseException

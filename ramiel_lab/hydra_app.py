@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import logging
 import shutil
+import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 import hydra
@@ -13,7 +15,8 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from .errors import INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted, fail
+from .errors import (INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted, fail,
+                     note_interrupted)
 from .registry import register_all_configs
 from .runner import TRIAL_RECORD_FILES, register_resolvers, run_trial
 
@@ -73,11 +76,40 @@ def remove_unrecorded_job_dir(run_dir: Path, *, multirun: bool) -> None:
             shutil.rmtree(series, ignore_errors=True)
 
 
+_held_stops: list[int] = []
+_saved_handlers: dict[int, Any] = {}
+
+
+def hold_stops_until_the_job_starts() -> None:
+    """Ctrl-C / SIGTERM while Hydra sets a job up (it creates the job's folder and writes
+    ``.hydra/`` before calling :func:`hydra_main`) would leave that litter behind: hold
+    them until the job function runs, which then cleans up and exits 130. Main thread."""
+    def hold(signum: int, frame: Any) -> None:  # noqa: ARG001
+        _held_stops.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            _saved_handlers[sig] = signal.signal(sig, hold)
+
+
+def release_held_stops() -> bool:
+    """Restore the stop handlers; whether a stop came while they were held."""
+    for sig, handler in _saved_handlers.items():
+        signal.signal(sig, handler)
+    _saved_handlers.clear()
+    return bool(_held_stops)
+
+
 @hydra.main(config_path="pkg://ramiel_lab_conf", config_name="config", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
+    if release_held_stops():
+        remove_unrecorded_job_dir(run_dir, multirun=multirun)
+        note_interrupted()
+        exit_interrupted("interrupted (Ctrl-C/SIGTERM) before the trial started; nothing "
+                         "was recorded for it")
     quiet_echoed_console_logs()
     if multirun and cfg.series_id is None:
         with open_dict(cfg):

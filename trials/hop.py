@@ -157,10 +157,8 @@ class _HopTrial(ClosedLoopTrial):
                 state = self.apply(cmd.tau, cmd.phase, touchdown=cmd.touchdown,
                                    tension_extra_n=cmd.tension_extra_n, extra=cmd.log)
             except TrialTimeout as e:  # TrialContext.tick's limit (it counts the pretension)
-                try:
-                    self.limp("timeout")
-                except TrialTimeout:  # past the limit too: its zero command went out
-                    pass
+                self.ctx.stopping = True  # the zero-current stop tick is applied and logged
+                self.limp("stopped")
                 return self._finish("aborted", str(e), "time_limit", "limp")
             t = state.t_s
             # ---- disturbance (simulation only) ----
