@@ -69,7 +69,7 @@ def two_instances(tmp_path_factory):
 
 
 def _stale_residual_mm(msgs: list[str]) -> list[float]:
-    return [float(m) for x in msgs if "looks stale" in x
+    return [float(m) for x in msgs if "fit no pose" in x
             for m in re.findall(r"residual ([0-9.]+) mm RMS", x)]
 
 
@@ -84,27 +84,32 @@ def test_latest_pointer_per_instance(two_instances):
             f"instance{seed}") and not msgs
 
 
-def test_other_instance_record_is_stale_in_a_real_trial(two_instances, caplog):
+def test_other_instance_record_is_stale_in_a_real_trial(two_instances):
     """Instance 2's record used on instance 1 through run_trial: the mismatch is named, the
     closed loop's start (ClosedLoopTrial.start) finds that the six seated wire lengths fit
-    no pose (the encoder zero offsets differ by up to 2 m), and the estimate-based fall
-    detection stops the trial with the robot limp."""
+    no pose (the encoder zero offsets differ by up to 2 m) and refuses before any
+    controlled motion: only the pretension was applied, the record ends with the
+    zero-current stop tick and says aborted."""
     root, a, b = two_instances
     cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
                           f"calibration={b.run_dir / 'calibration.json'}"])
     msgs: list[str] = []
-    with caplog.at_level(logging.WARNING, logger="ramiel_lab"):
-        res = run_trial(cfg, echo=msgs.append)
+    with pytest.raises(CalibrationError) as ei:
+        run_trial(cfg, echo=msgs.append)
     assert any("was made for mujoco-ramiel-instance2, not mujoco-ramiel-instance1" in m
                for m in msgs), msgs
-    (residual,) = _stale_residual_mm(msgs)
+    (residual,) = _stale_residual_mm([str(ei.value)])
     assert residual > 50.0  # measured 976 mm
-    assert any("looks stale" in r.getMessage() for r in caplog.records
-               if r.levelno == logging.WARNING)
-    assert res.summary["calibration_id"] == b.run_dir.name
-    assert res.status == "fell" and "(estimate)" in res.summary["status_reason"]
-    ts = pq.read_table(res.run_dir / "timeseries.parquet", columns=["phase"]).to_pandas()
-    assert ts["phase"].iloc[-1] == "limp"
+    (d,) = [p for p in root.iterdir() if p.name.endswith("-stand-s0")
+            and pq.read_table(p / "summary.parquet").to_pylist()[0]["calibration_id"]
+            == b.run_dir.name]
+    s = pq.read_table(d / "summary.parquet").to_pylist()[0]
+    assert s["status"] == "aborted" and "fit no pose" in s["status_reason"], s
+    ts = pq.read_table(d / "timeseries.parquet").to_pandas()
+    f_max = float(ts[[f"tension_cmd_{i}" for i in range(6)]].max().max())
+    assert f_max <= float(cfg.controller.pretension_n) + 1e-9, f_max
+    assert ts["phase"].iloc[-1] == "stopped"
+    assert (ts[[f"current_cmd_{i}" for i in range(6)]].iloc[-1] == 0).all()
 
 
 @pytest.mark.parametrize("rms_mm, warned", [(1.5, False), (6.0, True)])
