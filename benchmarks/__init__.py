@@ -8,7 +8,8 @@ figures measured in the same run (ratios, targets). The runner discovers them.
 from __future__ import annotations
 
 import time
-from typing import Callable, NamedTuple, Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,4 +36,4 @@ def time_calls(fn: Callable[..., object], args: Sequence[tuple], warmup: int = 5
 
 def row(name: str, samples_us: np.ndarray) -> Row:
     return Row(name, float(np.median(samples_us)), float(np.percentile(samples_us, 99)),
-               int(len(samples_us)))
+               len(samples_us))

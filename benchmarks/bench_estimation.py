@@ -92,8 +92,10 @@ def notes() -> list[str]:
         out.append(f"EKF: fast path {med['ekf step (filterpy)'] / med['ekf step (fast)']:.1f}x "
                    "faster than filterpy (tested equal to ~1e-13)")
     if "madgwick step (lean)" in med and "madgwick step (ahrs)" in med:
-        out.append(f"Madgwick: lean {med['madgwick step (ahrs)'] / med['madgwick step (lean)']:.0f}x "
-                   "faster than ahrs.updateIMU (tested equal to 1e-12)")
+        out.append(
+            f"Madgwick: lean {med['madgwick step (ahrs)'] / med['madgwick step (lean)']:.0f}x "
+            "faster than ahrs.updateIMU (tested equal to 1e-12)"
+        )
     return out
 
 

@@ -62,7 +62,7 @@ def run() -> list[Row]:
     closed = (apply + step) / 1e3
 
     def row(name, us):
-        return Row(name, float(np.median(us)), float(np.percentile(us, 99)), int(len(us)))
+        return Row(name, float(np.median(us)), float(np.percentile(us, 99)), len(us))
 
     rows = [row("hop controller tick (estimate+HopController+QP+command+log), no physics",
                 ctrl),

@@ -78,7 +78,7 @@ def run() -> list[Row]:
     from ramiel_lab.control.stand import StandController
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_tick_"))
-    cfg, be, ctx, trial, rec = _make(tmp)
+    cfg, be, ctx, trial, _rec = _make(tmp)
     be.enable()
     ctrl = StandController(ctx.robot, ctx.kin, cfg.controller.stand,
                            float(cfg.trial.slide_target_m), ctx.dt_s)

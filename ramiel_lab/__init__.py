@@ -1,6 +1,7 @@
 """ramiel-lab: run, record and compare experiments on the RAMIEL hopping robot."""
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("ramiel-lab")

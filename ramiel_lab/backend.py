@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, Optional
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -46,15 +46,15 @@ class Command:
     values: np.ndarray  # (6,)
 
     @staticmethod
-    def tensions(tension_n: np.ndarray) -> "Command":
+    def tensions(tension_n: np.ndarray) -> Command:
         return Command(CommandMode.TENSION, _vec6(tension_n))
 
     @staticmethod
-    def currents(current_a: np.ndarray) -> "Command":
+    def currents(current_a: np.ndarray) -> Command:
         return Command(CommandMode.CURRENT, _vec6(current_a))
 
     @staticmethod
-    def zero() -> "Command":
+    def zero() -> Command:
         return Command(CommandMode.CURRENT, np.zeros(N_WIRES))
 
 
@@ -95,7 +95,7 @@ class SensorReading:
     imu_acc_mps2: np.ndarray  # (3,) body frame, specific force
     imu_gyro_radps: np.ndarray  # (3,) body frame
     body_vel_mps: np.ndarray  # (3,) world frame, visual-inertial odometry (T265)
-    truth: Optional[SimTruth] = None  # None on hardware
+    truth: SimTruth | None = None  # None on hardware
     faults: tuple[str, ...] = ()  # e.g. ("wire 3 snapped",)
 
 
@@ -181,7 +181,7 @@ class Backend(ABC):
         try:
             try:
                 self.disable()
-            except BaseException:
+            except BaseException:  # noqa: BLE001 - a failed disable is retried, then raised
                 self.disable()  # one retry before the connection is released
         finally:
             try:
@@ -194,7 +194,7 @@ class Backend(ABC):
     def enabled(self) -> bool:
         return self._state is _State.ENABLED
 
-    def __enter__(self) -> "Backend":
+    def __enter__(self) -> Backend:
         self.connect()
         return self
 

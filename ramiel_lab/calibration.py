@@ -19,7 +19,7 @@ import os
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -49,11 +49,11 @@ class Calibration:
     winding_at_jig_m: list[float]  # initial length per wire (encoder winding, taut at jig)
     wire_path_at_jig_m: list[float]  # g(q_jig)
     residual_m: list[float]  # g(q_fit) - l at the check pose (see trial), per wire
-    check_pose: Optional[list[float]] = None
-    check_pose_recovered: Optional[list[float]] = None
-    truth_error_m: Optional[list[float]] = None  # simulation: initial length - truth
+    check_pose: list[float] | None = None
+    check_pose_recovered: list[float] | None = None
+    truth_error_m: list[float] | None = None  # simulation: initial length - truth
     criterion: dict[str, Any] = field(default_factory=dict)
-    trial_dir: Optional[str] = None
+    trial_dir: str | None = None
     schema_version: int = SCHEMA_VERSION
 
     # ---- use ------------------------------------------------------------------------
@@ -178,7 +178,7 @@ def check_writable(results_dir: Path) -> None:
                                "writable or choose another results_dir")
 
 
-def find_latest(results_dir: Path, instance_key: str) -> Optional[Calibration]:
+def find_latest(results_dir: Path, instance_key: str) -> Calibration | None:
     pointer = calibrations_dir(results_dir) / f"latest-{_safe(instance_key)}.json"
     if not pointer.exists():
         return None

@@ -5,14 +5,22 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import click
 
 from . import __version__
-from .errors import (USAGE_ERROR, ConfigError, Interrupted, RamielError, describe_os_error,
-                     exit_interrupted, fail, install_sigterm_handler, was_interrupted)
-
+from .errors import (
+    USAGE_ERROR,
+    ConfigError,
+    Interrupted,
+    RamielError,
+    describe_os_error,
+    exit_interrupted,
+    fail,
+    install_sigterm_handler,
+    was_interrupted,
+)
 
 # --------------------------------------------------------------------------- config errors
 
@@ -20,11 +28,15 @@ from .errors import (USAGE_ERROR, ConfigError, Interrupted, RamielError, describ
 def describe_config_error(exc: BaseException) -> str:
     """One line for a Hydra/OmegaConf composition error: the bad key and valid choices."""
     from hydra.errors import MissingConfigException, OverrideParseException
-    from omegaconf.errors import (ConfigAttributeError, ConfigKeyError, OmegaConfBaseException,
-                                  ValidationError)
+    from omegaconf.errors import (
+        ConfigAttributeError,
+        ConfigKeyError,
+        OmegaConfBaseException,
+        ValidationError,
+    )
 
     chain = []
-    e: Optional[BaseException] = exc
+    e: BaseException | None = exc
     while e is not None and e not in chain:
         chain.append(e)
         e = e.__cause__ or e.__context__
@@ -82,7 +94,8 @@ def _validate(argv: list[str], *, check_results: bool = True,
     from .runner import compose_config, preflight, validate_config
 
     arg_parser = get_args_parser()
-    arg_parser.error = lambda msg: fail(  # type: ignore[method-assign] - one line, not usage
+    # one line, not argparse's usage text
+    arg_parser.error = lambda msg: fail(  # type: ignore[method-assign,assignment]
         f"{msg} ({'flags go before the overrides; ' if 'unrecognized' in msg else ''}"
         "see `ramiel-lab run --help`)")
     args = arg_parser.parse_args(argv)
@@ -91,7 +104,9 @@ def _validate(argv: list[str], *, check_results: bool = True,
         parsed = parser.parse_overrides(args.overrides)
     except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
         fail(describe_config_error(e))
-    first, sweeps, hydra_keys = [], [], []
+    first: list[str] = []
+    sweeps: list[tuple[int, str, list[str]]] = []
+    hydra_keys: list[str] = []
     for o in parsed:
         key = o.get_key_element()
         if key.lstrip("+~").startswith("hydra"):
@@ -104,7 +119,7 @@ def _validate(argv: list[str], *, check_results: bool = True,
             first.append(f"{key}={values[0]}")
             sweeps.append((len(first) - 1, key, values[1:]))
         else:
-            first.append(o.input_line)
+            first.append(str(o.input_line))
     try:
         cfg = compose_config(first)
         if not check_ranges:
@@ -299,7 +314,7 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     click.echo(f"wrote {path} ({len(xml)} bytes)")
 
 
-def _path_problem(path: Path) -> Optional[str]:
+def _path_problem(path: Path) -> str | None:
     """Why no file can be written at ``path``: it is a folder, or a component of its
     folder is a file. None otherwise (creates nothing)."""
     if path.is_dir():

@@ -15,7 +15,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-from typing import Any, Callable, Iterator, NoReturn, Optional
+from collections.abc import Callable, Iterator
+from typing import Any, NoReturn
 
 
 class RamielError(Exception):
@@ -99,7 +100,7 @@ def exit_interrupted(msg: object = "interrupted (Ctrl-C/SIGTERM)") -> NoReturn:
 _interrupted = False  # set by the handler below: a stop was asked for in this process
 
 
-def raise_keyboard_interrupt(signum: int, frame: object) -> None:  # noqa: ARG001
+def raise_keyboard_interrupt(signum: int, frame: object) -> None:
     """Signal handler: note the stop (:func:`was_interrupted`), raise KeyboardInterrupt."""
     global _interrupted
     _interrupted = True
@@ -129,7 +130,7 @@ def install_sigterm_handler() -> bool:
     return True
 
 
-def was_interrupted(exc: Optional[BaseException] = None) -> bool:
+def was_interrupted(exc: BaseException | None = None) -> bool:
     """Whether a Ctrl-C/SIGTERM stopped this process, or ``exc`` stems from one. Library
     code sometimes turns the KeyboardInterrupt into another exception (Python wraps one
     raised while a class is created in a RuntimeError; Hydra reports any exception of a
@@ -159,7 +160,7 @@ def describe_os_error(path: os.PathLike[str] | str, exc: OSError) -> str:
     return f"{reason}: {name}" if name and str(name) != str(p) else reason
 
 
-def writable_dir_problem(d: os.PathLike[str] | str) -> Optional[str]:
+def writable_dir_problem(d: os.PathLike[str] | str) -> str | None:
     """Why no file could be written in folder ``d`` (which need not exist yet), in words;
     None if one can. Writes (and removes) a probe file in ``d``, or in its nearest
     existing ancestor if ``d`` does not exist yet: creates no folder. A probe, not
@@ -192,7 +193,7 @@ ECHOED = "ramiel_echoed"
 
 
 def warn(msg: str, *, echo: Callable[[str], Any] = print,
-         logger: Optional[logging.Logger] = None) -> None:
+         logger: logging.Logger | None = None) -> None:
     """Tell the operator once (``warning: <msg>`` through ``echo``) and keep it in the
     log (the run's log file). The log record is marked :data:`ECHOED`, so a console log
     handler with :class:`SkipEchoed` does not print it a second time."""
@@ -216,7 +217,7 @@ def stops_deferred() -> Iterator[list[int]]:
 
     came: list[int] = []
 
-    def note(signum: int, frame: Any) -> None:  # noqa: ARG001
+    def note(signum: int, frame: Any) -> None:
         came.append(signum)
 
     old = {}

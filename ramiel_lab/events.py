@@ -27,7 +27,7 @@ definition). Hop count = number of lift-offs (the paper: times the leg left the 
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -84,7 +84,7 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
     z = ts["cog_z"].to_numpy(dtype=float) if "cog_z" in ts else np.full(len(t), np.nan)
     g = _debounce(ground_signal(ts, source), t, min_flight_s, min_stance_s)
     lift = np.flatnonzero(g[:-1] & ~g[1:]) + 1  # first airborne sample
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i in lift:
         td = np.flatnonzero(g[i:])
         j = i + int(td[0]) if len(td) else len(g)
@@ -103,7 +103,7 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
 
 def hop_summary(events: pd.DataFrame) -> dict:
     """Summary columns: hop count and the best hop's heights (highest CoG jump)."""
-    out = {"hop_count": int(len(events)), "takeoff_cog_height_m": None,
+    out: dict[str, Any] = {"hop_count": len(events), "takeoff_cog_height_m": None,
            "apex_cog_height_m": None, "cog_jump_height_m": None}
     ok = events.dropna(subset=["cog_jump_height_m"])
     if len(ok):

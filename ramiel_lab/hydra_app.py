@@ -15,8 +15,15 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
-from .errors import (INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted, fail,
-                     note_interrupted)
+from .errors import (
+    INTERRUPTED,
+    Interrupted,
+    RamielError,
+    SkipEchoed,
+    exit_interrupted,
+    fail,
+    note_interrupted,
+)
 from .registry import register_all_configs
 from .runner import TRIAL_RECORD_FILES, register_resolvers, run_trial
 
@@ -84,7 +91,7 @@ def hold_stops_until_the_job_starts() -> None:
     """Ctrl-C / SIGTERM while Hydra sets a job up (it creates the job's folder and writes
     ``.hydra/`` before calling :func:`hydra_main`) would leave that litter behind: hold
     them until the job function runs, which then cleans up and exits 130. Main thread."""
-    def hold(signum: int, frame: Any) -> None:  # noqa: ARG001
+    def hold(signum: int, frame: Any) -> None:
         _held_stops.append(signum)
 
     for sig in (signal.SIGINT, signal.SIGTERM):

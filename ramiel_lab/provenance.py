@@ -33,13 +33,13 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "UNKNOWN",
     "PROVENANCE_KEYS",
+    "UNKNOWN",
+    "base_provenance",
     "git_commit",
     "git_dirty",
-    "package_version",
     "mujoco_version",
-    "base_provenance",
+    "package_version",
 ]
 
 UNKNOWN = "unknown"
@@ -203,7 +203,7 @@ def mujoco_version() -> str:
 
 
 def _utc_now_iso() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds")
 
 
 def base_provenance(**fields: Any) -> dict[str, Any]:

@@ -49,7 +49,7 @@ def info(group: str) -> list[PluginInfo]:
         if dist is not None:
             try:
                 location = str(dist.locate_file(""))
-            except Exception:  # pragma: no cover - exotic distributions
+            except Exception:  # noqa: BLE001  # pragma: no cover - exotic distributions
                 location = "?"
         out.append(PluginInfo(name, group, ep.value, dist.name if dist else "?",
                               dist.version if dist else "?", location))

@@ -9,19 +9,30 @@ import datetime as _dt
 import logging
 import signal
 import time
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import calibration as calib
-from .backend import instance_key
-from .errors import (BackendFault, stops_deferred, CalibrationError, ConfigError, Interrupted,
-                     describe_os_error, note_interrupted, raise_keyboard_interrupt, warn,
-                     was_interrupted, writable_dir_problem)
+from .backend import Backend, instance_key
+from .errors import (
+    BackendFault,
+    CalibrationError,
+    ConfigError,
+    Interrupted,
+    describe_os_error,
+    note_interrupted,
+    raise_keyboard_interrupt,
+    stops_deferred,
+    warn,
+    was_interrupted,
+    writable_dir_problem,
+)
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
@@ -51,13 +62,13 @@ class TrialResult:
         return self.summary["status"]
 
 
-def trial_dirname(trial: str, seed: Any, now: Optional[_dt.datetime] = None) -> str:
+def trial_dirname(trial: str, seed: Any, now: _dt.datetime | None = None) -> str:
     """Folder name (= trial id) of one trial: sortable time, trial, seed."""
     now = now or _dt.datetime.now()
     return f"{now:%Y%m%d-%H%M%S-%f}-{trial}-s{seed}"
 
 
-def series_dirname(trial: str, now: Optional[_dt.datetime] = None) -> str:
+def series_dirname(trial: str, now: _dt.datetime | None = None) -> str:
     now = now or _dt.datetime.now()
     return f"series-{now:%Y%m%d-%H%M%S}-{trial}"
 
@@ -68,7 +79,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ramiel_series_dirname", series_dirname, use_cache=True)
 
 
-def compose_config(overrides: list[str] = (), *, return_hydra_config: bool = False) -> DictConfig:
+def compose_config(overrides: Sequence[str] = (), *,
+                   return_hydra_config: bool = False) -> DictConfig:
     """Compose the config as ``ramiel-lab run`` would (for tests and scripts)."""
     from hydra import compose, initialize_config_module
 
@@ -101,8 +113,8 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def find_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
-                     echo: Callable[[str], None] = print) -> Optional[calib.Calibration]:
+def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
+                     echo: Callable[[str], None] = print) -> calib.Calibration | None:
     """The calibration record ``cfg.calibration`` names, checked against the robot; None
     if ``latest`` is asked for and this simulated instance has none yet (the caller
     calibrates first). Runs nothing. Raises :class:`CalibrationError` for a missing,
@@ -117,10 +129,10 @@ def find_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
             warn(f"calibration {cal.calibration_id} was made for {cal.instance_key}, "
                  f"not {key}; expect large wire-length residuals", echo=echo, logger=log)
         return cal
-    cal = calib.find_latest(results_dir, key)
-    if cal is not None:
-        cal.check_robot(kin, where=f"the latest for {key}")
-        return cal
+    latest = calib.find_latest(results_dir, key)
+    if latest is not None:
+        latest.check_robot(kin, where=f"the latest for {key}")
+        return latest
     if not backend_cls.is_simulation:
         raise CalibrationError(
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
@@ -128,7 +140,7 @@ def find_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
     return None
 
 
-def resolve_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
+def resolve_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
                         echo: Callable[[str], None]) -> calib.Calibration:
     """:func:`find_calibration`; in simulation, without one, run the jig routine first."""
     cal = find_calibration(cfg, backend_cls, robot, echo=echo)
@@ -182,8 +194,8 @@ def check_writable_dir(d: Path, what: str) -> None:
         raise ConfigError(f"{what}={str(d)!r} cannot be written: {problem}")
 
 
-def preflight(cfg: DictConfig, *, run_dir: Optional[Path] = None,
-              echo: Callable[[str], None] = print) -> Optional[calib.Calibration]:
+def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
+              echo: Callable[[str], None] = print) -> calib.Calibration | None:
     """Everything that can be checked before anything is written or moves: the config's
     ranges, the results folder, the calibration (record checked against the robot, or
     room to store the automatic one), and that ``run_dir`` is no trial folder yet.
@@ -220,7 +232,7 @@ def _sigterm_wrapped(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 @_sigterm_wrapped
-def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
+def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
               echo: Callable[[str], None] = print) -> TrialResult:
     """Run the trial ``cfg`` describes and record it in ``run_dir`` (default: a new folder
     under ``cfg.results_dir``). Ctrl-C/SIGTERM stop it safely with status ``aborted``.
@@ -288,7 +300,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
     outcome: TrialOutcome
     interrupted = False
     partial = False  # the trial did not return its own outcome: summarise what was logged
-    crash: Optional[BaseException] = None
+    crash: BaseException | None = None
     trial = None
     late: list[int] = []  # stops that came while the trial was finishing
     with ExitStack() as stops, backend as be:  # (stops: closed last, see finally)
@@ -315,7 +327,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
             except ConfigError as e:  # the user's setting, found mid-trial: stop, say it
                 crash, partial = e, True
                 outcome = TrialOutcome("aborted", f"configuration: {e}")
-            except Exception as e:  # a bug: go limp, keep the data, record it, re-raise
+            except Exception as e:  # noqa: BLE001 - a bug: go limp, keep the data, record it, re-raise
                 crash, partial = e, True
                 outcome = TrialOutcome("fault", f"internal error: {type(e).__name__}: {e}")
             finally:  # from here a stop waits: limp, stop tick and record come first
@@ -387,7 +399,7 @@ def trial_summarizer(trial_cls: type) -> Callable[..., Any]:
     """The trial's metrics from a (partial) time series: its ``summarize_events`` (fields
     and events) where it has one, else its ``summarize`` (fields only)."""
     both = getattr(trial_cls, "summarize_events", None)
-    return both if callable(both) else trial_cls.summarize
+    return both if callable(both) else trial_cls.summarize  # type: ignore[attr-defined]
 
 
 def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,

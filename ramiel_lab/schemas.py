@@ -11,8 +11,9 @@ wrong type fails while composing. Units are in the field names.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any, Mapping, Optional, TypeVar
+from typing import Any, TypeVar
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 
@@ -169,7 +170,7 @@ class RamielConfig:
     results_dir: str = "runs"
     calibration: str = "latest"  # "latest" or a path to a calibration.json / its folder
     control_rate_hz: float = 1000.0
-    series_id: Optional[str] = None  # set for trial series (multirun)
+    series_id: str | None = None  # set for trial series (multirun)
     viewer: bool = False
 
 

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import logging
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Optional
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -31,7 +32,7 @@ class TrialOutcome:
     status: str  # completed | fell | aborted | fault
     status_reason: str = ""
     summary: dict[str, Any] = field(default_factory=dict)  # extra / metric columns
-    events: Optional[Any] = None  # pandas DataFrame of events.parquet rows, if any
+    events: Any | None = None  # pandas DataFrame of events.parquet rows, if any
     refused: bool = False  # the request itself was invalid (nothing moved): exit code 2
     # a stop (Ctrl-C/SIGTERM) came while the trial was storing its result and waited for
     # it (errors.stops_deferred): the record keeps this status, the run still ends 130
@@ -51,7 +52,7 @@ class TrialContext:
     recorder: Any  # ramiel_lab.results.TrialRecorder
     rng: np.random.Generator
     run_dir: Path
-    calibration: Optional[Calibration]
+    calibration: Calibration | None
     log: logging.Logger
     echo: Any = print  # user-facing progress lines
     max_duration_s: float = float("inf")  # trial time limit, enforced in tick()
@@ -83,12 +84,12 @@ class TrialContext:
         run's log file (see :func:`ramiel_lab.errors.warn`)."""
         warn(msg, echo=self.echo, logger=self.log)
 
-    def log_tick(self, reading: SensorReading, applied: Optional[AppliedCommand], *,
+    def log_tick(self, reading: SensorReading, applied: AppliedCommand | None, *,
                  phase: str, tension_cmd_n: np.ndarray = _NAN6,
                  q_est: np.ndarray = _NAN3, qd_est: np.ndarray = _NAN3,
-                 wire_len_m: Optional[np.ndarray] = None,
-                 wire_speed_mps: Optional[np.ndarray] = None,
-                 extra: Optional[Mapping[str, Any]] = None) -> None:
+                 wire_len_m: np.ndarray | None = None,
+                 wire_speed_mps: np.ndarray | None = None,
+                 extra: Mapping[str, Any] | None = None) -> None:
         """One time-series row with the DESIGN.md §4 columns, then ``extra``.
 
         ``wire_len_m``/``wire_speed_mps``: the calibrated lengths if the caller has them
@@ -101,6 +102,8 @@ class TrialContext:
                 wire_speed_mps = self.calibration.wire_speeds(reading.winding_speed_mps)
             else:
                 wire_len_m = wire_speed_mps = _NAN6
+        if wire_speed_mps is None:
+            wire_speed_mps = _NAN6
         vals = np.concatenate((
             q_est, qd_est, *((tr.q, tr.qd) if tr is not None else ()),
             wire_len_m, wire_speed_mps, reading.winding_m, tension_cmd_n,
@@ -110,13 +113,13 @@ class TrialContext:
             reading.imu_gyro_radps, reading.body_vel_mps)).tolist()
         row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
         if tr is not None:
-            row.update(zip(_KEYS_TRUTH_A, vals[:12]))
+            row.update(zip(_KEYS_TRUTH_A, vals[:12], strict=False))
             row["foot_contact"] = bool(tr.foot_contact)
             row["body_contact"] = bool(tr.body_contact)
-            row.update(zip(_KEYS_B, vals[12:]))
+            row.update(zip(_KEYS_B, vals[12:], strict=False))
         else:
-            row.update(zip(_KEYS_EST_A, vals[:6]))
-            row.update(zip(_KEYS_B, vals[6:]))
+            row.update(zip(_KEYS_EST_A, vals[:6], strict=False))
+            row.update(zip(_KEYS_B, vals[6:], strict=False))
         if extra:
             row.update(extra)
         self.recorder.log(row)
@@ -170,7 +173,7 @@ class Trial(ABC):
     def run(self) -> TrialOutcome:
         """Run the procedure; raise KeyboardInterrupt/BackendFault through to the runner."""
 
-    def on_stop(self) -> None:
+    def on_stop(self) -> None:  # noqa: B027 - an optional hook, empty by default
         """Called when the trial was stopped from outside (Ctrl-C, fault, time limit, bug),
         before the runner disables the drives: e.g. log one zero-current tick. Default: none."""
 

@@ -17,7 +17,8 @@ here (:func:`number`, :func:`numbers`, :func:`interval`, :func:`choice`).
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Optional, Union
+from collections.abc import Iterable
+from typing import Any
 
 from .errors import ConfigError
 
@@ -26,7 +27,7 @@ __all__ = ["Bound", "choice", "get", "interval", "joint_range", "number", "numbe
            "validate_controller", "validate_estimator", "validate_robot"]
 
 #: a bound: a number, or (number, what it is), e.g. (230.0, "robot.wire.max_tension_n")
-Bound = Union[float, tuple[float, str]]
+Bound = float | tuple[float, str]
 
 _MISSING = object()
 
@@ -60,7 +61,7 @@ def _fmt(v: Any) -> str:
         return repr(v)
 
 
-def _bound(b: Optional[Bound]) -> tuple[Optional[float], str]:
+def _bound(b: Bound | None) -> tuple[float | None, str]:
     if b is None:
         return None, ""
     if isinstance(b, tuple):
@@ -68,8 +69,13 @@ def _bound(b: Optional[Bound]) -> tuple[Optional[float], str]:
     return float(b), f"{b:g}"
 
 
-def _range_text(gt: Optional[Bound], ge: Optional[Bound], lt: Optional[Bound],
-                le: Optional[Bound], unit: str, integer: bool) -> str:
+def _value(b: Bound) -> float:
+    """The number of a bound (a bare number or ``(number, what it is)``)."""
+    return float(b[0]) if isinstance(b, tuple) else float(b)
+
+
+def _range_text(gt: Bound | None, ge: Bound | None, lt: Bound | None,
+                le: Bound | None, unit: str, integer: bool) -> str:
     lo_v, lo_t = _bound(gt if gt is not None else ge)
     hi_v, hi_t = _bound(lt if lt is not None else le)
     u = f" {unit}" if unit else ""
@@ -114,8 +120,8 @@ def _as_float(key: str, v: Any, rng: str) -> float:
         raise ConfigError(f"{key}={_fmt(v)} must be a number: {rng}") from None
 
 
-def _check(key: str, shown: str, x: float, *, gt: Optional[Bound], ge: Optional[Bound],
-           lt: Optional[Bound], le: Optional[Bound], unit: str, integer: bool,
+def _check(key: str, shown: str, x: float, *, gt: Bound | None, ge: Bound | None,
+           lt: Bound | None, le: Bound | None, unit: str, integer: bool,
            finite: bool, rng: str) -> None:
     if finite and not math.isfinite(x):
         raise ConfigError(f"{key}={shown} must be finite and {rng}")
@@ -123,16 +129,16 @@ def _check(key: str, shown: str, x: float, *, gt: Optional[Bound], ge: Optional[
         raise ConfigError(f"{key}={shown} must be {rng}")
     if integer and x != int(x):
         raise ConfigError(f"{key}={shown} must be an integer {rng}")
-    bad = ((gt is not None and not x > _bound(gt)[0])
-           or (ge is not None and not x >= _bound(ge)[0])
-           or (lt is not None and not x < _bound(lt)[0])
-           or (le is not None and not x <= _bound(le)[0]))
+    bad = ((gt is not None and not x > _value(gt))
+           or (ge is not None and not x >= _value(ge))
+           or (lt is not None and not x < _value(lt))
+           or (le is not None and not x <= _value(le)))
     if bad:
         raise ConfigError(f"{key}={shown} must be {rng}")
 
 
-def number(cfg: Any, key: str, *, gt: Optional[Bound] = None, ge: Optional[Bound] = None,
-           lt: Optional[Bound] = None, le: Optional[Bound] = None, unit: Optional[str] = None,
+def number(cfg: Any, key: str, *, gt: Bound | None = None, ge: Bound | None = None,
+           lt: Bound | None = None, le: Bound | None = None, unit: str | None = None,
            integer: bool = False, finite: bool = True, optional: bool = False) -> float:
     """``cfg.<key>`` as a float, checked: finite (unless ``finite=False``), integer if
     asked, and within the bounds. ``optional``: an absent key is not checked (returns
@@ -148,9 +154,9 @@ def number(cfg: Any, key: str, *, gt: Optional[Bound] = None, ge: Optional[Bound
     return x
 
 
-def numbers(cfg: Any, key: str, n: Optional[int] = None, *, gt: Optional[Bound] = None,
-            ge: Optional[Bound] = None, lt: Optional[Bound] = None,
-            le: Optional[Bound] = None, unit: Optional[str] = None,
+def numbers(cfg: Any, key: str, n: int | None = None, *, gt: Bound | None = None,
+            ge: Bound | None = None, lt: Bound | None = None,
+            le: Bound | None = None, unit: str | None = None,
             what: str = "") -> list[float]:
     """``cfg.<key>``, a list of ``n`` finite numbers each within the bounds."""
     v = get(cfg, key)
@@ -172,9 +178,9 @@ def numbers(cfg: Any, key: str, n: Optional[int] = None, *, gt: Optional[Bound] 
     return out
 
 
-def interval(cfg: Any, key: str, *, within: Optional[tuple[Bound, Bound]] = None,
-             contains: Optional[tuple[float, str]] = None, allow_empty: bool = False,
-             unit: Optional[str] = None) -> tuple[float, float]:
+def interval(cfg: Any, key: str, *, within: tuple[Bound, Bound] | None = None,
+             contains: tuple[float, str] | None = None, allow_empty: bool = False,
+             unit: str | None = None) -> tuple[float, float]:
     """``cfg.<key>``, a range ``[lo, hi]``: two finite numbers, ``lo < hi`` (``lo <= hi``
     with ``allow_empty``), inside ``within`` and containing ``contains`` if given."""
     unit = unit_of(key) if unit is None else unit
@@ -185,8 +191,8 @@ def interval(cfg: Any, key: str, *, within: Optional[tuple[Bound, Bound]] = None
         raise ConfigError(f"{key}={shown} must be ordered [low, high] with low "
                           f"{'<=' if allow_empty else '<'} high")
     if within is not None:
-        (a, at), (b, bt) = _bound(within[0]), _bound(within[1])
-        if lo < a or hi > b:
+        (_, at), (_, bt) = _bound(within[0]), _bound(within[1])
+        if lo < _value(within[0]) or hi > _value(within[1]):
             raise ConfigError(f"{key}={shown} must lie within [{at}, {bt}]{u}")
     if contains is not None:
         x, what = contains
@@ -412,8 +418,8 @@ def validate_estimator(cfg: Any) -> None:
 # --------------------------------------------------------------------------- all of it
 
 
-def validate_config(cfg: Any, *, trial_cls: Optional[type] = None,
-                    backend_cls: Optional[type] = None) -> None:
+def validate_config(cfg: Any, *, trial_cls: type | None = None,
+                    backend_cls: type | None = None) -> None:
     """Check every range of a composed config; raise :class:`ConfigError` (one line, the
     key and its valid range) at the first bad value. The trial and backend plugins are
     looked up from ``cfg`` unless given, and their ``check_config`` runs too."""

@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import json
-import logging
 import re
 
 import mujoco
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
 
 from ramiel_lab import calibration as calib
 from ramiel_lab.errors import CalibrationError
 from ramiel_lab.registry import load_backend
 from ramiel_lab.robot import robot_params
 from ramiel_lab.runner import compose_config, resolve_calibration, run_trial
-from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
 
 # What the jig routine achieves over instance seeds 0-9 (measured 2026-12-16): initial-length
 # error vs the simulator's truth 4.4-5.1 um (systematic; probably the rope stretch at 0.5 N);
@@ -90,7 +89,7 @@ def test_other_instance_record_is_stale_in_a_real_trial(two_instances):
     no pose (the encoder zero offsets differ by up to 2 m) and refuses before any
     controlled motion: only the pretension was applied, the record ends with the
     zero-current stop tick and says aborted."""
-    root, a, b = two_instances
+    root, _a, b = two_instances
     cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
                           f"calibration={b.run_dir / 'calibration.json'}"])
     msgs: list[str] = []
@@ -121,7 +120,7 @@ def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_m
     start (after 0.4 s of pretension), so the trial is stopped at 1 s of trial time.
     (Run to the end, the 6 mm case still reports completed, with a true body tilt of
     0.11 rad while holding: the warning is the only sign of it.)"""
-    root, a, b = two_instances
+    root, a, _b = two_instances
     robot = robot_params(compose_config(["robot.instance.seed=1"]).robot)
     model = build_model(robot)
     _, jac = pose_wire_kinematics(model, mujoco.MjData(model), ModelIndex.of(model, robot),
@@ -163,13 +162,13 @@ def test_missing_instance_calibrates_first_in_simulation(tmp_path):
 def test_malformed_calibration_names_the_file(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"calibration_id": "x", "jig_pose": [0, 0]')
-    with pytest.raises(CalibrationError, match="bad.json"):
+    with pytest.raises(CalibrationError, match=r"bad\.json"):
         calib.Calibration.from_file(bad)
     bad.write_text(json.dumps({"calibration_id": "x"}))
-    with pytest.raises(CalibrationError, match="bad.json"):
+    with pytest.raises(CalibrationError, match=r"bad\.json"):
         calib.Calibration.from_file(bad)
     cfg = compose_config([f"calibration={bad}", f"results_dir={tmp_path}"])
-    with pytest.raises(CalibrationError, match="bad.json"):
+    with pytest.raises(CalibrationError, match=r"bad\.json"):
         resolve_calibration(cfg, load_backend("mujoco"), robot_params(cfg.robot), echo=print)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import signal
@@ -22,16 +23,24 @@ LONG = ["run", "trial=calibration", "trial.check_move_s=60", "trial.max_duration
 
 
 def _start(tmp_path: Path) -> subprocess.Popen:
-    return subprocess.Popen([EXE, *LONG, f"results_dir={tmp_path / 'runs'}"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [EXE, *LONG, f"results_dir={tmp_path / 'runs'}"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _trial_dir(tmp_path: Path, timeout_s: float = 60) -> Path:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
         dirs = [p for p in (tmp_path / "runs").glob("*") if p.name != "calibrations"]
-        if dirs and (dirs[0] / "timeseries.parts").is_dir() and \
-                any((dirs[0] / "timeseries.parts").glob("part-*.parquet")):
+        if (
+            dirs
+            and (dirs[0] / "timeseries.parts").is_dir()
+            and any((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
+        ):
             return dirs[0]
         time.sleep(0.1)
     raise AssertionError("trial never started writing")
@@ -69,7 +78,7 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     ts = pq.read_table(d / "timeseries.parquet")
     assert ts.num_rows >= rows_before > 0
     t = ts.column("t").to_pylist()
-    assert all(b > a for a, b in zip(t, t[1:]))  # every tick once, in order
+    assert all(b > a for a, b in itertools.pairwise(t))  # every tick once, in order
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "fault" and "recovered" in s["status_reason"]
     assert b"ramiel_lab.config" in pq.read_schema(d / "timeseries.parquet").metadata
@@ -79,8 +88,13 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
 def calibrations(tmp_path_factory) -> Path:
     """A calibration for this module's hop trials (the jig routine, run once)."""
     root = tmp_path_factory.mktemp("calibrated")
-    r = subprocess.run([EXE, "run", "trial=calibration", f"results_dir={root / 'runs'}"], cwd=root,
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [EXE, "run", "trial=calibration", f"results_dir={root / 'runs'}"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     return root / "runs" / "calibrations"
 
@@ -94,9 +108,20 @@ def _results_dir(tmp_path: Path, calibrations: Path) -> Path:
 def _hopping(tmp_path: Path, calibrations: Path, hops: int = 30) -> tuple[subprocess.Popen, Path]:
     """A continuous-hop trial, returned once ~4 s of it are flushed to disk."""
     runs = _results_dir(tmp_path, calibrations)
-    p = subprocess.Popen([EXE, "run", "trial=continuous_hop", f"trial.hops={hops}",
-                          "trial.max_duration_s=60", f"results_dir={runs}"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            EXE,
+            "run",
+            "trial=continuous_hop",
+            f"trial.hops={hops}",
+            "trial.max_duration_s=60",
+            f"results_dir={runs}",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     t_end = time.monotonic() + 120
     while time.monotonic() < t_end:
         dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
@@ -161,8 +186,20 @@ def test_stopped_continuous_hop_keeps_the_hops_so_far(tmp_path, calibrations, si
 
 def test_time_limited_continuous_hop_keeps_its_events(tmp_path, calibrations):
     runs = _results_dir(tmp_path, calibrations)
-    r = subprocess.run([EXE, "run", "trial=continuous_hop", "trial.hops=20", "trial.max_duration_s=3",
-                        f"results_dir={runs}"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            EXE,
+            "run",
+            "trial=continuous_hop",
+            "trial.hops=20",
+            "trial.max_duration_s=3",
+            f"results_dir={runs}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     (d,) = runs.glob("*-continuous_hop-s0")
     s = _events_agree_with_summary_and_truth(d, 20)
@@ -214,21 +251,39 @@ def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
     logged (the probe's wall clock), and everything logged 0.5 s before the kill is there."""
     runs = _results_dir(tmp_path, calibrations)
     probe = tmp_path / "probe.txt"
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-            for _ in range(len(os.sched_getaffinity(0)) + 1)]
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        for _ in range(len(os.sched_getaffinity(0)) + 1)
+    ]
     trial = None
     try:
-        trial = subprocess.Popen([sys.executable, "-c", PROBE_CHILD, str(probe), "run",
-                                  "trial=continuous_hop", "trial.hops=30", "trial.max_duration_s=60",
-                                  f"results_dir={runs}"], cwd=tmp_path,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        trial = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                PROBE_CHILD,
+                str(probe),
+                "run",
+                "trial=continuous_hop",
+                "trial.hops=30",
+                "trial.max_duration_s=60",
+                f"results_dir={runs}",
+            ],
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         first = None
         t_end = time.time() + 180
         while first is None and time.time() < t_end and trial.poll() is None:
             time.sleep(0.01)
             lines = probe.read_text().splitlines() if probe.exists() else []
             first = next((ln.split() for ln in lines if "-continuous_hop-" in ln), None)
-        assert first is not None, f"the trial never logged a row: {trial.stderr.read() if trial.poll() is not None else ''}"
+        assert first is not None, (
+            "the trial never logged a row: "
+            f"{trial.stderr.read() if trial.poll() is not None else ''}"
+        )
         name, t_first = first[0], float(first[2])
         while time.time() < t_first + 2.0:
             time.sleep(0.005)
@@ -242,7 +297,11 @@ def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
         if trial is not None and trial.poll() is None:
             trial.kill()
             trial.wait()
-    logged = {int(n): float(t) for nm, n, t in (ln.split() for ln in probe.read_text().splitlines()) if nm == name}
+    logged = {
+        int(n): float(t)
+        for nm, n, t in (ln.split() for ln in probe.read_text().splitlines())
+        if nm == name
+    }
     d = runs / name
     parts = sorted((d / "timeseries.parts").glob("part-*.parquet"))
     rows, lags = 0, []
@@ -251,13 +310,18 @@ def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
         rows += pq.read_metadata(part).num_rows
         lags.append(part.stat().st_mtime - logged[first_row])
     due = max((n for n, t in logged.items() if t <= t_kill - PROMISE_S - SLACK_S), default=0)
-    print(f"\nflush under load: {len(parts)} parts, {rows} of {len(logged)} logged rows on disk at the kill, "
-          f"{due} were due; oldest-row age when its part landed: max {max(lags, default=float('nan')):.3f} s "
-          f"({', '.join(f'{x:.3f}' for x in lags)})")
+    print(
+        f"\nflush under load: {len(parts)} parts, {rows} of {len(logged)} logged rows on disk "
+        f"at the kill, {due} were due; oldest-row age when its part landed: max "
+        f"{max(lags, default=float('nan')):.3f} s "
+        f"({', '.join(f'{x:.3f}' for x in lags)})"
+    )
     assert len(parts) >= 3
     assert max(lags) <= PROMISE_S + SLACK_S
     assert rows >= due
     # and what is on disk is every row up to there, once, in order
-    assert subprocess.run([EXE, "recover", str(d)], capture_output=True, timeout=120).returncode == 0
+    assert (
+        subprocess.run([EXE, "recover", str(d)], capture_output=True, timeout=120).returncode == 0
+    )
     t = pq.read_table(d / "timeseries.parquet", columns=["t"]).column("t").to_numpy()
     assert len(t) == rows and np.all(np.diff(t) > 0)

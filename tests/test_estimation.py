@@ -7,9 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from ramiel_lab.estimation import (AttitudeEstimator, EstimatorConfig, JointEKF,
-                                   measurement_model, quat_from_accel, quat_from_roll_pitch,
-                                   roll_pitch_rad, tilt_rad)
+from ramiel_lab.estimation import (
+    AttitudeEstimator,
+    EstimatorConfig,
+    JointEKF,
+    measurement_model,
+    quat_from_accel,
+    quat_from_roll_pitch,
+    roll_pitch_rad,
+    tilt_rad,
+)
 from ramiel_lab.robot import EXTEND_WIRES, RETRACT_WIRES
 
 DT = 1e-3
@@ -109,7 +116,7 @@ def test_measurement_model_matches_kinematics_and_finite_differences(kin):
         x = np.concatenate([rng.uniform([-0.7, -0.7, 0.05], [0.7, 0.7, 0.75]),
                             rng.uniform(-3, 3, 3)])
         h, H = measurement_model(kin, x)
-        g, jac = kin.lengths_and_jacobian(x[:3])
+        _g, jac = kin.lengths_and_jacobian(x[:3])
         np.testing.assert_allclose(h, h_ref(x), atol=1e-14)
         np.testing.assert_allclose(H[:6, :3], jac, atol=1e-14)
         np.testing.assert_allclose(H[6:, 3:], jac, atol=1e-14)
@@ -229,7 +236,7 @@ def test_estimator_yaml_composes_against_schema(kin):
         OmegaConf.structured(EstimatorConfig))
     ekf = JointEKF(kin, est_cfg, DT, [0.0, 0.0, 0.4])
     g, _ = kin.lengths_and_jacobian(np.array([0.0, 0.0, 0.4]))
-    q, qd = ekf.step(g, np.zeros(6))
+    q, _qd = ekf.step(g, np.zeros(6))
     np.testing.assert_allclose(q, [0.0, 0.0, 0.4], atol=1e-9)
     AttitudeEstimator(est_cfg, DT).step(np.array([0, 0, 9.81]), np.zeros(3))
 
@@ -250,11 +257,11 @@ def _rotating_body(duration_s=10.0, seed=4):
     omega = np.stack([phid - psid * np.sin(th),
                       thd * np.cos(phi) + psid * np.cos(th) * np.sin(phi),
                       -thd * np.sin(phi) + psid * np.cos(th) * np.cos(phi)], axis=1)
-    quats = np.array([quat_from_roll_pitch(a, b, c) for a, b, c in zip(phi, th, psi)])
+    quats = np.array([quat_from_roll_pitch(a, b, c) for a, b, c in zip(phi, th, psi, strict=False)])
     # small linear acceleration (world), 2-5 Hz: vibration / leg swing. (A slow one is
     # indistinguishable from tilt for any IMU-only filter: 0.5 m/s² ≈ 3°.)
     a_lin = 0.4 * np.stack([np.sin(12 * t), np.cos(19 * t), np.sin(31 * t)], axis=1)
-    f_world = a_lin + [0.0, 0.0, 9.81]
+    f_world = [*a_lin, 0.0, 0.0, 9.81]
     acc = np.empty_like(f_world)
     for i, qq in enumerate(quats):
         acc[i] = _rot(qq).T @ f_world[i]

@@ -13,15 +13,26 @@ def _hops(heights, dt=1e-3, stance_s=0.25, z0=0.8):
     now = 0.0
     for h in heights:
         for _ in range(int(stance_s / dt)):  # stance, chatter at the start
-            t.append(now); z.append(z0); c.append(True); ph.append("stance"); now += dt
+            t.append(now)
+            z.append(z0)
+            c.append(True)
+            ph.append("stance")
+            now += dt
         v = np.sqrt(2 * G * h)
         tf = 2 * v / G
         for k in range(int(tf / dt)):
             s = k * dt
-            t.append(now); z.append(z0 + v * s - G * s * s / 2); c.append(False)
-            ph.append("flight"); now += dt
+            t.append(now)
+            z.append(z0 + v * s - G * s * s / 2)
+            c.append(False)
+            ph.append("flight")
+            now += dt
     for _ in range(200):
-        t.append(now); z.append(z0); c.append(True); ph.append("stance"); now += dt
+        t.append(now)
+        z.append(z0)
+        c.append(True)
+        ph.append("stance")
+        now += dt
     c = np.array(c)
     # contact chatter: a 5 ms bounce right after each touchdown
     td = np.flatnonzero(~c[:-1] & c[1:]) + 1

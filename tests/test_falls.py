@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from ramiel_lab_trials.falls import TruthFalls, true_body_tilt_rad, truth_fall
 
 from ramiel_lab.backend import SimTruth
 from ramiel_lab.estimation import quat_from_roll_pitch
-from ramiel_lab_trials.falls import TruthFalls, true_body_tilt_rad, truth_fall
 
 
 def _truth(z: float = 0.5, roll: float = 0.0, contact: bool = False) -> SimTruth:

@@ -103,13 +103,23 @@ def _flights(ts: pd.DataFrame, on_ground: pd.Series, min_flight_s: float = 0.03)
         first=("i", "min"), last=("i", "max"), ground=("g", "first"))
     rows = []
     for r in runs.itertuples():
-        if r.ground or r.first == 0 or r.last == len(t) - 1 or t[r.last] - t[r.first] < min_flight_s:
+        too_short = t[r.last] - t[r.first] < min_flight_s
+        if r.ground or r.first == 0 or r.last == len(t) - 1 or too_short:
             continue
-        rows.append({"t_ground": t[r.first - 1], "t_air": t[r.first], "t_air_last": t[r.last],
-                     "t_land": t[r.last + 1], "z_ground": z[r.first - 1], "z_air": z[r.first],
-                     "apex": float(np.max(z[r.first:r.last + 1]))})
-    return pd.DataFrame(rows, columns=["t_ground", "t_air", "t_air_last", "t_land", "z_ground",
-                                       "z_air", "apex"])
+        rows.append(
+            {
+                "t_ground": t[r.first - 1],
+                "t_air": t[r.first],
+                "t_air_last": t[r.last],
+                "t_land": t[r.last + 1],
+                "z_ground": z[r.first - 1],
+                "z_air": z[r.first],
+                "apex": float(np.max(z[r.first : r.last + 1])),
+            }
+        )
+    return pd.DataFrame(
+        rows, columns=["t_ground", "t_air", "t_air_last", "t_land", "z_ground", "z_air", "apex"]
+    )
 
 
 def _truth_flights(ts: pd.DataFrame) -> pd.DataFrame:
@@ -135,8 +145,9 @@ def _check_events_against_truth(ts: pd.DataFrame, events: pd.DataFrame, s: dict)
     assert ((z_lo - eps <= take) & (take <= z_hi + eps)).all(), (take, fl)
     np.testing.assert_allclose(events["apex_cog_height_m"], fl["apex"], rtol=0, atol=eps)
     jump = fl["apex"] - fl["z_ground"]
-    np.testing.assert_allclose(events["cog_jump_height_m"], jump,
-                               atol=float((z_hi - z_lo).max()) + eps)
+    np.testing.assert_allclose(
+        events["cog_jump_height_m"], jump, atol=float((z_hi - z_lo).max()) + eps
+    )
     best = int(np.argmax(events["cog_jump_height_m"].to_numpy()))
     assert s["cog_jump_height_m"] == pytest.approx(events["cog_jump_height_m"].iloc[best])
     assert s["apex_cog_height_m"] == pytest.approx(fl["apex"].iloc[best])
@@ -168,6 +179,7 @@ def _drift(ts: pd.DataFrame) -> float:
 
 # ------------------------------------------------------------------ units (fast)
 
+
 def test_gains_schema_matches_yaml():
     cfg = compose_config(["trial=continuous_hop"])
     g = as_gains(cfg.controller.hop)
@@ -182,8 +194,9 @@ def test_gains_schema_matches_yaml():
     assert 0.6 < g.x0_m - g.phase_threshold_m < robot.q_max[2] - 0.05  # stop room left
 
 
-def _stroke_bound_by_energy(robot, x_start: float, x_lo: float, armature_kg: float,
-                            f_min_n: float = 5.0, n: int = 400) -> float:
+def _stroke_bound_by_energy(
+    robot, x_start: float, x_lo: float, armature_kg: float, f_min_n: float = 5.0, n: int = 400
+) -> float:
     """The stroke-and-force bound recomputed independently of ``physics_bound``: with every
     lifting wire at its 230 N limit (Table I; valid while the wire speed stays below the
     10.7 m/s at which the drive can still push 50 A), m_eff(x) ẍ = F(x) gives exactly
@@ -191,7 +204,6 @@ def _stroke_bound_by_energy(robot, x_start: float, x_lo: float, armature_kg: flo
     (the compiled model, not ramiel_lab.kinematics). At lift-off the body (9.8 kg) picks up
     the resting leg (0.5 kg): the CoG leaves at (9.8/10.3)·ẋ, h = v²/2g."""
     import mujoco
-
     from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
 
     model = build_model(robot)
@@ -203,8 +215,11 @@ def _stroke_bound_by_energy(robot, x_start: float, x_lo: float, armature_kg: flo
         _, jac = pose_wire_kinematics(model, data, idx, np.array([0.0, 0.0, x]))
         js = jac[:, 2]  # d(wire path)/d(slide): lifting wires shorten, retracting lengthen
         assert np.all(js[list(EXTEND_WIRES)] < 0) and np.all(js[list(RETRACT_WIRES)] > 0)
-        force = (230.0 * np.abs(js[list(EXTEND_WIRES)]).sum() - 9.8 * G
-                 - f_min_n * js[list(RETRACT_WIRES)].sum())
+        force = (
+            230.0 * np.abs(js[list(EXTEND_WIRES)]).sum()
+            - 9.8 * G
+            - f_min_n * js[list(RETRACT_WIRES)].sum()
+        )
         integrand.append(force / (9.8 + armature_kg * float(js @ js)))
     v_slide = np.sqrt(2.0 * np.trapezoid(integrand, xs))
     return (9.8 / 10.3 * v_slide) ** 2 / (2 * G)
@@ -223,14 +238,16 @@ def test_physics_bound_from_robot_parameters():
     assert b.peak_wire_speed_mps < 10.7
     arm = float(cfg.robot.motor.rotor_inertia_kgm2) * (2.5 / 0.010) ** 2  # 2.5:1, 20 mm pulley
     assert b.stroke_force_bound_m == pytest.approx(
-        _stroke_bound_by_energy(robot, seated, 0.70, arm), rel=0.003)  # measured 0.02 %
+        _stroke_bound_by_energy(robot, seated, 0.70, arm), rel=0.003
+    )  # measured 0.02 %
     # a heavier rotor (1.6e-5 kg m^2 = 1.0 kg at the wire; DESIGN.md §5: 1.85 m at the
     # prototype) lowers it by what the energy balance says
     heavy = robot_params(compose_config(["robot.motor.rotor_inertia_kgm2=1.6e-5"]).robot)
     hb = physics_bound(heavy, WireKinematics(heavy), x_start_m=seated, x_lo_m=0.70)
     assert hb.peak_wire_speed_mps < 10.7
-    assert hb.bound_m == pytest.approx(_stroke_bound_by_energy(heavy, seated, 0.70, 1.0),
-                                       rel=0.003)  # 1.73 m
+    assert hb.bound_m == pytest.approx(
+        _stroke_bound_by_energy(heavy, seated, 0.70, 1.0), rel=0.003
+    )  # 1.73 m
     assert hb.bound_m < b.bound_m - 0.1
 
 
@@ -240,8 +257,11 @@ def test_seated_slide_is_where_the_model_settles(make_backend, robot):
     landing legs, whatever slide the backend drops it with."""
     seated = float(robot.cfg.seated_slide_m)
     for start in (None, 0.12, 0.20):
-        rb = robot if start is None else \
-            robot_params(compose_config([f"robot.seated_slide_m={start}"]).robot)
+        rb = (
+            robot
+            if start is None
+            else robot_params(compose_config([f"robot.seated_slide_m={start}"]).robot)
+        )
         tr = make_backend(rbt=rb).read().truth
         assert tr.foot_contact and tr.body_contact
         assert tr.q[2] == pytest.approx(seated, abs=1e-3), (start, tr.q)
@@ -261,16 +281,23 @@ def test_events_helpers():
     det_flight = (t >= 0.992) & (t < 1.510)
     phase = np.where(det_flight, "flight", "stance")
     phase[(t >= 1.2) & (t < 1.205)] = "stance"  # a flicker the debounce removes
-    ts = pd.DataFrame({"t": t, "cog_z": z, "cog_x": 0.3 * t, "cog_y": 0.0,
-                       "foot_contact": contact, "phase": phase})
+    ts = pd.DataFrame(
+        {
+            "t": t,
+            "cog_z": z,
+            "cog_x": 0.3 * t,
+            "cog_y": 0.0,
+            "foot_contact": contact,
+            "phase": phase,
+        }
+    )
     truth = ev.detect_hops(ts, "contact")
     det = ev.detect_hops(ts, "detector")
     assert len(truth) == 1 == len(det)  # the blip is no hop
     assert truth["liftoff_t"].iloc[0] == pytest.approx(1.0)
     assert truth["touchdown_t"].iloc[0] == pytest.approx(1.5)
     assert truth["takeoff_cog_height_m"].iloc[0] == pytest.approx(0.8)
-    assert truth["apex_cog_height_m"].iloc[0] == pytest.approx(0.8 + 2.45**2 / (2 * 9.81),
-                                                               abs=1e-5)
+    assert truth["apex_cog_height_m"].iloc[0] == pytest.approx(0.8 + 2.45**2 / (2 * 9.81), abs=1e-5)
     cmp = ev.compare_events(truth, det)
     assert cmp["matched"] == 1 and cmp["missed"] == 0 and cmp["spurious"] == 0
     assert cmp["liftoff_lag_ms"] == pytest.approx(-8.0, abs=1e-6)
@@ -280,9 +307,13 @@ def test_events_helpers():
 
 # ------------------------------------------------------------------ trials
 
+
 def _read(d: Path) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
-    return (_summary(d), pd.read_parquet(d / "timeseries.parquet"),
-            pd.read_parquet(d / "events.parquet"))
+    return (
+        _summary(d),
+        pd.read_parquet(d / "timeseries.parquet"),
+        pd.read_parquet(d / "events.parquet"),
+    )
 
 
 @pytest.mark.parametrize("height", [0.5, 1.0, 1.5, 2.0])
@@ -312,8 +343,7 @@ def test_high_jump_beyond_physics_is_refused(runs):
 
 
 def test_high_jump_beyond_physics_saturates_when_asked(runs):
-    d = _run(runs, "trial=high_jump", "trial.commanded_height=4.0",
-             "trial.beyond_bound=saturate")
+    d = _run(runs, "trial=high_jump", "trial.commanded_height=4.0", "trial.beyond_bound=saturate")
     s, ts, events = _read(d)
     assert s["status"] == "completed", s["status_reason"]
     assert s["status_reason"].startswith(f"saturated to {README_BOUND_M:.2f} m")
@@ -346,9 +376,21 @@ def _check_continuous(d: Path) -> tuple[dict, pd.DataFrame]:
 def test_continuous_hop_front_door_seed0(runs):
     """`ramiel-lab run trial=continuous_hop` prints hops, best CoG jump, status, folder."""
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    p = subprocess.run([EXE, "run", "trial=continuous_hop", f"results_dir={runs}",
-                        "seed=0", "robot.instance.seed=0"],
-                       capture_output=True, text=True, timeout=300, cwd=runs, env=env)
+    p = subprocess.run(
+        [
+            EXE,
+            "run",
+            "trial=continuous_hop",
+            f"results_dir={runs}",
+            "seed=0",
+            "robot.instance.seed=0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=runs,
+        env=env,
+    )
     assert p.returncode == 0, p.stderr
     out = p.stdout
     assert "status=completed" in out and "hops=7" in out
@@ -368,11 +410,11 @@ def test_continuous_hop_front_door_seed0(runs):
     half = ContinuousHopTrial.summarize(ts[ts["t"] < cut], {})
     assert half["hop_count"] == 3
     assert half["cog_jump_height_m"] == pytest.approx(
-        (fl["apex"] - fl["z_ground"]).iloc[:3].max(), abs=0.005)
+        (fl["apex"] - fl["z_ground"]).iloc[:3].max(), abs=0.005
+    )
 
 
-@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.slow)
-                                  for s in range(1, SEEDS)])
+@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.slow) for s in range(1, SEEDS)])
 def test_continuous_hop_16_seeds(runs, seed):
     d = _run(runs, "trial=continuous_hop", f"seed={seed}", f"robot.instance.seed={seed % 4}")
     _check_continuous(d)
@@ -380,9 +422,14 @@ def test_continuous_hop_16_seeds(runs, seed):
 
 def test_viewer_without_display_is_one_clear_line(runs):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    p = subprocess.run([EXE, "run", "trial=continuous_hop", "viewer=true",
-                        f"results_dir={runs}"], capture_output=True, text=True, timeout=120,
-                       cwd=runs, env=env)
+    p = subprocess.run(
+        [EXE, "run", "trial=continuous_hop", "viewer=true", f"results_dir={runs}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=runs,
+        env=env,
+    )
     assert p.returncode == 2
     err = p.stderr.strip().splitlines()
     assert err[-1].startswith("ramiel-lab: error: viewer=true needs a display")

@@ -7,10 +7,10 @@ import itertools
 import mujoco
 import numpy as np
 import pytest
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
 from scipy.optimize import linprog
 
 from ramiel_lab.kinematics import WireKinematics
-from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, pose_wire_kinematics
 
 G_TOL_M = 1e-12  # measured ~2e-15 m
 J_TOL = 1e-12  # MuJoCo ten_J vs analytic, measured ~2e-15
@@ -24,7 +24,7 @@ def kin(robot):
 
 def _poses(robot, n=300, seed=1):
     rng = np.random.default_rng(seed)
-    corners = np.array(list(itertools.product(*zip(robot.q_min, robot.q_max))))
+    corners = np.array(list(itertools.product(*zip(robot.q_min, robot.q_max, strict=False))))
     return np.vstack([corners, rng.uniform(robot.q_min, robot.q_max, size=(n, 3))])
 
 
@@ -70,7 +70,7 @@ def test_jacobian_matches_central_differences(robot, kin):
 
 def test_solve_pose_inverts_g(robot, kin):
     for q in _poses(robot, n=20, seed=4):
-        q_hat, res = kin.solve_pose(kin.lengths(q))
+        q_hat, _res = kin.solve_pose(kin.lengths(q))
         np.testing.assert_allclose(q_hat, q, atol=1e-9)
 
 

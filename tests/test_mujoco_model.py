@@ -7,14 +7,13 @@ import time
 import mujoco
 import numpy as np
 import pytest
+from conftest import compose_config
+from ramiel_lab_plugins.mujoco import MujocoBackend
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, scene_xml
 
 from ramiel_lab.backend import Command
 from ramiel_lab.errors import BackendFault, BackendStateError
 from ramiel_lab.robot import N_WIRES, robot_params
-from ramiel_lab_plugins.mujoco import MujocoBackend
-from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model, scene_xml
-
-from conftest import compose_config
 
 
 def _no_warnings(data: mujoco.MjData) -> bool:
@@ -121,8 +120,9 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend):
 
 
 def test_same_seed_same_instance(robot, backend_cfg):
-    mk = lambda rb: MujocoBackend(backend_cfg, rb, control_rate_hz=1000,
-                                  rng=np.random.default_rng(123))
+    def mk(rb):
+        return MujocoBackend(backend_cfg, rb, control_rate_hz=1000,
+                                      rng=np.random.default_rng(123))
     a, b = mk(robot), mk(robot)
     np.testing.assert_array_equal(a.encoder_offset_m, b.encoder_offset_m)
     np.testing.assert_array_equal(a.initial_slack_m, b.initial_slack_m)

@@ -55,7 +55,11 @@ def _prov(**kw):
 
 
 def _row(i: int, ncols: int = 6) -> dict:
-    row = {"t": i * 1e-3, "phase": "stance" if i % 100 < 50 else "flight", "foot_contact": i % 100 < 50}
+    row = {
+        "t": i * 1e-3,
+        "phase": "stance" if i % 100 < 50 else "flight",
+        "foot_contact": i % 100 < 50,
+    }
     for k in range(ncols):
         row[f"wire_len_{k}"] = 0.5 + 1e-4 * i + k
     return row
@@ -63,8 +67,22 @@ def _row(i: int, ncols: int = 6) -> dict:
 
 def _events():
     return [
-        dict(hop=1, liftoff_t=0.40, touchdown_t=0.71, takeoff_cog_height_m=0.92, apex_cog_height_m=1.31, cog_jump_height_m=0.39),
-        dict(hop=2, liftoff_t=1.10, touchdown_t=1.38, takeoff_cog_height_m=0.90, apex_cog_height_m=1.22, cog_jump_height_m=0.32),
+        dict(
+            hop=1,
+            liftoff_t=0.40,
+            touchdown_t=0.71,
+            takeoff_cog_height_m=0.92,
+            apex_cog_height_m=1.31,
+            cog_jump_height_m=0.39,
+        ),
+        dict(
+            hop=2,
+            liftoff_t=1.10,
+            touchdown_t=1.38,
+            takeoff_cog_height_m=0.90,
+            apex_cog_height_m=1.22,
+            cog_jump_height_m=0.32,
+        ),
     ]
 
 
@@ -82,12 +100,27 @@ def test_round_trip_read_with_plain_pyarrow(tmp_path):
         for i in range(1000):
             rec.log(_row(i))
         rec.write_events(_events())
-        out = rec.finish({"status": "completed", "status_reason": None, "hop_count": 2,
-                          "commanded_cog_height_m": 1.2, "takeoff_cog_height_m": 0.92,
-                          "apex_cog_height_m": 1.31, "cog_jump_height_m": 0.39, "max_tension_n": 180.5})
+        out = rec.finish(
+            {
+                "status": "completed",
+                "status_reason": None,
+                "hop_count": 2,
+                "commanded_cog_height_m": 1.2,
+                "takeoff_cog_height_m": 0.92,
+                "apex_cog_height_m": 1.31,
+                "cog_jump_height_m": 0.39,
+                "max_tension_n": 180.5,
+            }
+        )
     assert out == run and rec.rows_logged == 1000 and rec.rows_flushed == 1000
     names = sorted(p.name for p in run.iterdir() if not p.name.startswith("."))
-    assert names == ["config.yaml", "events.parquet", "provenance.json", "summary.parquet", "timeseries.parquet"]
+    assert names == [
+        "config.yaml",
+        "events.parquet",
+        "provenance.json",
+        "summary.parquet",
+        "timeseries.parquet",
+    ]
     assert (run / "config.yaml").read_text() == CONFIG
     assert json.loads((run / "provenance.json").read_text())["trial_id"] == prov["trial_id"]
 
@@ -105,9 +138,15 @@ def test_round_trip_read_with_plain_pyarrow(tmp_path):
     s = pq.read_table(run / "summary.parquet")
     assert s.num_rows == 1 and s.column_names[: len(SUMMARY_COLUMNS)] == SUMMARY_COLUMNS
     assert s.column_names[-1] == "max_tension_n"
-    assert s.schema.field("seed").type == pa.int64() and s.schema.field("hop_count").type == pa.int64()
+    assert (
+        s.schema.field("seed").type == pa.int64() and s.schema.field("hop_count").type == pa.int64()
+    )
     row = s.to_pylist()[0]
-    assert row["status"] == "completed" and row["trial"] == "continuous_hop" and row["backend"] == "mujoco"
+    assert (
+        row["status"] == "completed"
+        and row["trial"] == "continuous_hop"
+        and row["backend"] == "mujoco"
+    )
     assert row["seed"] == 7 and row["hop_count"] == 2 and row["series_id"] == "series-abc"
     assert row["calibration_id"] == "cal-001" and row["status_reason"] is None
     assert row["duration_s"] == pytest.approx(0.999)  # default: last t
@@ -137,7 +176,11 @@ def test_each_file_carries_provenance_and_config(tmp_path):
         part_md = _meta(part)
         rec.write_events([])
         rec.finish({"status": "completed"})
-    for name, kind in [("summary.parquet", b"summary"), ("events.parquet", b"events"), ("timeseries.parquet", b"timeseries")]:
+    for name, kind in [
+        ("summary.parquet", b"summary"),
+        ("events.parquet", b"events"),
+        ("timeseries.parquet", b"timeseries"),
+    ]:
         md = _meta(run / name)
         assert md[b"ramiel_lab.config"].decode() == CONFIG
         assert md[b"ramiel_lab.kind"] == kind
@@ -147,12 +190,22 @@ def test_each_file_carries_provenance_and_config(tmp_path):
         assert md[b"ramiel_lab.calibration_id"] == b"cal-001"
         assert md[b"ramiel_lab.trial_id"].decode() == prov["trial_id"]
         assert md[b"ramiel_lab.backend"] == b"mujoco"
-        for key in ("start_time", "hostname", "python_version", "mujoco_version", "series_id", "trial"):
+        for key in (
+            "start_time",
+            "hostname",
+            "python_version",
+            "mujoco_version",
+            "series_id",
+            "trial",
+        ):
             assert f"ramiel_lab.{key}".encode() in md
         assert json.loads(md[b"ramiel_lab.provenance"]) == json.loads(json.dumps(prov))
         assert b"ramiel_lab.part_index" not in md
     # parts are self-describing too
-    assert part_md[b"ramiel_lab.config"].decode() == CONFIG and part_md[b"ramiel_lab.part_index"] == b"1"
+    assert (
+        part_md[b"ramiel_lab.config"].decode() == CONFIG
+        and part_md[b"ramiel_lab.part_index"] == b"1"
+    )
     assert results.read_file_metadata(run / "summary.parquet")["seed"] == "7"
 
 
@@ -164,7 +217,10 @@ def test_events_may_be_empty_but_keep_columns_and_dtypes(tmp_path):
         rec.finish({"status": "fell", "status_reason": "body touched the floor"})
     ev = pq.read_table(run / "events.parquet")
     assert ev.num_rows == 0 and ev.column_names == EVENT_COLUMNS
-    assert ev.schema.field("hop").type == pa.int64() and ev.schema.field("liftoff_t").type == pa.float64()
+    assert (
+        ev.schema.field("hop").type == pa.int64()
+        and ev.schema.field("liftoff_t").type == pa.float64()
+    )
     with pytest.raises(ValueError, match="touchdown_t"):
         with TrialRecorder(tmp_path / "r2", _prov(), CONFIG) as rec:
             rec.write_events([{"hop": 1, "liftoff_t": 0.1}])
@@ -183,7 +239,9 @@ def test_summary_validation_and_optional_numeric_columns(tmp_path):
     row = pq.read_table(run / "summary.parquet").to_pylist()[0]
     assert row["hop_count"] is None and row["series_id"] is None
     assert row["apex_cog_height_m"] is None and row["trial"] == "calibration"  # null in Parquet
-    assert math.isnan(pd.read_parquet(run / "summary.parquet")["apex_cog_height_m"].iloc[0])  # NaN in pandas
+    assert math.isnan(
+        pd.read_parquet(run / "summary.parquet")["apex_cog_height_m"].iloc[0]
+    )  # NaN in pandas
 
 
 def test_column_set_mismatch_raises_naming_the_columns(tmp_path):
@@ -249,10 +307,14 @@ CHILD = textwrap.dedent(
 
 
 def _run_and_kill(run: Path, background: bool, kill_after_s: float = 1.5) -> int:
-    """Start a real recording process, SIGKILL it; return the last row count it reported as flushed."""
+    """Start a real recording process, SIGKILL it; return the last row count it reported
+    as flushed."""
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(run), "1" if background else "0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        bufsize=1,
     )
     lines: list[str] = []
     ready = threading.Event()
@@ -267,7 +329,9 @@ def _run_and_kill(run: Path, background: bool, kill_after_s: float = 1.5) -> int
     th.start()
     try:
         if not ready.wait(30):
-            pytest.fail(f"child never got ready: {proc.stderr.read() if proc.poll() is not None else ''}")
+            pytest.fail(
+                f"child never got ready: {proc.stderr.read() if proc.poll() is not None else ''}"
+            )
         time.sleep(kill_after_s)
         assert is_running(run)
         proc.send_signal(signal.SIGKILL)
@@ -333,9 +397,16 @@ def _listing(d: Path) -> list[tuple]:
 def _toy_summarize(df: pd.DataFrame, prov: dict) -> tuple[dict, pd.DataFrame]:
     """A trial's metrics and events from its rows: a "hop" per second of log."""
     n = int(df["t"].iloc[-1]) + 1
-    ev = pd.DataFrame({"hop": range(1, n + 1), "liftoff_t": [float(i) for i in range(n)],
-                       "touchdown_t": [i + 0.5 for i in range(n)], "takeoff_cog_height_m": 0.9,
-                       "apex_cog_height_m": 1.2, "cog_jump_height_m": 0.3})
+    ev = pd.DataFrame(
+        {
+            "hop": range(1, n + 1),
+            "liftoff_t": [float(i) for i in range(n)],
+            "touchdown_t": [i + 0.5 for i in range(n)],
+            "takeoff_cog_height_m": 0.9,
+            "apex_cog_height_m": 1.2,
+            "cog_jump_height_m": 0.3,
+        }
+    )
     return {"hop_count": n, "rows_seen": len(df)}, ev
 
 
@@ -412,7 +483,10 @@ def test_half_written_temp_file_is_ignored(tmp_path):
 
     report = recover(run)
     assert report.rows == n and report.parts_merged == 3 and not report.bad_parts
-    assert sorted(p.name for p in report.temp_files_removed) == [".part-000004.parquet.12345.tmp", ".summary.parquet.12345.tmp"]
+    assert sorted(p.name for p in report.temp_files_removed) == [
+        ".part-000004.parquet.12345.tmp",
+        ".summary.parquet.12345.tmp",
+    ]
     assert not tmp.exists()
     assert pq.read_table(run / "timeseries.parquet").num_rows == n
 
@@ -431,18 +505,26 @@ def _strip_part_keys(run: Path) -> None:
     """Make the parts look like ones written before part_first_row / first_t existed."""
     for p in (run / "timeseries.parts").glob("part-*.parquet"):
         t = pq.read_table(p)
-        md = {k: v for k, v in t.schema.metadata.items()
-              if k not in (b"ramiel_lab.part_first_row", b"ramiel_lab.first_t")}
+        md = {
+            k: v
+            for k, v in t.schema.metadata.items()
+            if k not in (b"ramiel_lab.part_first_row", b"ramiel_lab.first_t")
+        }
         pq.write_table(t.replace_schema_metadata(md), p)
 
 
-@pytest.mark.parametrize("bad, rows, gap_s, where, t_first, old_format", [
-    (2, 100, 0.100, "between t=0.099 s and t=0.200 s", 0.0, False),
-    (1, 100, 0.100, "before t=0.100 s", 0.100, False),  # time starts at 0.1 s
-    (3, None, math.nan, "after t=0.199 s", 0.0, False),  # nothing after it tells its size
-    (2, None, 0.100, "between t=0.099 s and t=0.200 s", 0.0, True),  # parts of an older version
-])
-def test_recover_records_the_hole_an_unreadable_part_leaves(tmp_path, bad, rows, gap_s, where, t_first, old_format):
+@pytest.mark.parametrize(
+    "bad, rows, gap_s, where, t_first, old_format",
+    [
+        (2, 100, 0.100, "between t=0.099 s and t=0.200 s", 0.0, False),
+        (1, 100, 0.100, "before t=0.100 s", 0.100, False),  # time starts at 0.1 s
+        (3, None, math.nan, "after t=0.199 s", 0.0, False),  # nothing after it tells its size
+        (2, None, 0.100, "between t=0.099 s and t=0.200 s", 0.0, True),  # parts of an older version
+    ],
+)
+def test_recover_records_the_hole_an_unreadable_part_leaves(
+    tmp_path, bad, rows, gap_s, where, t_first, old_format
+):
     run = tmp_path / "run"
     _crashed_folder(run)  # 3 parts of 100 rows, t = 0.000, 0.001, ...
     if old_format:
@@ -505,7 +587,9 @@ def test_recover_is_idempotent(tmp_path):
     assert first.was_incomplete and first.summary_written and first.timeseries_written
     snapshot = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
     second = recover(run)
-    assert not second.was_incomplete and not second.summary_written and not second.timeseries_written
+    assert (
+        not second.was_incomplete and not second.summary_written and not second.timeseries_written
+    )
     assert second.rows == n and second.status == "fault"
     assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == snapshot
     # and on a cleanly finished folder it changes nothing either
@@ -553,10 +637,15 @@ def test_exit_by_exception_flushes_and_leaves_parts(tmp_path):
                 rec.log(_row(i))
             raise RuntimeError("boom")
     assert not is_running(run) and is_incomplete(run)
-    assert sum(pq.read_table(p).num_rows for p in (run / "timeseries.parts").glob("part-*.parquet")) == 250
+    assert (
+        sum(pq.read_table(p).num_rows for p in (run / "timeseries.parts").glob("part-*.parquet"))
+        == 250
+    )
     assert read_events(run).columns.tolist() == EVENT_COLUMNS  # no events written
     assert read_summary(run)["status"].tolist() == ["fault"]  # the view recovery would write ...
-    assert not (run / "summary.parquet").exists() and is_incomplete(run)  # ... not written by reading
+    assert not (run / "summary.parquet").exists() and is_incomplete(
+        run
+    )  # ... not written by reading
     assert recover(run).summary_written
     assert pq.read_table(run / "summary.parquet").column("status").to_pylist() == ["fault"]
 
@@ -612,7 +701,11 @@ def test_background_writer_flushes_without_further_log_calls(tmp_path):
     parts = run / "timeseries.parts"
 
     def on_disk() -> int:
-        return sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet")) if parts.exists() else 0
+        return (
+            sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet"))
+            if parts.exists()
+            else 0
+        )
 
     with TrialRecorder(run, _prov(), CONFIG, flush_interval_s=0.2, flush_rows=10_000) as rec:
         rec.log(_row(0))

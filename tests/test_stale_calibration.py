@@ -87,7 +87,7 @@ def test_a_mildly_stale_record_is_refused_on_hardware(tmp_path, good_record, mon
     p = _write(tmp_path, good_record, shift_m=0.02)  # ~5 mm RMS: mild
     cfg = compose_config(["trial=continuous_hop", f"results_dir={tmp_path / 'runs'}",
                           f"calibration={p}"])
-    with pytest.raises(CalibrationError, match="fit no pose.*trial=calibration "
+    with pytest.raises(CalibrationError, match=r"fit no pose.*trial=calibration "
                                                "backend=wire_modules_like"):
         run_trial(cfg, echo=lambda s: None)
     (d,) = list((tmp_path / "runs").glob("*-continuous_hop-s0"))

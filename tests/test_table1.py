@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model
 
 from ramiel_lab.backend import Command
 from ramiel_lab.robot import N_WIRES
-from ramiel_lab_plugins.mujoco.model import ModelIndex, build_model
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def posed(robot, backend_cfg):
 
 
 def test_masses(posed, robot):
-    m, d, ix = posed
+    m, _d, ix = posed
     total = m.body_subtreemass[ix.body]
     leg = m.body_subtreemass[ix.leg]
     print(f"\nmass: total {total:.6f} kg, body {total - leg:.6f} kg, leg {leg:.6f} kg")
@@ -61,7 +61,7 @@ def test_inertias(posed, robot):
 
 
 def test_joint_ranges_in_radians_and_stroke(posed):
-    m, d, ix = posed
+    m, _d, _ix = posed
     for name in ("roll", "pitch"):
         np.testing.assert_allclose(m.joint(name).range, [-0.79, 0.79], rtol=0, atol=0)
     np.testing.assert_allclose(m.joint("slide").range, [0.0, 0.8], rtol=0, atol=0)

@@ -120,7 +120,7 @@ def test_feasible_10000_random_instances_agree(kin, fast, ref):
     qs = rng.uniform(Q_LO, Q_HI, size=(n, 3))
     f0s = rng.uniform(F_MIN, F_MAX, size=(n, 6))
     max_diff = max_res = 0.0
-    for q, f0 in zip(qs, f0s):
+    for q, f0 in zip(qs, f0s, strict=False):
         jac = kin.jacobian(q)
         tau = -jac.T @ f0
         a, b = fast.solve(jac, tau), ref.solve(jac, tau)
@@ -200,7 +200,7 @@ def test_infeasible_fallback_agrees(kin, fast, ref):
     n = 1000
     qs = rng.uniform(Q_LO, Q_HI, size=(n, 3))
     max_df = max_dtau = 0.0
-    for i, (q, tau) in enumerate(zip(qs, _infeasible_taus(rng, n))):
+    for i, (q, tau) in enumerate(zip(qs, _infeasible_taus(rng, n), strict=False)):
         jac = kin.jacobian(q)
         a, b = fast.solve(jac, tau), ref.solve(jac, tau)
         assert not a.feasible and not b.feasible
@@ -223,7 +223,7 @@ def test_infeasible_fallback_agrees(kin, fast, ref):
 def test_fallback_is_nearest_achievable(kin, fast):
     """No tension in the box reaches τ better in the W-norm (random probes)."""
     rng = np.random.default_rng(3)
-    for q, tau in zip(rng.uniform(Q_LO, Q_HI, (50, 3)), _infeasible_taus(rng, 50)):
+    for q, tau in zip(rng.uniform(Q_LO, Q_HI, (50, 3)), _infeasible_taus(rng, 50), strict=False):
         jac = kin.jacobian(q)
         sol = fast.solve(jac, tau)
         best = _fallback_objective(fast, jac, tau, sol.tension_n)

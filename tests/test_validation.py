@@ -146,7 +146,7 @@ def test_default_configs_are_valid():
 def test_run_trial_refuses_before_writing_anything(tmp_path):
     cfg = compose_config(["trial=continuous_hop", "trial.hop_height_m=-0.4",
                           f"results_dir={tmp_path}"])
-    with pytest.raises(ConfigError, match="trial.hop_height_m"):
+    with pytest.raises(ConfigError, match=r"trial\.hop_height_m"):
         run_trial(cfg, echo=lambda s: None)
     assert not any(tmp_path.iterdir())
 
@@ -163,7 +163,7 @@ def test_the_wire_limit_is_one_number_the_qp_uses():
     jac = WireKinematics(robot_params(cfg.robot)).jacobian(np.array([0.0, 0.0, 0.4]))
     sol = alloc(np.array([0.0, 0.0, 0.4]), np.array([0.0, 0.0, 5000.0]), jac)
     assert sol.tension_n.max() <= 150.0 + 1e-9
-    with pytest.raises(ConfigError, match="robot.wire.max_tension_n"):
+    with pytest.raises(ConfigError, match=r"robot\.wire\.max_tension_n"):
         validate_config(compose_config(["robot.wire.max_tension_n=150",
                                         "controller.qp.f_max_n=200"]))
     validate_config(compose_config(["controller.qp.f_max_n=200"]))  # lowering it is fine
@@ -226,7 +226,7 @@ def test_a_record_for_another_geometry_or_pose_range_is_refused(tmp_path):
     good = json.loads(_record(tmp_path).read_text())
     shifted = [x + 0.01 for x in good["wire_path_at_jig_m"]]
     cal = calib.Calibration.from_file(_record(tmp_path, wire_path_at_jig_m=shifted))
-    with pytest.raises(CalibrationError, match="wire geometry.*trial=calibration"):
+    with pytest.raises(CalibrationError, match=r"wire geometry.*trial=calibration"):
         cal.check_robot(kin)
     cal = calib.Calibration.from_file(_record(tmp_path, jig_pose=[0.0, 0.0, 5.0]))
     with pytest.raises(CalibrationError, match="outside the joint range"):

@@ -108,7 +108,7 @@ class CalibrationTrial(Trial):
         truth_err = (initial - truth_fn(q_jig)) if truth_fn is not None else None
         cal = calib.Calibration(
             calibration_id=ctx.run_dir.name,
-            created_utc=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            created_utc=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             backend=be.name, robot=ctx.robot.cfg.name,
             instance_key=instance_key(type(be), ctx.robot),
             jig_pose=q_jig.tolist(), winding_at_jig_m=initial.tolist(),

@@ -10,7 +10,6 @@ the reason prefixed ``truth:``. On hardware (no truth) nothing is recorded.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 from ramiel_lab.backend import SimTruth
 from ramiel_lab.estimation import roll_pitch_rad
@@ -53,7 +52,7 @@ class TruthFalls:
     def __init__(self) -> None:
         self.reason = ""
 
-    def check(self, truth: Optional[SimTruth], t_s: float, phase: str, *,
+    def check(self, truth: SimTruth | None, t_s: float, phase: str, *,
               min_body_height_m: float = -math.inf, contact_below_m: float = math.inf,
               max_body_tilt_rad: float = math.inf) -> bool:
         """Check one tick with the limits of :func:`truth_fall`. Records and returns True

@@ -39,15 +39,16 @@ foot-contact truth, and always from the controller's phase detector (``hop_count
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from ramiel_lab import events as ev
-from ramiel_lab.backend import SimTruth
 from ramiel_lab import validation as v
+from ramiel_lab.backend import SimTruth
 from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
@@ -103,7 +104,7 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
-    _last_truth: Optional[SimTruth] = None  # the last logged tick's (simulation only)
+    _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
 
     supports_viewer = True
 
@@ -288,9 +289,9 @@ def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     events = ev.detect_hops(ts, "contact") if has_truth else det
     out = ev.hop_summary(events)
     out["event_source"] = "contact" if has_truth else "detector"
-    out["hop_count_detector"] = int(len(det))
+    out["hop_count_detector"] = len(det)
     if has_truth:
-        out["hop_count_contact"] = int(len(events))
+        out["hop_count_contact"] = len(events)
         lag = ev.compare_events(events, det)
         out["detector_liftoff_lag_ms"] = lag["liftoff_lag_ms"]
         out["detector_touchdown_lag_ms"] = lag["touchdown_lag_ms"]

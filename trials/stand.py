@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -73,8 +73,13 @@ class StandTrialConfig(TrialConfig):
 class StandTrial(ClosedLoopTrial):
     name = "stand"
     config_schema = StandTrialConfig
-    extra_columns = {"slide_ref": _NAN, "leg_roll_est": _NAN, "leg_pitch_est": _NAN,
-                     "body_height_est": _NAN, "landing_clearance_est": _NAN}
+    extra_columns: ClassVar[dict[str, float]] = {
+        "slide_ref": _NAN,
+        "leg_roll_est": _NAN,
+        "leg_pitch_est": _NAN,
+        "body_height_est": _NAN,
+        "landing_clearance_est": _NAN,
+    }
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -82,15 +87,23 @@ class StandTrial(ClosedLoopTrial):
         t = "trial"
         lo, hi = v.slide_range(cfg)
         seated = float(v.get(cfg, "robot.seated_slide_m"))
-        v.number(cfg, f"{t}.slide_target_m", gt=(seated, "robot.seated_slide_m"),
-                 lt=(hi, "the slide range's end"))
+        v.number(
+            cfg,
+            f"{t}.slide_target_m",
+            gt=(seated, "robot.seated_slide_m"),
+            lt=(hi, "the slide range's end"),
+        )
         for k in ("rise_s", "hold_s", "sit_s", "align_s"):
             v.number(cfg, f"{t}.{k}", gt=0)
         v.number(cfg, f"{t}.release_s", ge=0)
         for k in ("max_body_tilt_rad", "max_leg_tilt_rad"):
             v.number(cfg, f"{t}.{k}", gt=0, le=(math.pi / 2, "pi/2"))
-        v.number(cfg, f"{t}.align_lift_m", ge=0,
-                 lt=(seated - lo, "robot.seated_slide_m minus the slide range's start"))
+        v.number(
+            cfg,
+            f"{t}.align_lift_m",
+            ge=0,
+            lt=(seated - lo, "robot.seated_slide_m minus the slide range's start"),
+        )
         for k in ("min_landing_clearance_m", "seated_clearance_m", "liftoff_clearance_m"):
             v.number(cfg, f"{t}.{k}")
 
@@ -112,8 +125,16 @@ class StandTrial(ClosedLoopTrial):
         ctx.echo(f"stand: seated at slide {x_seat:.3f} m; rising to {x0:.3f} m in {c.rise_s} s")
         ramp = max(float(gains.slide_ff_ramp_s), dt)
 
-        def tick(phase: str, x_ref: float, xd: float, xdd: float, *, ff: float = 1.0,
-                 balance: bool = True, integrate: bool = False) -> str:
+        def tick(
+            phase: str,
+            x_ref: float,
+            xd: float,
+            xdd: float,
+            *,
+            ff: float = 1.0,
+            balance: bool = True,
+            integrate: bool = False,
+        ) -> str:
             """One control tick; returns a fall reason ('' if none)."""
             st = self.state
             # the accelerometer cannot see the lean of a balancing pendulum (see stand.py):
@@ -123,9 +144,17 @@ class StandTrial(ClosedLoopTrial):
             tau = ctrl(st, x_ref, xd, xdd, ff_scale=ff, balance=balance, integrate=integrate)
             h = ctrl.body_height_m(st)
             clear = self._landing_clearance(st, h)
-            self.apply(tau, phase, extra={
-                "slide_ref": x_ref, "leg_roll_est": ctrl.leg_roll, "leg_pitch_est": ctrl.leg_pitch,
-                "body_height_est": h, "landing_clearance_est": clear})
+            self.apply(
+                tau,
+                phase,
+                extra={
+                    "slide_ref": x_ref,
+                    "leg_roll_est": ctrl.leg_roll,
+                    "leg_pitch_est": ctrl.leg_pitch,
+                    "body_height_est": h,
+                    "landing_clearance_est": clear,
+                },
+            )
             return self._fall_reason(phase, x_ref, clear)
 
         # ---- align: foot just off the floor, leg swung in line with the (level) body -----
@@ -135,8 +164,7 @@ class StandTrial(ClosedLoopTrial):
         acc, n_acc = np.zeros(3), 0
         for i in range(1, n + 1):
             s, _, _ = min_jerk(min(1.0, 3.0 * i / n))  # lift in the first third, then hold
-            why = tick("align", x_seat + (x_lift - x_seat) * s, 0.0, 0.0, ff=0.0,
-                       balance=False)
+            why = tick("align", x_seat + (x_lift - x_seat) * s, 0.0, 0.0, ff=0.0, balance=False)
             if why:
                 break
             if 2 * i > n:  # the last half: the body sits still on its landing legs
@@ -160,9 +188,15 @@ class StandTrial(ClosedLoopTrial):
                     balance = True
                     ctrl.reset_integrators()  # ∫q from lift-off (see stand.py)
                     ctx.log.info("stand: off the landing legs at t=%.3f s", self.state.t_s)
-                why = tick("rise", x_seat + span * s, span * ds / c.rise_s,
-                           span * dds / c.rise_s**2, ff=ff, balance=balance,
-                           integrate=balance)
+                why = tick(
+                    "rise",
+                    x_seat + span * s,
+                    span * ds / c.rise_s,
+                    span * dds / c.rise_s**2,
+                    ff=ff,
+                    balance=balance,
+                    integrate=balance,
+                )
                 if why:
                     break
         # ---- hold ---------------------------------------------------------------------
@@ -182,8 +216,13 @@ class StandTrial(ClosedLoopTrial):
                 s, ds, dds = min_jerk(i / n)
                 if balance and self._last_clearance < c.seated_clearance_m:
                     balance = False  # the landing legs take the body
-                why = tick("sit", x0 + span * s, span * ds / c.sit_s,
-                           span * dds / c.sit_s**2, balance=balance)
+                why = tick(
+                    "sit",
+                    x0 + span * s,
+                    span * ds / c.sit_s,
+                    span * dds / c.sit_s**2,
+                    balance=balance,
+                )
                 if why:
                     break
         if not why:
@@ -201,9 +240,11 @@ class StandTrial(ClosedLoopTrial):
         if self._falls.reason:
             ctx.echo(f"stand: fell ({self._falls.reason})")
             return TrialOutcome("fell", self._falls.reason, summary)
-        ctx.echo(f"stand: held {c.hold_s} s at {x0:.3f} m: slide error max "
-                 f"{summary['hold_slide_err_max_m'] * 1e3:.2f} mm, body tilt max "
-                 f"{summary['hold_body_tilt_max_rad']:.4f} rad (estimates); seated again")
+        ctx.echo(
+            f"stand: held {c.hold_s} s at {x0:.3f} m: slide error max "
+            f"{summary['hold_slide_err_max_m'] * 1e3:.2f} mm, body tilt max "
+            f"{summary['hold_body_tilt_max_rad']:.4f} rad (estimates); seated again"
+        )
         return TrialOutcome("completed", "", summary)
 
     # ---- checks ------------------------------------------------------------------------
@@ -229,8 +270,10 @@ class StandTrial(ClosedLoopTrial):
             return f"leg tilt {leg:.3f} rad > {c.max_leg_tilt_rad} rad (estimate) in {phase}"
         if phase == "hold":
             if clear < c.min_landing_clearance_m:
-                return (f"landing legs at the floor (estimated clearance {clear * 1e3:.1f} mm) "
-                        f"in {phase}")
+                return (
+                    f"landing legs at the floor (estimated clearance {clear * 1e3:.1f} mm) "
+                    f"in {phase}"
+                )
             self._hold_est.append((float(st.q[2]) - x_ref, tilt))
             tr = self._last_truth
             if tr is not None:  # simulation: for the summary and the final status only
@@ -238,7 +281,7 @@ class StandTrial(ClosedLoopTrial):
                 self._falls.check(tr, st.t_s, phase, max_body_tilt_rad=c.max_body_tilt_rad)
         return ""
 
-    _last_truth: Optional[SimTruth] = None  # the last logged tick's (simulation only)
+    _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
 
     def _log(self, reading, *args):
         self._last_truth = reading.truth

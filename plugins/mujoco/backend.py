@@ -15,13 +15,19 @@ the ``rng`` the trial passes in.
 from __future__ import annotations
 
 import collections
-from typing import Any, Optional
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from ramiel_lab.backend import (AppliedCommand, Backend, Command, CommandMode, SensorReading,
-                                SimTruth)
+from ramiel_lab.backend import (
+    AppliedCommand,
+    Backend,
+    Command,
+    CommandMode,
+    SensorReading,
+    SimTruth,
+)
 from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
 from ramiel_lab.robot import N_WIRES, RobotParams
 from ramiel_lab.schemas import as_dataclass
@@ -65,7 +71,7 @@ def missing_display() -> str:
 def substeps(physics_rate_hz: float, control_rate_hz: float) -> int:
     """Physics steps per control tick; ConfigError unless a whole number >= 1."""
     ratio = float(physics_rate_hz) / float(control_rate_hz)
-    n = int(round(ratio)) if np.isfinite(ratio) else 0
+    n = round(ratio) if np.isfinite(ratio) else 0
     if n < 1 or abs(ratio - n) > 1e-9:
         raise ConfigError(f"backend.physics_rate_hz ({physics_rate_hz}) must be an integer "
                           f"multiple of control_rate_hz ({control_rate_hz})")
@@ -96,16 +102,16 @@ class MujocoBackend(Backend):
         irng = np.random.default_rng(int(inst.seed))
         self.encoder_offset_m = irng.uniform(*inst.encoder_offset_range_m, size=N_WIRES)
         self.initial_slack_m = irng.uniform(*inst.initial_slack_range_m, size=N_WIRES)
-        self.model: Optional[mujoco.MjModel] = None
-        self.data: Optional[mujoco.MjData] = None
-        self.idx: Optional[ModelIndex] = None
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+        self.idx: ModelIndex | None = None
         self.xml_hash = ""
         self._cmd_current = np.zeros(N_WIRES)
         self._applied_current = np.zeros(N_WIRES)
         self._snapped = np.zeros(N_WIRES, bool)
         self._faults: list[str] = []
         self._jig = False
-        self._seated_qpos: Optional[np.ndarray] = None
+        self._seated_qpos: np.ndarray | None = None
         self._vel_buffer: collections.deque = collections.deque()
         self._acc_bias = np.zeros(3)
         self._gyro_bias = np.zeros(3)
@@ -163,7 +169,7 @@ class MujocoBackend(Backend):
         mujoco.mj_tendon(m, d)
         self._set_slack(np.full(N_WIRES, _SETTLE_SLACK_M))
         mujoco.mj_forward(m, d)
-        n_settle = int(round(float(self.cfg.settle_time_s) / m.opt.timestep))
+        n_settle = round(float(self.cfg.settle_time_s) / m.opt.timestep)
         for _ in range(n_settle):
             mujoco.mj_step(m, d)
         self._check_health("settling the seated start pose")
@@ -262,10 +268,13 @@ class MujocoBackend(Backend):
         if bool(v.get(cfg, "viewer", False)) and missing_display():
             raise ConfigError(missing_display())
         try:
-            build_spec(robot_params(cfg.robot), as_dataclass(cfg.backend, MujocoBackendConfig)).compile()
+            bcfg = as_dataclass(cfg.backend, MujocoBackendConfig)
+            build_spec(robot_params(cfg.robot), bcfg).compile()
         except ValueError as e:
-            raise ConfigError(f"MuJoCo cannot compile the model from this config: "
-                              f"{'; '.join(str(e).split(chr(10)))}") from None
+            raise ConfigError(
+                f"MuJoCo cannot compile the model from this config: "
+                f"{'; '.join(str(e).split(chr(10)))}"
+            ) from None
 
     def move_jig(self, q_jig: np.ndarray) -> None:
         """Move the attached jig's joint targets to ``q_jig`` (the joints follow through the
@@ -313,8 +322,7 @@ class MujocoBackend(Backend):
         return self._jig
 
     # ------------------------------------------------------------------ body hold (tests)
-    def hold_body(self, pos: Any, quat: Any = (1.0, 0.0, 0.0, 0.0), *,
-                  place: bool = False) -> None:
+    def hold_body(self, pos: Any, quat: Any = (1.0, 0.0, 0.0, 0.0), *, place: bool = False) -> None:
         """Hold the robot body at a world pose (pos (3,), quat w, x, y, z) with the jig's
         weld, the gimbal joints left FREE (only the wires move the leg). Call every tick
         to script a moving/tilting body (the weld follows with its ``jig_solref`` time
@@ -327,7 +335,7 @@ class MujocoBackend(Backend):
         quat = np.asarray(quat, float).reshape(4)
         quat = quat / np.linalg.norm(quat)
         if place:
-            d.qpos[ix.root_qpos:ix.root_qpos + 7] = [*pos, *quat]
+            d.qpos[ix.root_qpos : ix.root_qpos + 7] = [*pos, *quat]
             d.qvel[:] = 0.0
             d.qacc_warmstart[:] = 0.0
         # weld relpose = pose of the world in the body frame: (-R^T p, conj(quat))
@@ -351,8 +359,9 @@ class MujocoBackend(Backend):
         self.data.eq_active[self.idx.eq_weld] = 0
 
     # ------------------------------------------------------------------ disturbances / faults
-    def set_external_wrench(self, force_n: Any = (0.0, 0.0, 0.0),
-                            torque_nm: Any = (0.0, 0.0, 0.0)) -> None:
+    def set_external_wrench(
+        self, force_n: Any = (0.0, 0.0, 0.0), torque_nm: Any = (0.0, 0.0, 0.0)
+    ) -> None:
         """A push on the robot body (world frame, at the body CoM) held until changed."""
         self._require_model()
         self.data.xfrc_applied[self.idx.body, :3] = np.asarray(force_n, float).reshape(3)
@@ -387,8 +396,9 @@ class MujocoBackend(Backend):
         self._set_current(req)
         lo, hi = self.current_limits_a(self.data.qvel[self.idx.spool_dof])
         cur = np.clip(req, lo, hi)
-        return AppliedCommand(current_a=cur, tension_n=cur * self.gear,
-                              clipped=np.abs(cur - req) > 1e-9)
+        return AppliedCommand(
+            current_a=cur, tension_n=cur * self.gear, clipped=np.abs(cur - req) > 1e-9
+        )
 
     def _set_current(self, current_a: np.ndarray) -> None:
         self._cmd_current = np.array(current_a, float)
@@ -416,16 +426,19 @@ class MujocoBackend(Backend):
         if problem:
             raise ConfigError(problem)
         if not _display_usable():  # MuJoCo's viewer would end the process on a dead display
-            raise ConfigError("viewer=true: cannot open the display "
-                              f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}"
-                              " (GLFW could not initialise); drop viewer=true or fix the display")
+            raise ConfigError(
+                "viewer=true: cannot open the display "
+                f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}"
+                " (GLFW could not initialise); drop viewer=true or fix the display"
+            )
         try:
             import mujoco.viewer
 
             self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
         except Exception as e:  # noqa: BLE001 - GL/display problems vary by platform
-            raise ConfigError(f"viewer=true: MuJoCo's viewer could not open "
-                              f"({type(e).__name__}: {e})") from None
+            raise ConfigError(
+                f"viewer=true: MuJoCo's viewer could not open ({type(e).__name__}: {e})"
+            ) from None
         self._viewer_wall0 = time.monotonic() - float(self.data.time)
         self._viewer_last = 0.0
 
@@ -488,21 +501,32 @@ class MujocoBackend(Backend):
             enc = np.round(enc / res) * res
         if c.encoder_noise_m > 0:
             enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
-        speed = sd + (rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
-                      if c.encoder_speed_noise_mps > 0 else 0.0)
+        speed = sd + (
+            rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
+            if c.encoder_speed_noise_mps > 0
+            else 0.0
+        )
         cur = self._applied_current.copy()
         if c.current_noise_a > 0:
             cur = cur + rng.normal(0.0, c.current_noise_a, N_WIRES)
         tension = d.sensordata[ix.tension_adr].copy()
-        acc = d.sensordata[ix.acc_adr:ix.acc_adr + 3] + self._acc_bias
-        gyro = d.sensordata[ix.gyro_adr:ix.gyro_adr + 3] + self._gyro_bias
+        acc = d.sensordata[ix.acc_adr : ix.acc_adr + 3] + self._acc_bias
+        gyro = d.sensordata[ix.gyro_adr : ix.gyro_adr + 3] + self._gyro_bias
         acc = acc + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
         gyro = gyro + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
         vel = self._vel_buffer[0] + self._vel_bias + rng.normal(0.0, c.t265_vel_noise_std_mps, 3)
         return SensorReading(
-            t_s=float(d.time), winding_m=enc, winding_speed_mps=speed, current_a=cur,
-            tension_meas_n=tension, imu_acc_mps2=acc, imu_gyro_radps=gyro, body_vel_mps=vel,
-            truth=self.truth(), faults=tuple(self._faults))
+            t_s=float(d.time),
+            winding_m=enc,
+            winding_speed_mps=speed,
+            current_a=cur,
+            tension_meas_n=tension,
+            imu_acc_mps2=acc,
+            imu_gyro_radps=gyro,
+            body_vel_mps=vel,
+            truth=self.truth(),
+            faults=tuple(self._faults),
+        )
 
     def truth(self) -> SimTruth:
         """Ground truth at the current state (consistent: data is forward-fresh)."""
@@ -510,11 +534,17 @@ class MujocoBackend(Backend):
         s = d.qpos[ix.spool_qpos].copy()
         foot, body = self._contacts()
         return SimTruth(
-            q=d.qpos[ix.joint_qpos].copy(), qd=d.qvel[ix.joint_dof].copy(), foot_contact=foot,
-            cog_m=d.subtree_com[ix.body].copy(), body_pos_m=d.xpos[ix.body].copy(),
+            q=d.qpos[ix.joint_qpos].copy(),
+            qd=d.qvel[ix.joint_dof].copy(),
+            foot_contact=foot,
+            cog_m=d.subtree_com[ix.body].copy(),
+            body_pos_m=d.xpos[ix.body].copy(),
             body_quat=d.xquat[ix.body].copy(),
             wire_tension_n=d.sensordata[ix.tension_adr].copy(),
-            wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s, winding_m=s, body_contact=body)
+            wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s,
+            winding_m=s,
+            body_contact=body,
+        )
 
     def _contacts(self) -> tuple[bool, bool]:
         d, ix = self.data, self.idx
@@ -529,11 +559,11 @@ class MujocoBackend(Backend):
 
     def _body_vel_world(self) -> np.ndarray:
         d, ix = self.data, self.idx
-        v_site = d.sensordata[ix.vel_adr:ix.vel_adr + 3]
+        v_site = d.sensordata[ix.vel_adr : ix.vel_adr + 3]
         return d.site_xmat[ix.imu_site].reshape(3, 3) @ v_site
 
     def _reset_vel_buffer(self) -> None:
-        n = int(round(float(self.cfg.t265_latency_s) / self.control_dt_s))
+        n = round(float(self.cfg.t265_latency_s) / self.control_dt_s)
         v = self._body_vel_world()
         self._vel_buffer = collections.deque([v.copy() for _ in range(n + 1)], maxlen=n + 1)
 
@@ -574,9 +604,12 @@ class MujocoBackend(Backend):
 
     def describe(self) -> dict[str, Any]:
         return {
-            "backend": self.name, "mujoco_version": mujoco.__version__,
-            "model_hash": self.xml_hash, "physics_rate_hz": float(self.cfg.physics_rate_hz),
-            "control_rate_hz": 1.0 / self.control_dt_s, "substeps": self.n_substeps,
+            "backend": self.name,
+            "mujoco_version": mujoco.__version__,
+            "model_hash": self.xml_hash,
+            "physics_rate_hz": float(self.cfg.physics_rate_hz),
+            "control_rate_hz": 1.0 / self.control_dt_s,
+            "substeps": self.n_substeps,
             "integrator": str(self.cfg.integrator),
             "instance_seed": int(self.robot.cfg.instance.seed),
             "encoder_offset_m": [float(x) for x in self.encoder_offset_m],

@@ -158,7 +158,8 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
     ll_parts = []  # (mass, com, inertia about own com) of every part rigid with the body
     for g in lls:
         com = g.hinge_m + 0.5 * ll.length_m * g.direction
-        i_rod = ll.mass_kg * ll.length_m**2 / 12.0 * (np.eye(3) - np.outer(g.direction, g.direction))
+        perp = np.eye(3) - np.outer(g.direction, g.direction)
+        i_rod = ll.mass_kg * ll.length_m**2 / 12.0 * perp
         i_rod += ll.mass_kg * ll.foot_radius_m**2 * 0.4 * np.eye(3)
         ll_parts.append((float(ll.mass_kg), com, i_rod))
     others = list(ll_parts)
@@ -184,28 +185,51 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
     body.mass = m_core
     body.ipos = com_core
     body.fullinertia = _full(i_core)
-    robot_geom(body, name="body", type=mujoco.mjtGeom.mjGEOM_BOX,
-               size=list(c.body.half_size_m), pos=list(c.body.box_center_m),
-               rgba=[0.85, 0.85, 0.9, 0.6])
-    body.add_site(name="imu", pos=list(c.body.imu_pos_m), size=[0.01, 0.01, 0.01],
-                  rgba=[1.0, 0.5, 0.0, 1.0])
+    robot_geom(
+        body,
+        name="body",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=list(c.body.half_size_m),
+        pos=list(c.body.box_center_m),
+        rgba=[0.85, 0.85, 0.9, 0.6],
+    )
+    body.add_site(
+        name="imu", pos=list(c.body.imu_pos_m), size=[0.01, 0.01, 0.01], rgba=[1.0, 0.5, 0.0, 1.0]
+    )
 
-    for k, (g, part) in enumerate(zip(lls, ll_parts)):
+    for k, (g, part) in enumerate(zip(lls, ll_parts, strict=False)):
         b = body.add_body(name=f"landing_leg{k}", pos=g.hinge_m)
         b.explicitinertial = True
         b.mass = part[0]
         b.ipos = part[1] - g.hinge_m
         b.fullinertia = _full(part[2])
-        b.add_joint(name=f"landing_leg{k}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=g.axis,
-                    stiffness=float(ll.spring_stiffness_nm_per_rad), springref=0.0,
-                    damping=float(ll.spring_damping_nms_per_rad), limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                    range=list(ll.range_rad))
+        b.add_joint(
+            name=f"landing_leg{k}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=g.axis,
+            stiffness=float(ll.spring_stiffness_nm_per_rad),
+            springref=0.0,
+            damping=float(ll.spring_damping_nms_per_rad),
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            range=list(ll.range_rad),
+        )
         end = ll.length_m * g.direction
-        robot_geom(b, name=f"landing_leg{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                   fromto=[0.0, 0.0, 0.0, *end], size=[0.5 * ll.foot_radius_m, 0, 0],
-                   rgba=[0.3, 0.3, 0.35, 1.0])
-        robot_geom(b, name=f"landing_foot{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                   pos=end, size=[float(ll.foot_radius_m), 0, 0], rgba=[0.1, 0.1, 0.1, 1.0])
+        robot_geom(
+            b,
+            name=f"landing_leg{k}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0.0, 0.0, 0.0, *end],
+            size=[0.5 * ll.foot_radius_m, 0, 0],
+            rgba=[0.3, 0.3, 0.35, 1.0],
+        )
+        robot_geom(
+            b,
+            name=f"landing_foot{k}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            pos=end,
+            size=[float(ll.foot_radius_m), 0, 0],
+            rgba=[0.1, 0.1, 0.1, 1.0],
+        )
 
     spool_lo, spool_hi = float(bc.spool_min_m), float(bc.spool_max_m)
     if not -d0 < spool_lo < 0.0:
@@ -219,13 +243,23 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
         b.mass = spool_m
         b.ipos = [0.0, 0.0, 0.0]  # (MjSpec.to_xml writes an <inertial> only with ipos set)
         b.inertia = [spool_i] * 3
-        b.add_joint(name=f"spool{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=spool_dirs[i],
-                    armature=robot.spool_armature_kg, frictionloss=float(mot.spool_friction_n),
-                    damping=float(mot.spool_damping_ns_per_m),
-                    limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=[spool_lo, spool_hi])
+        b.add_joint(
+            name=f"spool{i}",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=spool_dirs[i],
+            armature=robot.spool_armature_kg,
+            frictionloss=float(mot.spool_friction_n),
+            damping=float(mot.spool_damping_ns_per_m),
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            range=[spool_lo, spool_hi],
+        )
         b.add_site(name=f"spool{i}", size=[0.006, 0.006, 0.006], rgba=[0.2, 0.2, 0.9, 1.0])
-        body.add_site(name=f"transit{i}", pos=robot.body_anchors_m[i], size=[0.008, 0.008, 0.008],
-                      rgba=[0.9, 0.2, 0.2, 1.0])
+        body.add_site(
+            name=f"transit{i}",
+            pos=robot.body_anchors_m[i],
+            size=[0.008, 0.008, 0.008],
+            rgba=[0.9, 0.2, 0.2, 1.0],
+        )
 
     # ---------------------------------------------------------------- gimbal and leg
     gm = c.gimbal
@@ -234,74 +268,128 @@ def build_spec(robot: RobotParams, backend_cfg: Any = None) -> mujoco.MjSpec:
     roll.mass = ring_m
     roll.ipos = [0.0, 0.0, 0.0]
     roll.inertia = ring_i
-    roll.add_joint(name="roll", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1.0, 0.0, 0.0],
-                   limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=list(gm.roll_range_rad),
-                   damping=float(gm.hinge_damping_nms_per_rad))
+    roll.add_joint(
+        name="roll",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[1.0, 0.0, 0.0],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        range=list(gm.roll_range_rad),
+        damping=float(gm.hinge_damping_nms_per_rad),
+    )
     pitch = roll.add_body(name="gimbal_pitch")
     pitch.explicitinertial = True
     pitch.mass = ring_m
     pitch.ipos = [0.0, 0.0, 0.0]
     pitch.inertia = ring_i
-    pitch.add_joint(name="pitch", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0],
-                    limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=list(gm.pitch_range_rad),
-                    damping=float(gm.hinge_damping_nms_per_rad))
+    pitch.add_joint(
+        name="pitch",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0.0, 1.0, 0.0],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        range=list(gm.pitch_range_rad),
+        damping=float(gm.hinge_damping_nms_per_rad),
+    )
     lg = c.leg
     leg = pitch.add_body(name="leg")
     leg.explicitinertial = True
     leg.mass = float(lg.mass_kg)
     leg.ipos = [0.0, 0.0, float(lg.com_z_m)]
     leg.inertia = list(lg.inertia_kgm2)
-    leg.add_joint(name="slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, -1.0],
-                  limited=mujoco.mjtLimited.mjLIMITED_TRUE, range=list(gm.slide_range_m),
-                  damping=float(gm.slide_damping_ns_per_m), frictionloss=float(gm.slide_friction_n))
+    leg.add_joint(
+        name="slide",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[0.0, 0.0, -1.0],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        range=list(gm.slide_range_m),
+        damping=float(gm.slide_damping_ns_per_m),
+        frictionloss=float(gm.slide_friction_n),
+    )
     half_len = 0.5 * (lg.top_z_m - lg.foot_z_m)
-    robot_geom(leg, name="pipe", type=mujoco.mjtGeom.mjGEOM_BOX,
-               pos=[0.0, 0.0, 0.5 * (lg.top_z_m + lg.foot_z_m)],
-               size=[lg.pipe_half_width_m, lg.pipe_half_width_m, half_len],
-               rgba=[0.75, 0.75, 0.78, 1.0])
-    robot_geom(leg, name="foot", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0.0, 0.0, lg.foot_z_m],
-               size=[lg.foot_radius_m, 0, 0], friction=[lg.foot_friction, 0.005, 0.0001],
-               solref=list(lg.foot_solref), rgba=[0.1, 0.1, 0.1, 1.0])
+    robot_geom(
+        leg,
+        name="pipe",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[0.0, 0.0, 0.5 * (lg.top_z_m + lg.foot_z_m)],
+        size=[lg.pipe_half_width_m, lg.pipe_half_width_m, half_len],
+        rgba=[0.75, 0.75, 0.78, 1.0],
+    )
+    robot_geom(
+        leg,
+        name="foot",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        pos=[0.0, 0.0, lg.foot_z_m],
+        size=[lg.foot_radius_m, 0, 0],
+        friction=[lg.foot_friction, 0.005, 0.0001],
+        solref=list(lg.foot_solref),
+        rgba=[0.1, 0.1, 0.1, 1.0],
+    )
     for i in range(N_WIRES):
-        leg.add_site(name=f"anchor{i}", pos=robot.leg_anchors_m[i], size=[0.008, 0.008, 0.008],
-                     rgba=[0.2, 0.8, 0.2, 1.0])
+        leg.add_site(
+            name=f"anchor{i}",
+            pos=robot.leg_anchors_m[i],
+            size=[0.008, 0.008, 0.008],
+            rgba=[0.2, 0.8, 0.2, 1.0],
+        )
 
     # ---------------------------------------------------------------- wires and motors
     l_ref = wire_reference_lengths(robot, bc.wire_reserve_m)
     w = c.wire
     for i in range(N_WIRES):
-        t = spec.add_tendon(name=f"wire{i}", limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                            range=[0.0, d0 + float(l_ref[i])], width=0.5 * float(w.diameter_m),
-                            solref_limit=[float(w.solreflimit_timeconst_s),
-                                          float(w.solreflimit_dampratio)],
-                            rgba=[0.9, 0.5, 0.1, 1.0] if i in EXTEND_WIRES else [0.1, 0.6, 0.9, 1.0])
+        t = spec.add_tendon(
+            name=f"wire{i}",
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            range=[0.0, d0 + float(l_ref[i])],
+            width=0.5 * float(w.diameter_m),
+            solref_limit=[float(w.solreflimit_timeconst_s), float(w.solreflimit_dampratio)],
+            rgba=[0.9, 0.5, 0.1, 1.0] if i in EXTEND_WIRES else [0.1, 0.6, 0.9, 1.0],
+        )
         t.wrap_site(f"spool{i}")
         t.wrap_site(f"transit{i}")
         t.wrap_site(f"anchor{i}")
     gear = robot.wire_force_per_amp_n
     imax = float(mot.current_limit_a)
     for i in range(N_WIRES):
-        a = spec.add_actuator(name=f"motor{i}", target=f"spool{i}",
-                              trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a = spec.add_actuator(
+            name=f"motor{i}", target=f"spool{i}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         a.gear[0] = gear  # ctrl = current [A]; + winds in (increases s, tightens the wire)
         a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         a.ctrlrange = [-imax, imax]
     for i in range(N_WIRES):
-        spec.add_sensor(name=f"tension{i}", type=mujoco.mjtSensor.mjSENS_TENDONLIMITFRC,
-                        objtype=mujoco.mjtObj.mjOBJ_TENDON, objname=f"wire{i}")
-    for nm, typ in (("imu_acc", mujoco.mjtSensor.mjSENS_ACCELEROMETER),
-                    ("imu_gyro", mujoco.mjtSensor.mjSENS_GYRO),
-                    ("imu_vel", mujoco.mjtSensor.mjSENS_VELOCIMETER)):
+        spec.add_sensor(
+            name=f"tension{i}",
+            type=mujoco.mjtSensor.mjSENS_TENDONLIMITFRC,
+            objtype=mujoco.mjtObj.mjOBJ_TENDON,
+            objname=f"wire{i}",
+        )
+    for nm, typ in (
+        ("imu_acc", mujoco.mjtSensor.mjSENS_ACCELEROMETER),
+        ("imu_gyro", mujoco.mjtSensor.mjSENS_GYRO),
+        ("imu_vel", mujoco.mjtSensor.mjSENS_VELOCIMETER),
+    ):
         spec.add_sensor(name=nm, type=typ, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
 
     # ---------------------------------------------------------------- calibration jig
     solref, solimp = list(bc.jig_solref), list(bc.jig_solimp)
     for jn in ("roll", "pitch", "slide"):
-        spec.add_equality(name=f"jig_{jn}", type=mujoco.mjtEq.mjEQ_JOINT, name1=jn, active=False,
-                          solref=solref, solimp=solimp)
-    spec.add_equality(name="jig_weld", type=mujoco.mjtEq.mjEQ_WELD,
-                      objtype=mujoco.mjtObj.mjOBJ_BODY, name1="ramiel", name2="world",
-                      active=False, solref=solref, solimp=solimp)
+        spec.add_equality(
+            name=f"jig_{jn}",
+            type=mujoco.mjtEq.mjEQ_JOINT,
+            name1=jn,
+            active=False,
+            solref=solref,
+            solimp=solimp,
+        )
+    spec.add_equality(
+        name="jig_weld",
+        type=mujoco.mjtEq.mjEQ_WELD,
+        objtype=mujoco.mjtObj.mjOBJ_BODY,
+        name1="ramiel",
+        name2="world",
+        active=False,
+        solref=solref,
+        solimp=solimp,
+    )
     return spec
 
 
@@ -349,7 +437,7 @@ class ModelIndex:
     l_ref_m: np.ndarray  # (6,)
 
     @staticmethod
-    def of(model: mujoco.MjModel, robot: RobotParams) -> "ModelIndex":
+    def of(model: mujoco.MjModel, robot: RobotParams) -> ModelIndex:
         def jid(n):
             return model.joint(n).id
 
@@ -358,8 +446,9 @@ class ModelIndex:
 
         joints = [jid(n) for n in ("roll", "pitch", "slide")]
         spools = [jid(f"spool{i}") for i in range(N_WIRES)]
-        landing = [j for j in range(model.njnt)
-                   if (model.joint(j).name or "").startswith("landing_leg")]
+        landing = [
+            j for j in range(model.njnt) if (model.joint(j).name or "").startswith("landing_leg")
+        ]
         tendons = np.array([model.tendon(f"wire{i}").id for i in range(N_WIRES)])
         body = model.body("ramiel").id
         floor = model.geom("floor").id
@@ -367,24 +456,34 @@ class ModelIndex:
         d0 = float(robot.cfg.wire.spool_virtual_length_m)
         root = jid("root")
         return ModelIndex(
-            body=body, leg=model.body("leg").id,
-            root_qpos=int(model.jnt_qposadr[root]), root_dof=int(model.jnt_dofadr[root]),
-            joint_qpos=model.jnt_qposadr[joints].copy(), joint_dof=model.jnt_dofadr[joints].copy(),
+            body=body,
+            leg=model.body("leg").id,
+            root_qpos=int(model.jnt_qposadr[root]),
+            root_dof=int(model.jnt_dofadr[root]),
+            joint_qpos=model.jnt_qposadr[joints].copy(),
+            joint_dof=model.jnt_dofadr[joints].copy(),
             landing_qpos=model.jnt_qposadr[landing].copy(),
-            spool_qpos=model.jnt_qposadr[spools].copy(), spool_dof=model.jnt_dofadr[spools].copy(),
+            spool_qpos=model.jnt_qposadr[spools].copy(),
+            spool_dof=model.jnt_dofadr[spools].copy(),
             tendon=tendons,
             tension_adr=np.array([sadr(f"tension{i}") for i in range(N_WIRES)]),
-            acc_adr=sadr("imu_acc"), gyro_adr=sadr("imu_gyro"), vel_adr=sadr("imu_vel"),
-            imu_site=model.site("imu").id, foot_geom=model.geom("foot").id, floor_geom=floor,
+            acc_adr=sadr("imu_acc"),
+            gyro_adr=sadr("imu_gyro"),
+            vel_adr=sadr("imu_vel"),
+            imu_site=model.site("imu").id,
+            foot_geom=model.geom("foot").id,
+            floor_geom=floor,
             robot_geoms=robot_geoms,
             eq_joint=np.array([model.equality(f"jig_{n}").id for n in ("roll", "pitch", "slide")]),
             eq_weld=model.equality("jig_weld").id,
-            d0_m=d0, l_ref_m=model.tendon_range[tendons, 1] - d0,
+            d0_m=d0,
+            l_ref_m=model.tendon_range[tendons, 1] - d0,
         )
 
 
-def pose_wire_kinematics(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex,
-                         q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pose_wire_kinematics(
+    model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """g(q) (6,) and J_m(q) = dg/dq (6, 3) evaluated by MuJoCo: poses ``data`` (use a
     scratch MjData, not the simulation's) at joint state q and reads the tendon lengths and
     the tendon Jacobian columns of roll, pitch, slide. Matches
@@ -396,8 +495,9 @@ def pose_wire_kinematics(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelI
     g = data.ten_length[idx.tendon] - idx.d0_m - data.qpos[idx.spool_qpos]
     if data.ten_J.ndim == 1:  # sparse (MuJoCo >= 4)
         dense = np.zeros((model.ntendon, model.nv))
-        mujoco.mju_sparse2dense(dense, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr,
-                                model.ten_J_colind)
+        mujoco.mju_sparse2dense(
+            dense, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind
+        )
     else:
         dense = data.ten_J.reshape(model.ntendon, model.nv)
     return g, dense[np.ix_(idx.tendon, idx.joint_dof)]

@@ -87,7 +87,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +98,7 @@ from .schemas import HopGains
 
 G = 9.81
 
-__all__ = ["HopGains", "HopController", "HopCommand", "physics_bound", "PhysicsBound"]
+__all__ = ["HopCommand", "HopController", "HopGains", "PhysicsBound", "physics_bound"]
 
 
 @dataclass
@@ -106,7 +106,7 @@ class HopCommand:
     tau: np.ndarray
     phase: str
     touchdown: bool
-    tension_extra_n: Optional[np.ndarray]
+    tension_extra_n: np.ndarray | None
     log: dict
 
 
@@ -232,7 +232,7 @@ class HopController:
     WARNINGS = ("horizontal_speed", "joint_range", "tilt")
 
     def __init__(self, gains: Any, robot: RobotParams, kin: Any, dt_s: float, *,
-                 height_m: float, hops: Optional[int], until_failure: bool = False) -> None:
+                 height_m: float, hops: int | None, until_failure: bool = False) -> None:
         self.g = gains = as_gains(gains)
         self.robot = robot
         self.kin = kin
@@ -249,16 +249,16 @@ class HopController:
         grid = np.linspace(float(robot.q_min[2]), float(robot.q_max[2]), 41)
         self._grid, self._m_spool = grid, _spool_mass_on_slide(robot, kin, grid)
         self.mode = "align"
-        self.t_start: Optional[float] = None
+        self.t_start: float | None = None
         self.hops = 0  # lift-offs so far
         self.finishing = False
         self.done = False
         self.p_est = np.zeros(2)
         self._seated_t = 0.0
         self.until_failure = bool(until_failure)
-        self.end_cause: Optional[str] = None  # a WARNINGS category once one has fired
+        self.end_cause: str | None = None  # a WARNINGS category once one has fired
         self.end_detail = ""  # … what was seen, for the status reason
-        self.end_t: Optional[float] = None
+        self.end_t: float | None = None
         self._warn_since: dict[str, float] = {}
         self._q_soft = robot.q_max[:2] - float(gains.warn_joint_margin_rad)  # (> 0)
         self._q_soft_lo = robot.q_min[:2] + float(gains.warn_joint_margin_rad)
@@ -281,7 +281,7 @@ class HopController:
         self.finishing = True
 
     def failing_hop(self, t: float, q: np.ndarray, rot: np.ndarray,
-                    vel: np.ndarray) -> Optional[tuple[str, str]]:
+                    vel: np.ndarray) -> tuple[str, str] | None:
         """The early-warning detector (``until_failure``), estimates only: a
         (category, detail) once a warning has held for ``warn_persist_s``, else None.
 

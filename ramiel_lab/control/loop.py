@@ -8,14 +8,15 @@ No simulator truth enters the loop; it is only logged beside the estimate.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any, ClassVar, Mapping, Optional
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ..backend import Command
 from ..calibration import MILD_STALE_FACTOR
-from ..errors import CalibrationError
+from ..errors import BackendStateError, CalibrationError
 from ..estimation import quat_from_accel, roll_pitch_rad
 from ..robot import JOINT_NAMES, N_WIRES
 from ..trial import Trial
@@ -37,6 +38,9 @@ class ClosedLoopTrial(Trial):
         """Seated: pretension every wire, find the pose from the six lengths (warn if the
         calibration does not fit), start the estimator. Returns the first state."""
         ctx = self.ctx
+        if ctx.calibration is None:  # needs_calibration: the runner resolved one
+            raise BackendStateError(f"trial {self.name!r} needs a calibration to start")
+        cal = ctx.calibration
         ccfg = ctx.cfg.controller
         self.alloc = TensionAllocator(ctx.kin, ccfg.qp)
         f = np.full(N_WIRES, float(ccfg.pretension_n))
@@ -49,10 +53,10 @@ class ClosedLoopTrial(Trial):
             acc_sum += reading.imu_acc_mps2
             self._log(reading, applied, "pretension", f, None, None, None, {})
         q_guess = np.array([0.0, 0.0, float(ctx.robot.cfg.seated_slide_m)])
-        q0, rms = initial_pose(ctx.kin, ctx.calibration, reading.winding_m, q_guess)
+        q0, rms = initial_pose(ctx.kin, cal, reading.winding_m, q_guess)
         self.initial_residual_m = rms
         self._check_fit(rms, float(ccfg.stale_residual_m))
-        self.est = StateEstimator(ctx.kin, ctx.calibration, ctx.cfg.estimator, ctx.dt_s, q0)
+        self.est = StateEstimator(ctx.kin, cal, ctx.cfg.estimator, ctx.dt_s, q0)
         # start the attitude filter from the averaged accelerometer, not one noisy sample
         self.est.att.reset(quat_from_accel(acc_sum / n))
         self.state = self.est.step(reading)
@@ -68,8 +72,8 @@ class ClosedLoopTrial(Trial):
             return
         ctx = self.ctx
         be = ctx.backend
-        cal = ctx.calibration
-        what = (f"calibration {cal.calibration_id} does not fit this robot: the six wire "
+        cal_id = ctx.calibration.calibration_id if ctx.calibration is not None else "?"
+        what = (f"calibration {cal_id} does not fit this robot: the six wire "
                 f"lengths fit no pose (residual {rms * 1e3:.1f} mm RMS > "
                 f"controller.stale_residual_m={stale_m * 1e3:.1f} mm)")
         how = (f"mount the jig and run `ramiel-lab run trial=calibration backend={be.name}`"
@@ -83,8 +87,8 @@ class ClosedLoopTrial(Trial):
 
     # ---- every tick ------------------------------------------------------------------
     def apply(self, tau: np.ndarray, phase: str, *, touchdown: bool = False,
-              tension_extra_n: Optional[np.ndarray] = None,
-              extra: Optional[Mapping[str, Any]] = None) -> RobotState:
+              tension_extra_n: np.ndarray | None = None,
+              extra: Mapping[str, Any] | None = None) -> RobotState:
         """τ at the estimated pose → tensions (+ optional per-wire extra tension, clipped
         to the QP bounds) → one tick → new estimate. Returns the new state."""
         sol = self.alloc(self.state.q, np.asarray(tau, float), self.state.jac_m)
@@ -117,7 +121,8 @@ class ClosedLoopTrial(Trial):
         the estimator's calibrated lengths), then the loop's own columns."""
         tau3 = tau if tau is not None else _NAN3
         ach3 = sol.tau_achieved if sol is not None else _NAN3
-        row: dict[str, Any] = dict(zip(_KEYS_TAU, np.concatenate((tau3, ach3)).tolist()))
+        vals = np.concatenate((tau3, ach3)).tolist()
+        row: dict[str, Any] = dict(zip(_KEYS_TAU, vals, strict=True))
         row["qp_feasible"] = True if sol is None else bool(sol.feasible)
         alloc = getattr(self, "alloc", None)
         row["qp_infeasible_count"] = float(alloc.infeasible_ticks if alloc is not None else 0)
@@ -132,13 +137,20 @@ class ClosedLoopTrial(Trial):
         if extra:
             row.update(extra)
         if state is not None:
-            self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, q_est=state.q,
-                              qd_est=state.qd, wire_len_m=state.wire_len_m,
-                              wire_speed_mps=state.wire_speed_mps, extra=row)
+            self.ctx.log_tick(
+                reading,
+                applied,
+                phase=phase,
+                tension_cmd_n=f,
+                q_est=state.q,
+                qd_est=state.qd,
+                wire_len_m=state.wire_len_m,
+                wire_speed_mps=state.wire_speed_mps,
+                extra=row,
+            )
         else:
             self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, extra=row)
 
 
 _NAN3 = np.full(3, _NAN)
-_KEYS_TAU = (tuple(f"tau_cmd_{n}" for n in JOINT_NAMES)
-             + tuple(f"tau_ach_{n}" for n in JOINT_NAMES))
+_KEYS_TAU = tuple(f"tau_cmd_{n}" for n in JOINT_NAMES) + tuple(f"tau_ach_{n}" for n in JOINT_NAMES)

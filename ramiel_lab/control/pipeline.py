@@ -17,7 +17,7 @@ run away (it down-weights the wires that disagree with a wrong estimate); not us
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +45,7 @@ class RobotState:
     # J_m = ∂g/∂q (6, 3) the EKF evaluated this tick (at its predicted state, one tick
     # before the update: differs from J_m(q̂) by ∂J_m/∂q·Δq, Δq ≈ the update ≲ 1e-4), so
     # the tension QP need not recompute it; None → the allocator computes J_m(q̂)
-    jac_m: Optional[np.ndarray] = None
+    jac_m: np.ndarray | None = None
 
 
 class StateEstimator:
@@ -86,7 +86,7 @@ class TensionAllocator:
         self.infeasible_ticks = 0
 
     def __call__(self, q: np.ndarray, tau: np.ndarray,
-                 jac_m: Optional[np.ndarray] = None) -> TensionSolution:
+                 jac_m: np.ndarray | None = None) -> TensionSolution:
         """``jac_m``: J_m already evaluated near q (e.g. :attr:`RobotState.jac_m`);
         None → computed here at q."""
         jac = self.kin.jacobian(q) if jac_m is None else jac_m

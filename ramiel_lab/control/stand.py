@@ -137,7 +137,8 @@ def landing_leg_points_body(robot: Any) -> np.ndarray:
         th = float(ll.rest_angle_rad)
         radial = np.array([math.cos(az), math.sin(az), 0.0])
         hinge = float(ll.hinge_radius_m) * radial + np.array([0.0, 0.0, float(ll.hinge_z_m)])
-        end = hinge + float(ll.length_m) * (math.sin(th) * radial - math.cos(th) * np.array([0, 0, 1.0]))
+        down = np.array([0, 0, 1.0])
+        end = hinge + float(ll.length_m) * (math.sin(th) * radial - math.cos(th) * down)
         pts.append(end - np.array([0.0, 0.0, float(ll.foot_radius_m)]))
     return np.array(pts)
 
@@ -148,8 +149,11 @@ def landing_leg_points_body(robot: Any) -> np.ndarray:
 def min_jerk(s: float) -> tuple[float, float, float]:
     """Position, d/ds, d²/ds² of the minimum-jerk blend on s ∈ [0, 1]."""
     s = min(max(s, 0.0), 1.0)
-    return (s**3 * (10.0 - 15.0 * s + 6.0 * s * s), 30.0 * s * s * (1.0 - s) ** 2,
-            60.0 * s * (1.0 - s) * (1.0 - 2.0 * s))
+    return (
+        s**3 * (10.0 - 15.0 * s + 6.0 * s * s),
+        30.0 * s * s * (1.0 - s) ** 2,
+        60.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
+    )
 
 
 class StandController:
@@ -178,7 +182,7 @@ class StandController:
         self.leg_roll = self.leg_pitch = 0.0
         tc = float(gains.rate_filter_tc_s)
         self._alpha = 1.0 if tc <= 0.0 else float(dt_s) / (tc + float(dt_s))
-        self._rates = None  # filtered (gyro x, gyro y, q̇ roll, q̇ pitch)
+        self._rates: tuple[float, ...] | None = None  # filtered (gyro x, gyro y, q̇ roll, q̇ pitch)
 
     def reset_integrators(self) -> None:
         self.int_q = [0.0, 0.0]
@@ -189,9 +193,17 @@ class StandController:
         c = math.cos(self.leg_roll) * math.cos(self.leg_pitch)
         return (float(state.q[2]) - self.foot_z) * c + self.foot_r
 
-    def __call__(self, state: Any, x_ref: float, xd_ref: float, xdd_ref: float, *,
-                 ff_scale: float = 1.0, balance: bool = True,
-                 integrate: bool = False) -> np.ndarray:
+    def __call__(
+        self,
+        state: Any,
+        x_ref: float,
+        xd_ref: float,
+        xdd_ref: float,
+        *,
+        ff_scale: float = 1.0,
+        balance: bool = True,
+        integrate: bool = False,
+    ) -> np.ndarray:
         q, qd = state.q, state.qd
         br, bp = float(state.body_roll_rad), float(state.body_pitch_rad)
         w = state.body_rate_radps
@@ -203,7 +215,7 @@ class StandController:
             self._rates = raw
         else:
             a = self._alpha
-            self._rates = tuple(f + a * (r - f) for f, r in zip(self._rates, raw))
+            self._rates = tuple(f + a * (r - f) for f, r in zip(self._rates, raw, strict=False))
         rates = self._rates
         tau = np.empty(3)
         if balance:
@@ -212,8 +224,13 @@ class StandController:
                 phi_d = th_d + rates[2 + k]
                 if integrate:
                     self.int_q[k] += float(q[k]) * dt
-                tau[k] = -(gain[0] * phi + gain[1] * th + gain[2] * phi_d + gain[3] * th_d
-                           + gain[4] * self.int_q[k])
+                tau[k] = -(
+                    gain[0] * phi
+                    + gain[1] * th
+                    + gain[2] * phi_d
+                    + gain[3] * th_d
+                    + gain[4] * self.int_q[k]
+                )
         else:
             for k in range(2):
                 tau[k] = -self.kp_j * float(q[k]) - self.kd_j * float(qd[k])
@@ -222,6 +239,10 @@ class StandController:
         if integrate:
             self.int_slide += e * dt
         cos_leg = math.cos(lr) * math.cos(lp)
-        tau[2] = (ff_scale * self.m_body * (G * cos_leg + xdd_ref) + self.kp_s * e
-                  + self.kd_s * ed + self.ki_s * self.int_slide)
+        tau[2] = (
+            ff_scale * self.m_body * (G * cos_leg + xdd_ref)
+            + self.kp_s * e
+            + self.kd_s * ed
+            + self.ki_s * self.int_slide
+        )
         return tau

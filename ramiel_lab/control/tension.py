@@ -55,11 +55,11 @@ from ..schemas import as_dataclass
 from .schemas import TensionQPConfig
 
 __all__ = [
+    "CvxpyTensionSolver",
+    "DaqpTensionSolver",
     "TensionQPConfig",
     "TensionSolution",
     "TensionSolver",
-    "DaqpTensionSolver",
-    "CvxpyTensionSolver",
     "TensionSolverError",
     "make_tension_solver",
     "solver_names",
@@ -136,7 +136,8 @@ class TensionSolver(abc.ABC):
         # validated slow path.
         f = self._solve_equality(jac_m, tau)
         if f is not None:
-            np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)  # NaN stays NaN: rejected below
+            # NaN stays NaN: rejected below
+            np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)
             jf = jac_m.T @ f
             r = jf + tau  # = τ − τ_achieved
             if float(np.abs(r).max()) <= self.eq_tol:
@@ -165,8 +166,10 @@ class TensionSolver(abc.ABC):
         return np.clip(f, self.f_min, self.f_max)
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(f_min_n={self.f_min}, f_max_n={self.f_max}, "
-                f"weights={list(self.cfg.fallback_weights)}, eps={self.eps})")
+        return (
+            f"{type(self).__name__}(f_min_n={self.f_min}, f_max_n={self.f_max}, "
+            f"weights={list(self.cfg.fallback_weights)}, eps={self.eps})"
+        )
 
 
 class DaqpTensionSolver(TensionSolver):
@@ -198,16 +201,18 @@ class DaqpTensionSolver(TensionSolver):
         a = np.negative(jac_m.T, out=self._a_eq)  # C-contiguous (3, 6) buffer
         self._bu_eq[N_WIRES:] = tau
         self._bl_eq[N_WIRES:] = tau
-        x, _, exitflag, _ = self._daqp.solve(self._h_eq, self._c_eq, a, self._bu_eq,
-                                             self._bl_eq, self._sense_eq)
+        x, _, exitflag, _ = self._daqp.solve(
+            self._h_eq, self._c_eq, a, self._bu_eq, self._bl_eq, self._sense_eq
+        )
         return x if exitflag == 1 else None
 
     def _solve_fallback(self, jac_m, tau):
         jw2 = jac_m * self.w2  # J W²
         h = jw2 @ jac_m.T + self._eps_eye  # ½ fᵀ H f + cᵀ f, same minimiser
         c = jw2 @ tau
-        x, _, exitflag, _ = self._daqp.solve(h, c, self._a_box, self._bu_box, self._bl_box,
-                                             self._sense_box)
+        x, _, exitflag, _ = self._daqp.solve(
+            h, c, self._a_box, self._bu_box, self._bl_box, self._sense_box
+        )
         return x if exitflag == 1 else None
 
 
@@ -216,12 +221,22 @@ class CvxpyTensionSolver(TensionSolver):
 
     name = "cvxpy"
     CLARABEL_SETTINGS: ClassVar[dict[str, Any]] = dict(
-        tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14, tol_ktratio=1e-10,
-        tol_infeas_abs=1e-10, tol_infeas_rel=1e-10, max_iter=200,
+        tol_gap_abs=1e-14,
+        tol_gap_rel=1e-14,
+        tol_feas=1e-14,
+        tol_ktratio=1e-10,
+        tol_infeas_abs=1e-10,
+        tol_infeas_rel=1e-10,
+        max_iter=200,
     )
     CLARABEL_RETRY_SETTINGS: ClassVar[dict[str, Any]] = dict(
-        tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11, tol_ktratio=1e-9,
-        tol_infeas_abs=1e-10, tol_infeas_rel=1e-10, max_iter=200,
+        tol_gap_abs=1e-11,
+        tol_gap_rel=1e-11,
+        tol_feas=1e-11,
+        tol_ktratio=1e-9,
+        tol_infeas_abs=1e-10,
+        tol_infeas_rel=1e-10,
+        max_iter=200,
     )
 
     def __init__(self, cfg: Any = None) -> None:
@@ -234,8 +249,9 @@ class CvxpyTensionSolver(TensionSolver):
         f = cp.Variable(N_WIRES, name="tension_n")
         box = [f >= self.f_min, f <= self.f_max]
         self._f_eq = f
-        self._prob_eq = cp.Problem(cp.Minimize(cp.sum_squares(f)),
-                                   [-self._jac.T @ f == self._tau, *box])
+        self._prob_eq = cp.Problem(
+            cp.Minimize(cp.sum_squares(f)), [-self._jac.T @ f == self._tau, *box]
+        )
         # Fallback, expanded (the constant ‖Wτ‖² dropped) and scaled so that Clarabel's
         # relative tolerances stay meaningful for any |τ|: x = f / f_max and, with
         # s = max(f_max²‖WJ_mᵀ‖², f_max‖J_m W² τ‖, 1),
@@ -249,9 +265,13 @@ class CvxpyTensionSolver(TensionSolver):
         x = cp.Variable(N_WIRES, name="tension_fb_scaled")
         self._x_fb = x
         self._prob_fb = cp.Problem(
-            cp.Minimize(cp.sum_squares(self._p_fb @ x) + self._eps_fb * cp.sum_squares(x)
-                        + 2.0 * (self._c_fb @ x)),
-            [x >= self.f_min / self.f_max, x <= 1.0])
+            cp.Minimize(
+                cp.sum_squares(self._p_fb @ x)
+                + self._eps_fb * cp.sum_squares(x)
+                + 2.0 * (self._c_fb @ x)
+            ),
+            [x >= self.f_min / self.f_max, x <= 1.0],
+        )
         assert self._prob_eq.is_dpp() and self._prob_fb.is_dpp()
 
     def _run(self, prob, var) -> np.ndarray | None:

@@ -11,7 +11,8 @@ Two implementations of that update:
 
 * ``"ahrs"``: :meth:`ahrs.filters.Madgwick.updateIMU`, the reference. Its generic code
   (a :class:`Quaternion` ndarray subclass, input validation, a dozen small numpy calls)
-  costs ≈ 35 µs median (p99 ≈ 65 µs) per step on the dev machine (see ``benchmarks/bench_estimation.py``),
+  costs ≈ 35 µs median (p99 ≈ 65 µs) per step on the dev machine
+  (see ``benchmarks/bench_estimation.py``),
   far over the ~20 µs this may take of a 1 kHz tick.
 * ``"lean"`` (the default): the same arithmetic on Python floats (≈ 2 µs).
   ``tests/test_estimation.py`` checks it equal to ahrs (to ~1e-15) step for step.
@@ -33,13 +34,23 @@ import numpy as np
 from ..schemas import as_dataclass
 from .schemas import EstimatorConfig
 
-__all__ = ["AttitudeEstimator", "madgwick_imu_update", "tilt_rad", "roll_pitch_rad",
-           "quat_from_accel", "quat_from_roll_pitch"]
+__all__ = [
+    "AttitudeEstimator",
+    "madgwick_imu_update",
+    "quat_from_accel",
+    "quat_from_roll_pitch",
+    "roll_pitch_rad",
+    "tilt_rad",
+]
 
 
-def madgwick_imu_update(q: tuple[float, float, float, float],
-                        gyr: tuple[float, float, float], acc: tuple[float, float, float],
-                        beta: float, dt: float) -> tuple[float, float, float, float]:
+def madgwick_imu_update(
+    q: tuple[float, float, float, float],
+    gyr: tuple[float, float, float],
+    acc: tuple[float, float, float],
+    beta: float,
+    dt: float,
+) -> tuple[float, float, float, float]:
     """One Madgwick IMU step on floats; q (w, x, y, z) unit, returns the new unit q."""
     qw, qx, qy, qz = q
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
@@ -102,10 +113,14 @@ def quat_from_roll_pitch(roll_rad: float, pitch_rad: float, yaw_rad: float = 0.0
     cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
     cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
     cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    return np.array([cr * cp * cy + sr * sp * sy,
-                     sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def quat_from_accel(acc: Any) -> np.ndarray:
@@ -174,8 +189,9 @@ class AttitudeEstimator:
         if self._q is None:
             self._q = tuple(quat_from_accel(acc).tolist())
         if self.implementation == "ahrs":
-            q = self._ahrs.updateIMU(np.array(self._q), gyr=np.asarray(gyro, float),
-                                     acc=np.asarray(acc, float))
+            q = self._ahrs.updateIMU(
+                np.array(self._q), gyr=np.asarray(gyro, float), acc=np.asarray(acc, float)
+            )
             self._q = tuple(np.asarray(q, float).tolist())
         else:
             a = acc.tolist() if isinstance(acc, np.ndarray) else acc

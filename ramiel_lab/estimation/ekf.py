@@ -92,7 +92,7 @@ class _MeasurementModel:
     @staticmethod
     def affine_maps(x: np.ndarray) -> np.ndarray:
         """The eight 3×4 maps, as a (24, 4) array ordered (xyz component k, quantity m)."""
-        r, p, s, rd, pd, sd = x.tolist()
+        r, p, _s, rd, pd, sd = x.tolist()
         cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
         crcp, crsp, srcp, srsp = cr * cp, cr * sp, sr * cp, sr * sp
         # The products Rx^(i) Ry^(j), row-major (for reading the table below):
@@ -207,7 +207,7 @@ class JointEKF:
         self.downweight_factor = float(cfg.downweight_factor)
         self.touchdown_downweight_s = float(cfg.touchdown_downweight_s)
         self.slack_tension_threshold_n = float(cfg.slack_tension_threshold_n)
-        self._downweight_ticks = int(round(self.touchdown_downweight_s / dt))
+        self._downweight_ticks = round(self.touchdown_downweight_s / dt)
         self._retract = np.zeros(n, bool)
         self._retract[list(RETRACT_WIRES)] = True
         self._model = _MeasurementModel(kin)

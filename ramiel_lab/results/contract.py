@@ -71,21 +71,37 @@ STATUSES = ("completed", "fell", "aborted", "fault")
 #: part); ``data_gap_parts``: part files unreadable or missing.
 GAP_COLUMNS = ("data_gap_s", "data_gap_rows", "data_gap_parts")
 
-STR_SUMMARY = ("trial_id", "trial", "backend", "series_id", "calibration_id", "status", "status_reason")
+STR_SUMMARY = (
+    "trial_id",
+    "trial",
+    "backend",
+    "series_id",
+    "calibration_id",
+    "status",
+    "status_reason",
+)
 INT_SUMMARY = ("seed", "hop_count")
 FLOAT_SUMMARY = tuple(c for c in SUMMARY_COLUMNS if c not in STR_SUMMARY and c not in INT_SUMMARY)
 REQUIRED_IDENTITY = ("trial_id", "trial", "backend")
 
 SUMMARY_SCHEMA = pa.schema(
     [
-        pa.field(c, pa.string() if c in STR_SUMMARY else pa.int64() if c in INT_SUMMARY else pa.float64())
+        pa.field(
+            c, pa.string() if c in STR_SUMMARY else pa.int64() if c in INT_SUMMARY else pa.float64()
+        )
         for c in SUMMARY_COLUMNS
     ]
 )
 GAP_SCHEMA = pa.schema(
-    [pa.field("data_gap_s", pa.float64()), pa.field("data_gap_rows", pa.int64()), pa.field("data_gap_parts", pa.int64())]
+    [
+        pa.field("data_gap_s", pa.float64()),
+        pa.field("data_gap_rows", pa.int64()),
+        pa.field("data_gap_parts", pa.int64()),
+    ]
 )
-EVENT_SCHEMA = pa.schema([pa.field("hop", pa.int64())] + [pa.field(c, pa.float64()) for c in EVENT_COLUMNS[1:]])
+EVENT_SCHEMA = pa.schema(
+    [pa.field("hop", pa.int64())] + [pa.field(c, pa.float64()) for c in EVENT_COLUMNS[1:]]
+)
 
 RECOVERED_REASON = (
     "recovered: trial process ended without finishing (killed or crashed); "

@@ -82,7 +82,7 @@ def is_running(run_dir: str | os.PathLike[str]) -> bool:
         return False
     p = Path(run_dir) / LOCK_FILE
     try:
-        fh = open(p, "rb")  # noqa: SIM115 - closed below, after the lock probe
+        fh = open(p, "rb")
     except OSError:
         return False
     try:
@@ -97,7 +97,10 @@ def is_running(run_dir: str | os.PathLike[str]) -> bool:
 
 
 def is_trial_dir(run_dir: Path) -> bool:
-    return any((run_dir / n).exists() for n in (PROVENANCE_FILE, CONFIG_FILE, SUMMARY_FILE, TIMESERIES_FILE, PARTS_DIR))
+    return any(
+        (run_dir / n).exists()
+        for n in (PROVENANCE_FILE, CONFIG_FILE, SUMMARY_FILE, TIMESERIES_FILE, PARTS_DIR)
+    )
 
 
 def list_parts(parts_dir: Path) -> list[tuple[int, Path]]:
@@ -116,7 +119,9 @@ def temp_files(run_dir: Path) -> list[Path]:
     out = []
     for d in (run_dir, run_dir / PARTS_DIR):
         if d.is_dir():
-            out += [p for p in d.iterdir() if p.name.endswith(TMP_SUFFIX) and p.name.startswith(".")]
+            out += [
+                p for p in d.iterdir() if p.name.endswith(TMP_SUFFIX) and p.name.startswith(".")
+            ]
     return out
 
 
@@ -235,8 +240,11 @@ class DataGap:
     seconds: float  # trial time the lost rows covered; NaN if not knowable
 
     def describe(self) -> str:
-        what = (f"{len(self.parts)} unreadable or missing part file(s) ({', '.join(self.parts)})"
-                if self.parts else "rows dropped by the recorder")
+        what = (
+            f"{len(self.parts)} unreadable or missing part file(s) ({', '.join(self.parts)})"
+            if self.parts
+            else "rows dropped by the recorder"
+        )
         bits = [f"{self.rows} rows" if self.rows is not None else "rows unknown"]
         bits.append(f"{self.seconds:.3f} s" if math.isfinite(self.seconds) else "length unknown")
         if self.t_before is not None and self.t_after is not None:
@@ -249,8 +257,11 @@ class DataGap:
 
 
 def _typical_dt(good: list[Part]) -> float:
-    ts = [p.table.column("t").to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
-          for p in good if "t" in p.table.column_names and p.rows]
+    ts = [
+        p.table.column("t").to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+        for p in good
+        if "t" in p.table.column_names and p.rows
+    ]
     if not ts:
         return math.nan
     d = np.concatenate([np.diff(t) for t in ts]) if ts else np.array([])
@@ -296,8 +307,11 @@ def find_gaps(view: PartsView) -> list[DataGap]:
         if prev is None and nxt is not None:
             gaps.append(_leading_gap(names, nxt, nxt.first_row, dt))
         elif prev is not None and nxt is not None:
-            rows = (nxt.first_row - (prev.first_row + prev.rows)
-                    if nxt.first_row is not None and prev.first_row is not None else None)
+            rows = (
+                nxt.first_row - (prev.first_row + prev.rows)
+                if nxt.first_row is not None and prev.first_row is not None
+                else None
+            )
             gaps.append(_middle_gap(names, prev, nxt, rows, dt))
         else:  # at the end: nothing after it tells how much it held
             assert prev is not None
@@ -317,7 +331,9 @@ def _leading_gap(names: tuple[str, ...], nxt: Part, rows: int | None, dt: float)
     return DataGap(names, rows, None, t_after, seconds)
 
 
-def _middle_gap(names: tuple[str, ...], prev: Part, nxt: Part, rows: int | None, dt: float) -> DataGap:
+def _middle_gap(
+    names: tuple[str, ...], prev: Part, nxt: Part, rows: int | None, dt: float
+) -> DataGap:
     t_before, t_after = prev.t_bounds()[1], nxt.t_bounds()[0]
     if t_before is not None and t_after is not None and math.isfinite(dt):
         seconds = max(0.0, t_after - t_before - dt)
@@ -334,7 +350,8 @@ def gap_fields(gaps: list[DataGap]) -> dict[str, Any]:
     secs = [g.seconds for g in gaps]
     return {
         "data_gap_s": float(sum(secs)) if all(math.isfinite(s) for s in secs) else math.nan,
-        "data_gap_rows": int(sum(rows)) if all(r is not None for r in rows) else None,  # type: ignore[misc]
+        "data_gap_rows": (int(sum(r for r in rows if r is not None))
+                          if all(r is not None for r in rows) else None),
         "data_gap_parts": int(sum(len(g.parts) for g in gaps)),
     }
 
@@ -359,7 +376,7 @@ def load_provenance(run_dir: Path) -> dict[str, Any] | None:
         try:
             md = pq.read_schema(c).metadata or {}
             return json.loads(md[PROVENANCE_KEY.encode()])
-        except Exception:  # noqa: BLE001, S112 - try the next file
+        except Exception:  # noqa: BLE001 - try the next file
             continue
     return None
 
@@ -434,7 +451,12 @@ def _fault_summary(
     warnings: list[str],
 ) -> tuple[pa.Table, pd.DataFrame | None]:
     summary: dict[str, Any] = {c: prov.get(c) for c in IDENTITY_COLUMNS}
-    summary.update(status="fault", status_reason=RECOVERED_REASON, duration_s=_last_t(ts), wall_time_s=wall_time_s)
+    summary.update(
+        status="fault",
+        status_reason=RECOVERED_REASON,
+        duration_s=_last_t(ts),
+        wall_time_s=wall_time_s,
+    )
     extra_meta = {"recovered": "true"}
     events = None
     if summarize is not None:
@@ -454,7 +476,11 @@ def _fault_summary(
     if gap_description:
         extra_meta["data_gap"] = gap_description
         reason = summary.get("status_reason") or ""
-        summary["status_reason"] = f"{reason}; data missing: {gap_description}" if reason else f"data missing: {gap_description}"
+        summary["status_reason"] = (
+            f"{reason}; data missing: {gap_description}"
+            if reason
+            else f"data missing: {gap_description}"
+        )
     cfg = run_dir / CONFIG_FILE
     config_yaml = cfg.read_text(encoding="utf-8") if cfg.is_file() else ""
     if not config_yaml:
@@ -463,7 +489,9 @@ def _fault_summary(
     return summary_table(summary, prov, md, extra_meta=extra_meta, extra_schema=GAP_SCHEMA), events
 
 
-def recovered_view(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None) -> FolderView:
+def recovered_view(
+    run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
+) -> FolderView:
     """What :func:`ramiel_lab.results.recover` would make of the folder, without writing.
 
     The readable parts merged (or timeseries.parquet if it already holds them); the
@@ -474,7 +502,9 @@ def recovered_view(run_dir: str | os.PathLike[str], summarize: Summarizer | None
     """
     d = Path(run_dir)
     if not d.is_dir() or not is_trial_dir(d):
-        raise NotATrialFolderError(f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)")
+        raise NotATrialFolderError(
+            f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)"
+        )
     parts = read_parts_view(d)
     ts = _timeseries_of(d, parts)
     gaps = find_gaps(parts)
@@ -507,10 +537,14 @@ def recovered_view(run_dir: str | os.PathLike[str], summarize: Summarizer | None
 
 def _check_trial_dir(d: Path) -> None:
     if not d.is_dir() or not is_trial_dir(d):
-        raise NotATrialFolderError(f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)")
+        raise NotATrialFolderError(
+            f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)"
+        )
 
 
-def read_timeseries(run_dir: str | os.PathLike[str], columns: list[str] | None = None) -> pd.DataFrame:
+def read_timeseries(
+    run_dir: str | os.PathLike[str], columns: list[str] | None = None
+) -> pd.DataFrame:
     """The timeseries as a DataFrame.  For a killed, crashed or still running trial: the
     rows flushed to readable parts, merged in memory (the folder is not changed)."""
     d = Path(run_dir)
@@ -531,7 +565,9 @@ def _summary_to_make(d: Path, summarize: Summarizer | None) -> bool:
     return summarize is not None and recovered and not summarized
 
 
-def read_summary(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None) -> pd.DataFrame:
+def read_summary(
+    run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
+) -> pd.DataFrame:
     """The one-row summary DataFrame.  For a killed or crashed trial without one: the
     fault summary recovery would write (:func:`recovered_view`; the trial's metrics
     only if ``summarize`` is given), without writing it.
@@ -547,7 +583,9 @@ def read_summary(run_dir: str | os.PathLike[str], summarize: Summarizer | None =
     return recovered_view(d, summarize).summary.to_pandas()
 
 
-def read_events(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None) -> pd.DataFrame:
+def read_events(
+    run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
+) -> pd.DataFrame:
     """The events DataFrame; empty (EVENT_COLUMNS, typed) if the trial wrote none.
 
     For a killed or crashed trial without a summary, the events ``summarize`` finds in
@@ -577,4 +615,4 @@ def read_file_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
     """The ``ramiel_lab.*`` key-value metadata of one Parquet file, prefix stripped."""
     md = pq.read_schema(path).metadata or {}
     pre = META_PREFIX.encode()
-    return {k[len(pre):].decode(): v.decode() for k, v in md.items() if k.startswith(pre)}
+    return {k[len(pre) :].decode(): v.decode() for k, v in md.items() if k.startswith(pre)}

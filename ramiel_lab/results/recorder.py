@@ -164,7 +164,7 @@ class FileLock:
     def acquire(self, *, blocking: bool) -> bool:
         if fcntl is None:  # pragma: no cover
             return True
-        fh = open(self.path, "a+b")  # noqa: SIM115 - held while the lock is
+        fh = open(self.path, "a+b")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
@@ -218,7 +218,11 @@ def consolidate_timeseries(
         if merged is None:
             good = view.good
             if metadata is None:
-                metadata = dict(good[0].table.schema.metadata or {}) if good else metadata_from_folder(run_dir)
+                metadata = (
+                    dict(good[0].table.schema.metadata or {})
+                    if good
+                    else metadata_from_folder(run_dir)
+                )
             merged = merge_parts([p.table for p in good], metadata, schema)
         atomic_write_table(merged, final, fsync=fsync)
         n_merged, n_rows, wrote = len(view.good), merged.num_rows, True
@@ -246,7 +250,10 @@ def _kind_of(name: str, v: Any) -> str:
         return _KIND_FLOAT
     if isinstance(v, str):
         return _KIND_STR
-    raise TypeError(f"timeseries column {name!r}: value {v!r} of type {type(v).__name__} is not a float, int, bool or str")
+    raise TypeError(
+        f"timeseries column {name!r}: value {v!r} of type {type(v).__name__} is not a float, "
+        "int, bool or str"
+    )
 
 
 class TrialRecorder:
@@ -291,12 +298,21 @@ class TrialRecorder:
             raise ValueError(f"flush_rows must be >= 1, got {flush_rows!r}")
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        existing = [n for n in (SUMMARY_FILE, TIMESERIES_FILE, PARTS_DIR, PROVENANCE_FILE) if (self.run_dir / n).exists()]
+        existing = [
+            n
+            for n in (SUMMARY_FILE, TIMESERIES_FILE, PARTS_DIR, PROVENANCE_FILE)
+            if (self.run_dir / n).exists()
+        ]
         if existing:
-            raise FileExistsError(f"{self.run_dir} already holds a trial ({', '.join(existing)}); refusing to overwrite")
+            raise FileExistsError(
+                f"{self.run_dir} already holds a trial ({', '.join(existing)}); "
+                "refusing to overwrite"
+            )
         self._lock = FileLock(self.run_dir / LOCK_FILE)
         if not self._lock.acquire(blocking=False):
-            raise TrialInProgressError(f"{self.run_dir} is already being recorded by another process")
+            raise TrialInProgressError(
+                f"{self.run_dir} is already being recorded by another process"
+            )
         self._lock.write_info(f"pid={os.getpid()}\n")
 
         self.provenance: dict[str, Any] = jsonable(dict(provenance))
@@ -307,7 +323,10 @@ class TrialRecorder:
         self._metadata = build_metadata(self.provenance, self.config_yaml, "timeseries")
         try:
             atomic_write_text(self.config_yaml, self.run_dir / CONFIG_FILE)
-            atomic_write_text(json.dumps(self.provenance, indent=2, sort_keys=True) + "\n", self.run_dir / PROVENANCE_FILE)
+            atomic_write_text(
+                json.dumps(self.provenance, indent=2, sort_keys=True) + "\n",
+                self.run_dir / PROVENANCE_FILE,
+            )
         except BaseException:
             self._lock.release()
             raise
@@ -389,7 +408,9 @@ class TrialRecorder:
         else:
             self._getter = operator.itemgetter(*cols)
         types = {_KIND_FLOAT: pa.float64(), _KIND_BOOL: pa.bool_(), _KIND_STR: pa.string()}
-        self._schema = pa.schema([pa.field(c, types[k]) for c, k in zip(cols, self._kinds)])
+        self._schema = pa.schema(
+            [pa.field(c, types[k]) for c, k in zip(cols, self._kinds, strict=False)]
+        )
         self._t_index = cols.index("t") if "t" in cols else None
         if self._t_index is not None:
             with contextlib.suppress(TypeError, ValueError):
@@ -419,7 +440,8 @@ class TrialRecorder:
         if extra:
             parts.append(f"unexpected {extra}")
         raise ValueError(
-            "timeseries row does not match the columns fixed by the first row: " + "; ".join(parts or ["?"])
+            "timeseries row does not match the columns fixed by the first row: "
+            + "; ".join(parts or ["?"])
         )
 
     # -- writing parts ----------------------------------------------------------------
@@ -427,7 +449,9 @@ class TrialRecorder:
     def _batch_table(self, rows: list[tuple]) -> pa.Table:
         assert self._schema is not None and self._columns is not None
         arrays = []
-        for name, kind, col in zip(self._columns, self._kinds, zip(*rows)):
+        for name, kind, col in zip(
+            self._columns, self._kinds, zip(*rows, strict=False), strict=False
+        ):
             try:
                 if kind == _KIND_FLOAT:
                     arrays.append(pa.array(np.array(col, dtype=np.float64)))
@@ -436,7 +460,9 @@ class TrialRecorder:
                 else:
                     arrays.append(pa.array(col, type=pa.string()))
             except (TypeError, ValueError, pa.ArrowException) as e:
-                raise ValueError(f"timeseries column {name!r} ({self._schema.field(name).type}): bad value ({e})") from e
+                raise ValueError(
+                    f"timeseries column {name!r} ({self._schema.field(name).type}): bad value ({e})"
+                ) from e
         return pa.Table.from_arrays(arrays, schema=self._schema)
 
     def _period(self) -> float:
@@ -632,7 +658,8 @@ class TrialRecorder:
             self._lock.release()
 
     def close(self) -> None:
-        """Flush what is buffered and release the folder; without finish() the parts stay for recover()."""
+        """Flush what is buffered and release the folder; without finish() the parts stay
+        for recover()."""
         if self._closed:
             return
         try:
@@ -652,6 +679,9 @@ class TrialRecorder:
         try:
             self.flush()
         except Exception as e:  # noqa: BLE001 - do not hide the original exception
-            warnings.warn(f"TrialRecorder: final flush failed while handling {exc_type.__name__}: {e}", stacklevel=2)
+            warnings.warn(
+                f"TrialRecorder: final flush failed while handling {exc_type.__name__}: {e}",
+                stacklevel=2,
+            )
         finally:
             self._release()

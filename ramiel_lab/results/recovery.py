@@ -116,15 +116,25 @@ def recover(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
     """
     d = Path(run_dir)
     if not d.is_dir() or not is_trial_dir(d):
-        raise NotATrialFolderError(f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)")
+        raise NotATrialFolderError(
+            f"{d} is not a trial folder (no {PROVENANCE_FILE}, {SUMMARY_FILE} or timeseries)"
+        )
     if is_running(d):
-        raise TrialInProgressError(f"{d} is still being recorded (a live process holds {LOCK_FILE})")
+        raise TrialInProgressError(
+            f"{d} is still being recorded (a live process holds {LOCK_FILE})"
+        )
     summary_path = d / SUMMARY_FILE
-    if not is_incomplete(d) and not (summarize is not None and summary_flags(summary_path) == (True, False)):
+    if not is_incomplete(d) and not (
+        summarize is not None and summary_flags(summary_path) == (True, False)
+    ):
         # complete: touch nothing (works on a read-only copy, too)
-        return RecoveryReport(run_dir=d, was_incomplete=False,
-                              rows=pq.ParquetFile(d / TIMESERIES_FILE).metadata.num_rows,
-                              status=_status(summary_path), data_missing=_recorded_gap(summary_path))
+        return RecoveryReport(
+            run_dir=d,
+            was_incomplete=False,
+            rows=pq.ParquetFile(d / TIMESERIES_FILE).metadata.num_rows,
+            status=_status(summary_path),
+            data_missing=_recorded_gap(summary_path),
+        )
     rlock = FileLock(d / RECOVER_LOCK_FILE)
     rlock.acquire(blocking=True)
     try:
@@ -142,17 +152,23 @@ def recover(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
         if view.summary_is_new:
             if view.events is not None:
                 prov = load_provenance(d) or {}
-                config_yaml = (view.summary.schema.metadata or {}).get(CONFIG_KEY.encode(), b"").decode()
+                config_yaml = (
+                    (view.summary.schema.metadata or {}).get(CONFIG_KEY.encode(), b"").decode()
+                )
                 table = events_table(view.events, build_metadata(prov, config_yaml, "events"))
                 atomic_write_table(table, d / EVENTS_FILE)
                 report.events_written, report.events = True, table.num_rows
             atomic_write_table(view.summary, summary_path)
             report.summary_written = True
         if (d / PARTS_DIR).exists() or not (d / TIMESERIES_FILE).exists():
-            n_parts, _, bad, wrote = consolidate_timeseries(d, None, view=view.parts, merged=view.timeseries)
+            n_parts, _, bad, wrote = consolidate_timeseries(
+                d, None, view=view.parts, merged=view.timeseries
+            )
             report.parts_merged, report.bad_parts, report.timeseries_written = n_parts, bad, wrote
             if bad:
-                report.warnings.append(f"{len(bad)} unreadable part file(s) moved to {CORRUPT_DIR}/")
+                report.warnings.append(
+                    f"{len(bad)} unreadable part file(s) moved to {CORRUPT_DIR}/"
+                )
         report.rows = view.timeseries.num_rows
         report.status = _status(summary_path)
         # a new summary records the holes; a trial's own summary is kept, so say them here

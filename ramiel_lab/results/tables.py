@@ -60,9 +60,12 @@ def build_metadata(prov: Mapping[str, Any], config_yaml: str, kind: str) -> dict
     return md
 
 
-def with_kind(md: Mapping[bytes | str, bytes | str], kind: str, **extra: str) -> dict[bytes, bytes]:
+def with_kind(md: Mapping[Any, Any], kind: str, **extra: str) -> dict[bytes, bytes]:
     """``md`` as bytes, without per-part keys, marked as ``kind`` (plus ``extra`` keys)."""
-    out = {(k.encode() if isinstance(k, str) else k): (v.encode() if isinstance(v, str) else v) for k, v in md.items()}
+    out = {
+        (k.encode() if isinstance(k, str) else k): (v.encode() if isinstance(v, str) else v)
+        for k, v in md.items()
+    }
     for k in PART_ONLY_KEYS:
         out.pop(k.encode(), None)
     out[KIND_KEY.encode()] = kind.encode()
@@ -84,7 +87,7 @@ def _none_or_int(col: str, v: Any) -> int | None:
     if v is None or v is pd.NA or (isinstance(v, (float, np.floating)) and math.isnan(v)):
         return None
     if isinstance(v, (bool, np.bool_)):
-        raise ValueError(f"summary column {col!r} must be an integer or None, got bool {v!r}")  # noqa: TRY004
+        raise ValueError(f"summary column {col!r} must be an integer or None, got bool {v!r}")
     if isinstance(v, (int, np.integer)):
         return int(v)
     if isinstance(v, (float, np.floating)) and float(v).is_integer():
@@ -96,7 +99,7 @@ def _float_or_nan(col: str, v: Any) -> float:
     if v is None or v is pd.NA:
         return math.nan
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise ValueError(f"summary column {col!r} must be a number or None, got {v!r}")  # noqa: TRY004
+        raise ValueError(f"summary column {col!r} must be a number or None, got {v!r}")
     return float(v)
 
 
@@ -120,14 +123,22 @@ def summary_table(
     row: dict[str, Any] = {}
     for c in IDENTITY_COLUMNS:
         in_sum, in_prov = c in summary, prov.get(c) is not None
-        if in_sum and in_prov and summary[c] is not None and _none_or_str(summary[c]) != _none_or_str(prov[c]):
+        if (
+            in_sum
+            and in_prov
+            and summary[c] is not None
+            and _none_or_str(summary[c]) != _none_or_str(prov[c])
+        ):
             raise ValueError(
                 f"summary {c}={summary[c]!r} disagrees with the trial's provenance {c}={prov[c]!r}"
             )
         row[c] = summary[c] if in_sum and summary[c] is not None else prov.get(c)
     missing = [c for c in REQUIRED_IDENTITY if _none_or_str(row[c]) in (None, "")]
     if missing:
-        raise ValueError(f"summary is missing required column(s) {missing} (not in the summary nor in the provenance)")
+        raise ValueError(
+            f"summary is missing required column(s) {missing} (not in the summary nor in the "
+            "provenance)"
+        )
     for c in SUMMARY_COLUMNS:
         if c not in row:
             row[c] = summary.get(c, (defaults or {}).get(c))
@@ -140,7 +151,9 @@ def summary_table(
 
     extras = [c for c in summary if c not in SUMMARY_COLUMNS]
     fixed = {
-        c: pd.array([row[c]], dtype="Int64") if c in INT_SUMMARY else pd.Series([row[c]], dtype=object if c in STR_SUMMARY else "float64")
+        c: pd.array([row[c]], dtype="Int64")
+        if c in INT_SUMMARY
+        else pd.Series([row[c]], dtype=object if c in STR_SUMMARY else "float64")
         for c in SUMMARY_COLUMNS
     }
     df = pd.DataFrame(fixed)
@@ -182,7 +195,9 @@ def events_frame(events: pd.DataFrame | list[dict] | None) -> pd.DataFrame:
         raise ValueError(f"events are missing column(s) {missing}; required: {EVENT_COLUMNS}")
     df = df.reset_index(drop=True)
     try:
-        df["hop"] = pd.array(df["hop"].tolist(), dtype="Int64") if len(df) else pd.array([], dtype="Int64")
+        df["hop"] = (
+            pd.array(df["hop"].tolist(), dtype="Int64") if len(df) else pd.array([], dtype="Int64")
+        )
         for c in EVENT_COLUMNS[1:]:
             df[c] = pd.to_numeric(df[c], errors="raise").astype("float64")
     except (TypeError, ValueError) as e:
@@ -221,7 +236,9 @@ def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table:
     return pa.Table.from_arrays(cols, schema=schema)
 
 
-def merge_parts(tables: list[pa.Table], metadata: Mapping[Any, Any], fallback_schema: pa.Schema | None) -> pa.Table:
+def merge_parts(
+    tables: list[pa.Table], metadata: Mapping[Any, Any], fallback_schema: pa.Schema | None
+) -> pa.Table:
     """Concatenate part tables (in order) into one timeseries table with ``metadata``."""
     if tables:
         schemas = [t.schema.remove_metadata() for t in tables]
@@ -233,6 +250,10 @@ def merge_parts(tables: list[pa.Table], metadata: Mapping[Any, Any], fallback_sc
             tables = [t.replace_schema_metadata(None) for t in tables]
         merged = pa.concat_tables(tables)
     else:
-        schema = fallback_schema.remove_metadata() if fallback_schema is not None else pa.schema([pa.field("t", pa.float64())])
+        schema = (
+            fallback_schema.remove_metadata()
+            if fallback_schema is not None
+            else pa.schema([pa.field("t", pa.float64())])
+        )
         merged = schema.empty_table()
     return merged.replace_schema_metadata(with_kind(metadata, "timeseries"))
