@@ -261,7 +261,7 @@ def _rotating_body(duration_s=10.0, seed=4):
     # small linear acceleration (world), 2-5 Hz: vibration / leg swing. (A slow one is
     # indistinguishable from tilt for any IMU-only filter: 0.5 m/s² ≈ 3°.)
     a_lin = 0.4 * np.stack([np.sin(12 * t), np.cos(19 * t), np.sin(31 * t)], axis=1)
-    f_world = [*a_lin, 0.0, 0.0, 9.81]
+    f_world = a_lin + np.array([0.0, 0.0, 9.81])  # gravity reaction, per sample
     acc = np.empty_like(f_world)
     for i, qq in enumerate(quats):
         acc[i] = _rot(qq).T @ f_world[i]
