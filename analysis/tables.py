@@ -561,11 +561,16 @@ def _md_cell(s: str, limit: int | None = None) -> str:
     return _clip(s.replace("\n", " "), limit).replace("|", "\\|")
 
 
-def render_markdown(report: Mapping[str, Any]) -> str:
-    out = ["# ramiel-lab stats", ""]
-    out += [f"- {n}" for n in _notes(report)]
+def render_markdown(report: Mapping[str, Any], *, tables: Sequence[str] | None = None) -> str:
+    """The report as Markdown. ``tables``: only the tables of these names (e.g.
+    ``("hop_counts",)``, what a series prints when it ends), without the title and notes."""
+    out = [] if tables is not None else ["# ramiel-lab stats", ""]
+    if tables is None:
+        out += [f"- {n}" for n in _notes(report)]
     current_group = None
     for big in report_tables(report):
+        if tables is not None and big.name not in tables:
+            continue
         for t in _chunks(big):
             if t.group != current_group:
                 current_group = t.group
@@ -590,6 +595,9 @@ def render_markdown(report: Mapping[str, Any]) -> str:
                     for c, w, n in zip(r, widths, num, strict=True)) + " |")
     if not report["groups"]:
         out += ["", "No trial with a hop count."]
+    if tables is not None:
+        while out and not out[0]:
+            out.pop(0)
     return "\n".join(out) + "\n"
 
 

@@ -7,6 +7,9 @@ defaults:
   - backend: mujoco
   - trial: calibration
   - _self_
+  # a series (-m) runs its trials in parallel, one worker per core (hydra.launcher.n_jobs
+  # to change); hydra/launcher=slurm sends them to a SLURM cluster (conf/hydra/launcher/)
+  - override hydra/launcher: joblib
 
 seed: 0                 # trial RNG (sensor noise, disturbances); robot.instance.seed is the power-up
 results_dir: runs       # every trial writes one folder below this
@@ -17,7 +20,7 @@ hydra:
   run:
     dir: ${results_dir}/${ramiel_trial_dirname:${trial.name},${seed}}
   sweep:
-    dir: ${results_dir}/${ramiel_series_dirname:${trial.name}}
+    dir: ${ramiel_series_dir:${results_dir},${trial.name}}  # runs/series-<id>/ (see README, Series)
     subdir: ${ramiel_trial_dirname:${trial.name},${seed}}
   job:
     chdir: false

@@ -10,13 +10,17 @@ Layout under the results root::
 
     calibrations/<calibration_id>.json        the record
     calibrations/latest-<instance_key>.json   pointer: latest record of that robot instance
+    calibrations/.latest-<instance_key>.lock  held while a trial calibrates that instance
+                                              automatically (:func:`instance_lock`)
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -25,7 +29,7 @@ import numpy as np
 
 from .errors import CalibrationError, describe_os_error, writable_dir_problem
 from .robot import N_WIRES
-from .schemas import STALE_RESIDUAL_M  # noqa: F401 - re-exported; the config default too
+from .schemas import STALE_RESIDUAL_M
 
 SCHEMA_VERSION = 1
 #: in simulation a trial still runs (with a warning) on a calibration whose misfit is at
@@ -187,6 +191,38 @@ def find_latest(results_dir: Path, instance_key: str) -> Optional[Calibration]:
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise CalibrationError(f"malformed calibration pointer {pointer}: {e}") from None
     return Calibration.from_file(pointer.parent / target)
+
+
+@contextlib.contextmanager
+def instance_lock(results_dir: Path, instance_key: str, *,
+                  on_wait: Optional[Callable[[], Any]] = None) -> Iterator[None]:
+    """Hold the exclusive lock of one robot instance's automatic calibration: parallel
+    trials of a series that find no calibration take it in turn, so the first one
+    calibrates and the others, after waiting, find its record (they look again inside
+    the lock). ``on_wait`` is called once if another process holds it. A POSIX ``flock``
+    on ``calibrations/.latest-<instance>.lock``: the kernel releases it when the holder
+    dies (even kill -9), so a stale lock file never blocks. A stop (Ctrl-C/SIGTERM)
+    while waiting raises out of the wait as usual."""
+    import fcntl
+
+    d = calibrations_dir(results_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fh = open(d / f".latest-{_safe(instance_key)}.lock", "a")
+    except OSError as e:
+        raise CalibrationError(f"cannot store calibrations in {d}: "
+                               f"{describe_os_error(d, e)}") from None
+    with fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if on_wait is not None:
+                on_wait()
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def _atomic_write(path: Path, text: str) -> None:

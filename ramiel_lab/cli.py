@@ -4,15 +4,25 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
 import click
 
 from . import __version__
-from .errors import (USAGE_ERROR, ConfigError, Interrupted, RamielError, describe_os_error,
-                     exit_interrupted, fail, install_sigterm_handler, was_interrupted)
-
+from .errors import (
+    INTERRUPTED,
+    USAGE_ERROR,
+    ConfigError,
+    Interrupted,
+    RamielError,
+    describe_os_error,
+    exit_interrupted,
+    fail,
+    install_sigterm_handler,
+    was_interrupted,
+)
 
 # --------------------------------------------------------------------------- config errors
 
@@ -20,8 +30,12 @@ from .errors import (USAGE_ERROR, ConfigError, Interrupted, RamielError, describ
 def describe_config_error(exc: BaseException) -> str:
     """One line for a Hydra/OmegaConf composition error: the bad key and valid choices."""
     from hydra.errors import MissingConfigException, OverrideParseException
-    from omegaconf.errors import (ConfigAttributeError, ConfigKeyError, OmegaConfBaseException,
-                                  ValidationError)
+    from omegaconf.errors import (
+        ConfigAttributeError,
+        ConfigKeyError,
+        OmegaConfBaseException,
+        ValidationError,
+    )
 
     chain = []
     e: Optional[BaseException] = exc
@@ -75,36 +89,15 @@ def _validate(argv: list[str], *, check_results: bool = True,
     ``--help``, ``--info``: nothing runs) only composes, so a bad value can be inspected."""
     import copy
 
-    from hydra._internal.utils import get_args_parser
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from omegaconf import DictConfig, OmegaConf
 
     from .runner import compose_config, preflight, validate_config
 
-    arg_parser = get_args_parser()
-    arg_parser.error = lambda msg: fail(  # type: ignore[method-assign] - one line, not usage
-        f"{msg} ({'flags go before the overrides; ' if 'unrecognized' in msg else ''}"
-        "see `ramiel-lab run --help`)")
-    args = arg_parser.parse_args(argv)
+    run_args = _parse_run_args(argv)
+    args, first, sweeps, hydra_keys = (run_args.args, run_args.first, run_args.sweeps,
+                                       run_args.hydra_keys)
     parser = OverridesParser.create()
-    try:
-        parsed = parser.parse_overrides(args.overrides)
-    except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
-        fail(describe_config_error(e))
-    first, sweeps, hydra_keys = [], [], []
-    for o in parsed:
-        key = o.get_key_element()
-        if key.lstrip("+~").startswith("hydra"):
-            hydra_keys.append(key.lstrip("+~"))
-            continue
-        if o.is_sweep_override():
-            if not args.multirun:
-                fail(f"{o.input_line!r} is a sweep; add -m to run a series")
-            values = list(o.sweep_string_iterator())
-            first.append(f"{key}={values[0]}")
-            sweeps.append((len(first) - 1, key, values[1:]))
-        else:
-            first.append(o.input_line)
     try:
         cfg = compose_config(first)
         if not check_ranges:
@@ -128,9 +121,105 @@ def _validate(argv: list[str], *, check_results: bool = True,
                                            .startswith("hydra")], multirun=args.multirun)
     except RamielError as e:
         fail(str(e), e.exit_code)
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         fail(describe_config_error(e))
     return cfg
+
+
+@dataclass
+class _RunArgs:
+    """``ramiel-lab run``'s arguments, parsed as Hydra parses them."""
+
+    args: Any  # Hydra's argparse namespace (overrides, multirun, cfg, ...)
+    first: list[str]  # the task overrides of the first job (each sweep at its first value)
+    sweeps: list[tuple[int, str, list[str]]]  # (index in first, key, the other values)
+    hydra_keys: list[str]  # keys of the hydra.* / hydra/... overrides
+    task: list[str]  # the task overrides as given (sweeps unexpanded)
+    hydra: list[str]  # the hydra overrides as given
+
+
+def _parse_run_args(argv: list[str]) -> _RunArgs:
+    """Parse like Hydra; a bad flag or override is one line and exit 2."""
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    arg_parser = get_args_parser()
+    arg_parser.error = lambda msg: fail(  # type: ignore[method-assign] - one line, not usage
+        f"{msg} ({'flags go before the overrides; ' if 'unrecognized' in msg else ''}"
+        "see `ramiel-lab run --help`)")
+    args = arg_parser.parse_args(argv)
+    try:
+        parsed = OverridesParser.create().parse_overrides(args.overrides)
+    except Exception as e:
+        fail(describe_config_error(e))
+    out = _RunArgs(args, [], [], [], [], [])
+    for o in parsed:
+        key = o.get_key_element()
+        if key.lstrip("+~").startswith("hydra"):
+            out.hydra_keys.append(key.lstrip("+~"))
+            out.hydra.append(str(o.input_line))
+            continue
+        out.task.append(str(o.input_line))
+        if o.is_sweep_override():
+            if not args.multirun:
+                fail(f"{o.input_line!r} is a sweep; add -m to run a series")
+            values = list(o.sweep_string_iterator())
+            out.first.append(f"{key}={values[0]}")
+            out.sweeps.append((len(out.first) - 1, key, values[1:]))
+        else:
+            out.first.append(str(o.input_line))
+    return out
+
+
+def _pop_resume(argv: list[str]) -> tuple[Optional[str], list[str]]:
+    """``resume=VALUE`` (a series option, not a config key) out of the arguments.
+    ``resume=false`` is no resume."""
+    resume = None
+    rest = []
+    for a in argv:
+        if a.startswith("resume="):
+            v = a.split("=", 1)[1].strip().strip("'\"")
+            if not v:
+                fail("resume= needs a value: true (the latest series with these overrides) "
+                     "or a series folder")
+            resume = None if v.lower() in ("false", "no", "0") else v
+        else:
+            rest.append(a)
+    return resume, rest
+
+
+def _prepare_series(cfg: Any, argv: list[str], resume: Optional[str]) -> Any:
+    """Create (or find, to resume) the series folder and write its series.json, before
+    Hydra starts: the folder and its id are the CLI's, unique even for two series started
+    in the same second. One line and exit 2 for a bad resume."""
+    from .runner import compose_config
+    from .series import SeriesRun
+
+    ra = _parse_run_args(argv)
+    sweep_dir = None
+    if "hydra.sweep.dir" in ra.hydra_keys:
+        if resume is not None:
+            fail("give resume=SERIES_DIR or hydra.sweep.dir, not both")
+        try:
+            sweep_dir = Path(str(compose_config(ra.first + ra.hydra, return_hydra_config=True)
+                                 .hydra.sweep.dir))
+        except Exception as e:
+            fail(f"hydra.sweep.dir cannot be resolved before the series starts: "
+                 f"{describe_config_error(e)}")
+    launcher = "joblib"
+    for h in ra.hydra:
+        if h.startswith("hydra/launcher="):
+            launcher = h.split("=", 1)[1]
+    try:
+        return SeriesRun.prepare(
+            results_dir=Path(cfg.results_dir), trial=str(cfg.trial.name), overrides=ra.task,
+            hydra_overrides=ra.hydra, command=["ramiel-lab", "run", *argv] +
+            ([f"resume={resume}"] if resume is not None else []),
+            launcher=launcher, resume=resume, sweep_dir=sweep_dir, echo=click.echo)
+    except RamielError as e:
+        fail(str(e), e.exit_code)
+    except OSError as e:
+        fail(f"cannot create the series folder under {cfg.results_dir}: {e.strerror or e}")
 
 
 def _check_output_dir(overrides: list[str], *, multirun: bool) -> None:
@@ -142,14 +231,15 @@ def _check_output_dir(overrides: list[str], *, multirun: bool) -> None:
     try:
         hcfg = compose_config(overrides, return_hydra_config=True).hydra
         out = Path(str(hcfg.sweep.dir if multirun else hcfg.run.dir))
-    except Exception:  # noqa: BLE001 - resolved by Hydra at run time (e.g. ${hydra.job...})
+    except Exception:
         return
     key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{key}={str(out)!r} is a file, not a folder")
     if not out.is_dir():
         return
-    held = [n for n in (*TRIAL_RECORD_FILES, ".hydra", "multirun.yaml") if (out / n).exists()]
+    held = [n for n in (*TRIAL_RECORD_FILES, ".hydra", "multirun.yaml", "series.json")
+            if (out / n).exists()]
     if held:
         what = "series" if multirun else "trial"
         raise ConfigError(f"{key}={str(out)!r} already holds a {what} ({', '.join(held)}); "
@@ -210,11 +300,21 @@ def run(hydra_args: tuple[str, ...]) -> None:
     # -m takes no value: accept it anywhere (Hydra's parser wants it before the overrides)
     flags = [a for a in argv if a in ("-m", "--multirun")]
     argv = flags[:1] + [a for a in argv if a not in ("-m", "--multirun")]
+    resume, argv = _pop_resume(argv)
+    inspect_only = any(a in ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i")
+                       for a in argv)
+    if inspect_only and flags:  # Hydra refuses -m beside --cfg/--info; the config is the same
+        argv = argv[1:]
+    if resume is not None and not flags:
+        fail(f"resume={resume} resumes a series: add -m (ramiel-lab run -m ... resume=...)")
+    series = None
     if not any(a in ("--shell-completion", "-sc") for a in argv):
-        inspect_only = any(a in ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i")
-                           for a in argv)
-        _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
-                  check_results=not inspect_only, check_ranges=not inspect_only)
+        cfg = _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
+                        check_results=not inspect_only, check_ranges=not inspect_only)
+        if flags and not inspect_only:
+            series = _prepare_series(cfg, argv, resume)
+            # the folder goes to Hydra through the environment (any characters)
+            argv = [a for a in argv if not a.lstrip("+").startswith("hydra.sweep.dir=")]
     from .hydra_app import hydra_main
 
     sys.argv = ["ramiel-lab run", *argv]
@@ -223,11 +323,17 @@ def run(hydra_args: tuple[str, ...]) -> None:
     # line (most are caught above, before Hydra starts), and a bug a plain traceback
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
-        hydra_main()
+        if series is None:
+            hydra_main()
+        else:
+            with series:
+                hydra_main()
     except Exception as e:
         from hydra.errors import HydraException
         from omegaconf.errors import OmegaConfBaseException
 
+        if series is not None:
+            series.finish(error=e)
         if was_interrupted(e):
             exit_interrupted()
         if isinstance(e, RamielError):
@@ -235,6 +341,18 @@ def run(hydra_args: tuple[str, ...]) -> None:
         if isinstance(e, (HydraException, OmegaConfBaseException)):
             fail(describe_config_error(e))
         raise
+    except BaseException:  # a stop outside the series' own handling (e.g. start-up)
+        if series is not None:
+            series.stopped = True
+            series.finish()
+        raise
+    if series is not None:
+        code = series.finish()
+        click.echo(series.report())
+        if code == INTERRUPTED:
+            exit_interrupted("series stopped (Ctrl-C/SIGTERM): the running trials were "
+                             f"recorded as aborted; resume with resume={series.series_dir}")
+        sys.exit(code)
 
 
 @cli.command()
@@ -327,7 +445,7 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
         summarize = None
         try:  # the trial's own metrics (hop counts, heights) and events for what was recorded
             summarize = trial_summarizer(load_trial(str(read_provenance(d)["trial"])))
-        except Exception:  # noqa: BLE001 - recovery must work even if the plugin is gone
+        except Exception:
             pass
         try:
             report = _recover(d, summarize=summarize)
@@ -384,7 +502,7 @@ def stats(paths: tuple[str, ...], by: tuple[str, ...], threshold: int,
         code = stats_command(list(paths), by=by, threshold=threshold, compare=compare,
                              fmt=fmt, out_file=out_file, plots_dir=plots_dir, settings=settings)
     except RamielError as e:  # a bad request: one line, exit 2
-        _fail(str(e), e.exit_code)
+        fail(str(e), e.exit_code)
     sys.exit(code)
 
 

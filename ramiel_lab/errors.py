@@ -112,6 +112,13 @@ def note_interrupted() -> None:
     _interrupted = True
 
 
+def reset_interrupted() -> None:
+    """Forget an earlier stop: a worker process that runs several trials of a series
+    starts each one as a fresh process would (the series decides whether it runs)."""
+    global _interrupted
+    _interrupted = False
+
+
 def install_sigterm_handler() -> bool:
     """Make SIGTERM raise :class:`KeyboardInterrupt` (a ``kill`` stops a run the same safe
     way as Ctrl-C), and note every such stop (and Ctrl-C's) for :func:`was_interrupted`.

@@ -6,6 +6,7 @@ import logging
 import shutil
 import sys
 from pathlib import Path
+from typing import Optional
 
 import click
 import hydra
@@ -15,7 +16,7 @@ from omegaconf import DictConfig, open_dict
 
 from .errors import INTERRUPTED, Interrupted, RamielError, SkipEchoed, exit_interrupted, fail
 from .registry import register_all_configs
-from .runner import TRIAL_RECORD_FILES, register_resolvers, run_trial
+from .runner import TRIAL_RECORD_FILES, describe_result, register_resolvers, run_trial
 
 register_all_configs()
 register_resolvers()
@@ -25,17 +26,8 @@ HYDRA_FILES = (".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml
 
 
 def print_result(result) -> None:
-    s = result.summary
-    parts = [f"status={s['status']}"]
-    if s.get("status_reason"):
-        parts.append(f"({s['status_reason']})")
-    if s.get("hop_count") is not None:
-        parts.append(f"hops={s['hop_count']}")
-    if s.get("cog_jump_height_m") is not None:
-        parts.append(f"best CoG jump={s['cog_jump_height_m']:.3f} m")
-    parts.append(f"trial time {s['duration_s']:.2f} s, wall {s['wall_time_s']:.1f} s")
-    click.echo(f"{s['trial']} on {s['backend']}: " + " ".join(parts))
-    click.echo(f"results: {result.run_dir}")
+    for line in describe_result(result):
+        click.echo(line)
 
 
 def quiet_echoed_console_logs() -> None:
@@ -73,15 +65,29 @@ def remove_unrecorded_job_dir(run_dir: Path, *, multirun: bool) -> None:
             shutil.rmtree(series, ignore_errors=True)
 
 
+def _series_job(cfg: DictConfig, run_dir: Path, series_dir: Path, job_num: int) -> dict:
+    """One job of a series (any launcher, any process): never raises, never exits — one
+    trial's error or stop must not end the others' (joblib would abort them all); its
+    outcome goes to the series folder, where the CLI counts it (ramiel_lab.series)."""
+    from .series import run_job
+
+    if cfg.series_id is None:
+        with open_dict(cfg):
+            cfg.series_id = series_dir.name
+    out = run_job(cfg, run_dir, series_dir=series_dir, job_num=job_num)
+    if not out.get("recorded"):
+        remove_unrecorded_job_dir(run_dir, multirun=True)
+    return out
+
+
 @hydra.main(config_path="pkg://ramiel_lab_conf", config_name="config", version_base="1.3")
-def hydra_main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> Optional[dict]:
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
     quiet_echoed_console_logs()
-    if multirun and cfg.series_id is None:
-        with open_dict(cfg):
-            cfg.series_id = Path(hc.sweep.dir).name
+    if multirun:
+        return _series_job(cfg, run_dir, Path(hc.sweep.dir), int(hc.job.num))
     try:
         result = run_trial(cfg, run_dir, echo=click.echo)
     except (Interrupted, KeyboardInterrupt) as e:
@@ -100,3 +106,4 @@ def hydra_main(cfg: DictConfig) -> None:
         sys.exit(INTERRUPTED)
     if result.refused:
         sys.exit(2)
+    return None

@@ -33,6 +33,10 @@ log = logging.getLogger("ramiel_lab")
 # does, through Hydra); what the operator must see goes through ``echo``
 log.addHandler(logging.NullHandler())
 
+#: ``status_reason`` of a trial the operator stopped (status ``aborted``); a resumed
+#: series runs such a trial again
+INTERRUPTED_REASON = "interrupted by the operator (Ctrl-C/SIGTERM)"
+
 #: what a trial folder holds once its recorder has started (Hydra's ``.hydra/`` and log
 #: file are not a record)
 TRIAL_RECORD_FILES = ("provenance.json", "summary.parquet", "timeseries.parquet",
@@ -51,6 +55,21 @@ class TrialResult:
         return self.summary["status"]
 
 
+def describe_result(result: TrialResult) -> list[str]:
+    """The lines ``ramiel-lab run`` prints for a finished trial: status, hops, best jump,
+    times; then where its folder is."""
+    s = result.summary
+    parts = [f"status={s['status']}"]
+    if s.get("status_reason"):
+        parts.append(f"({s['status_reason']})")
+    if s.get("hop_count") is not None:
+        parts.append(f"hops={s['hop_count']}")
+    if s.get("cog_jump_height_m") is not None:
+        parts.append(f"best CoG jump={s['cog_jump_height_m']:.3f} m")
+    parts.append(f"trial time {s['duration_s']:.2f} s, wall {s['wall_time_s']:.1f} s")
+    return [f"{s['trial']} on {s['backend']}: " + " ".join(parts), f"results: {result.run_dir}"]
+
+
 def trial_dirname(trial: str, seed: Any, now: Optional[_dt.datetime] = None) -> str:
     """Folder name (= trial id) of one trial: sortable time, trial, seed."""
     now = now or _dt.datetime.now()
@@ -58,14 +77,34 @@ def trial_dirname(trial: str, seed: Any, now: Optional[_dt.datetime] = None) -> 
 
 
 def series_dirname(trial: str, now: Optional[_dt.datetime] = None) -> str:
+    """Folder name (= series id) of a new series: sortable time to the microsecond, the
+    trial, and a random suffix, so that two series started at the same instant (two
+    terminals, two cluster jobs) still get two folders. The CLI also creates the folder
+    exclusively (:func:`ramiel_lab.series.create_series_dir`)."""
+    import secrets
+
     now = now or _dt.datetime.now()
-    return f"series-{now:%Y%m%d-%H%M%S}-{trial}"
+    return f"series-{now:%Y%m%d-%H%M%S-%f}-{trial}-{secrets.token_hex(3)}"
+
+
+#: environment variable through which ``ramiel-lab run -m`` hands the series folder it
+#: created (or resumes) to Hydra (``hydra.sweep.dir``), whatever characters it holds
+SERIES_DIR_ENV = "RAMIEL_LAB_SERIES_DIR"
+
+
+def series_dir(results_dir: str, trial: str) -> str:
+    """``hydra.sweep.dir``: the folder ``ramiel-lab run -m`` prepared (see
+    :data:`SERIES_DIR_ENV`), else a new name under ``results_dir``."""
+    import os
+
+    return os.environ.get(SERIES_DIR_ENV) or f"{results_dir}/{series_dirname(trial)}"
 
 
 def register_resolvers() -> None:
     if not OmegaConf.has_resolver("ramiel_trial_dirname"):
         OmegaConf.register_new_resolver("ramiel_trial_dirname", trial_dirname, use_cache=True)
         OmegaConf.register_new_resolver("ramiel_series_dirname", series_dirname, use_cache=True)
+        OmegaConf.register_new_resolver("ramiel_series_dir", series_dir, use_cache=True)
 
 
 def compose_config(overrides: list[str] = (), *, return_hydra_config: bool = False) -> DictConfig:
@@ -159,6 +198,20 @@ def resolve_calibration(cfg: DictConfig, backend_cls: type, robot: Any, *,
     if cal is not None:
         return cal
     key = instance_key(backend_cls, robot)
+    results_dir = Path(cfg.results_dir)
+    # parallel trials of a series: one calibrates, the others wait and use its record
+    with calib.instance_lock(results_dir, key, on_wait=lambda: echo(
+            f"robot instance {key} is being calibrated by another trial: waiting for it")):
+        cal = find_calibration(cfg, backend_cls, robot, echo=echo)
+        if cal is not None:
+            echo(f"using calibration {cal.calibration_id} of robot instance {key}, made "
+                 "meanwhile by another trial")
+            return cal
+        return _calibrate(cfg, key, echo=echo)
+
+
+def _calibrate(cfg: DictConfig, key: str, *, echo: Callable[[str], None]) -> calib.Calibration:
+    """Run the jig routine for robot instance ``key`` (no record yet) and return it."""
     echo(f"no calibration for robot instance {key}: running the jig routine first")
     result = run_trial(cfg_with_trial(cfg, "calibration"), None, echo=echo)
     if result.interrupted and result.status == "completed":  # stopped while it finished
@@ -329,7 +382,7 @@ def run_trial(cfg: DictConfig, run_dir: Optional[Path] = None, *,
                 outcome = trial.run()
             except KeyboardInterrupt:
                 interrupted = partial = True
-                outcome = TrialOutcome("aborted", "interrupted by the operator (Ctrl-C/SIGTERM)")
+                outcome = TrialOutcome("aborted", INTERRUPTED_REASON)
             except TrialTimeout as e:
                 partial = True
                 outcome = TrialOutcome("aborted", str(e))
