@@ -26,6 +26,7 @@ Files of a series folder, besides the trial folders and Hydra's ``multirun.yaml`
     .run.json                the current run: its id, the jobs it skips (resume)
     .jobs/<run id>/<n>.json  the outcome of job n in that run
     .stop                    the series was stopped: running jobs end, others do not start
+    .superseded/<run id>/    earlier attempts a resume ran again (stopped or killed trials)
     .submitit/               submitit's own job files (submitit launchers)
 
 Signals. Local launchers start their worker processes in the terminal's process group,
@@ -65,6 +66,7 @@ SERIES_FILE = "series.json"
 RUN_FILE = ".run.json"
 JOBS_DIR = ".jobs"
 STOP_FILE = ".stop"
+SUPERSEDED_DIR = ".superseded"
 LOCK_FILE = ".series.lock"
 FORMAT = "ramiel-lab series 1"
 #: Hydra's per-job record of the job's overrides (how a trial folder is matched to a job)
@@ -292,6 +294,7 @@ class SeriesRun:
     launcher: str
     resume: bool = False
     skip: list[int] = field(default_factory=list)
+    superseded: list[str] = field(default_factory=list)
     run_id: str = ""
     echo: Callable[[str], None] = print
     record: dict[str, Any] = field(default_factory=dict)
@@ -339,13 +342,34 @@ class SeriesRun:
         run._take_lock()
         run.run_id = f"{_dt.datetime.now():%Y%m%d-%H%M%S-%f}-{os.getpid()}"
         folders = trial_folders(series_dir)
-        run._preexisting = {f.path.name for f in folders}
         if run.resume:
-            run.skip = [i for i, f in enumerate(assign(jobs, folders))
-                        if f is not None and f.done]
+            assigned = assign(jobs, folders)
+            run.skip = [i for i, f in enumerate(assigned) if f is not None and f.done]
+            again = [f for f in folders if f.key is not None and not f.done and not f.running]
+            run.superseded = run._set_aside(again, run.run_id)
+            folders = [f for f in folders if f not in again]
+        run._preexisting = {f.path.name for f in folders}
         run._write_start()
         os.environ[SERIES_DIR_ENV] = str(series_dir)
         return run
+
+    def _set_aside(self, folders: Sequence[TrialFolder], run_id: str) -> list[str]:
+        """Earlier attempts a resumed series runs again (stopped by the operator, or
+        killed without a summary) move to ``.superseded/<run id>/`` in the series folder:
+        kept, but no longer trials of the series (``stats`` skips dot-folders), so that
+        each job has one trial."""
+        moved = []
+        dest = self.series_dir / SUPERSEDED_DIR / run_id
+        for f in folders:
+            dest.mkdir(parents=True, exist_ok=True)
+            try:
+                f.path.rename(dest / f.path.name)
+            except OSError as e:
+                self.echo(f"warning: cannot set {f.path} aside ({e.strerror or e}); it stays "
+                          "in the series")
+                continue
+            moved.append(str(Path(SUPERSEDED_DIR) / run_id / f.path.name))
+        return moved
 
     def _take_lock(self) -> None:
         import fcntl
@@ -372,7 +396,8 @@ class SeriesRun:
                     "state": "running", "resume": self.resume, "command": self.command,
                     "hydra_overrides": self.hydra_overrides, "launcher": self.launcher,
                     "jobs_to_run": len(self.jobs) - len(self.skip),
-                    "skipped": len(self.skip), "host": socket.gethostname(),
+                    "skipped": len(self.skip), "superseded": self.superseded,
+                    "host": socket.gethostname(),
                     "pid": os.getpid()}
         if old is not None:
             rec = old
@@ -418,7 +443,10 @@ class SeriesRun:
             with contextlib.suppress(OSError):
                 atomic_write_json(self.stop_file, {"signal": int(signum), "at": _now(),
                                                    "pid": os.getpid()})
-            running = self._progress.running if self._progress is not None else 0
+            try:
+                running = _Progress(self).counts()["running"]
+            except Exception:  # noqa: BLE001 - only for the message
+                running = 0
             self._progress_write(
                 f"stopping the series ({signal.Signals(signum).name}): no new trial starts; "
                 f"{running} running trial(s) end with status aborted and write their "
@@ -799,10 +827,12 @@ def _run(cfg: Any, run_dir: Path, out: dict[str, Any], echo: Callable[[str], Non
         echo(f"error: {' '.join(_job_overrides())}: {e}")
         return
     except Exception as e:
-        tb = traceback.format_exc()
         import logging
 
-        logging.getLogger("ramiel_lab").error("trial raised:\n%s", tb)
+        from .errors import ECHOED
+
+        tb = traceback.format_exc()  # into the trial's log file, not on the console
+        logging.getLogger("ramiel_lab").error("trial raised:\n%s", tb, extra={ECHOED: True})
         recorded = (Path(run_dir) / SUMMARY_FILE).is_file()
         out.update(status="fault" if recorded else "error", recorded=recorded,
                    error=f"internal error: {type(e).__name__}: {e}", traceback=tb)
