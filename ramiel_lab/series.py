@@ -635,18 +635,27 @@ class _Progress:
         self.thread: Optional[threading.Thread] = None
         self.bar: Any = None
         self.first_start: Optional[float] = None
+        self._statuses: dict[str, str] = {}
 
     def start(self) -> None:
         if not self.enabled:
             return
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=self.total, file=sys.stderr, dynamic_ncols=True, leave=False,
-                        desc=f"series ({self.total} trials)",
-                        bar_format="{desc} {bar:12} {postfix}")
         self.thread = threading.Thread(target=self._loop, name="ramiel-series-progress",
                                        daemon=True)
         self.thread.start()
+
+    def _make_bar(self) -> None:
+        """The line appears once the first trial has started (after the launcher's own
+        start-up log lines, which it would otherwise be printed into)."""
+        import shutil
+
+        from tqdm import tqdm
+
+        # the width now (a terminal that reports none, e.g. a bare pty, gets 100 columns)
+        size = shutil.get_terminal_size((100, 24))
+        self.bar = tqdm(total=self.total, file=sys.stderr, ncols=size.columns,
+                        nrows=max(size.lines, 2), leave=False,
+                        desc=f"series: {self.total} trial(s) to run", bar_format="{desc}")
 
     def write(self, msg: str) -> None:
         if self.bar is not None:
@@ -655,29 +664,48 @@ class _Progress:
             print(msg, file=sys.stderr, flush=True)
 
     def counts(self) -> dict[str, int]:
-        """done (completed / fell / aborted), failed (fault, or no record), running,
-        remaining — of the jobs this run has to do."""
-        from .results.contract import SUMMARY_FILE
+        """done (completed / fell / aborted), failed (fault, a killed trial, or no record),
+        running, remaining — of the jobs this run has to do. From the trial folders this
+        run made (summary status; live recorder lock, or not started recording yet) and
+        the outcomes of jobs that left no folder."""
+        from .results.contract import PROVENANCE_FILE, SUMMARY_FILE
         from .results.readers import is_running
 
-        outcomes = self.run.outcomes()
-        done = sum(1 for o in outcomes.values() if o.get("status") in ("completed", "fell",
-                                                                        "aborted"))
-        failed = sum(1 for o in outcomes.values() if o.get("status") in ("fault", "error"))
-        not_run = sum(1 for o in outcomes.values() if o.get("status") == "not_run")
-        running = 0
+        done = failed = running = not_run = 0
         with contextlib.suppress(OSError):
             for d in self.run.series_dir.iterdir():
-                if d.name.startswith(".") or not d.is_dir() or \
-                        d.name in self.run._preexisting or (d / SUMMARY_FILE).exists():
+                if d.name.startswith(".") or d.name in self.run._preexisting or \
+                        not d.is_dir():
                     continue
-                # a live recorder, or a job that is starting (Hydra made its folder,
-                # the recorder has not written provenance.json yet)
-                if is_running(d) or not (d / "provenance.json").exists():
-                    running += 1
+                if (d / SUMMARY_FILE).exists():
+                    status = self._status(d)
+                    if status == "fault":
+                        failed += 1
+                    elif status is not None:
+                        done += 1
+                elif is_running(d) or not (d / PROVENANCE_FILE).exists():
+                    running += 1  # recording, or starting (Hydra made the folder)
+                else:
+                    failed += 1  # its process died without a summary
+        for o in self.run.outcomes().values():
+            if o.get("status") == "error":
+                failed += 1
+            elif o.get("status") == "not_run":
+                not_run += 1
         self.running = running
         remaining = max(0, self.total - done - failed - not_run - running)
         return {"done": done, "failed": failed, "running": running, "remaining": remaining}
+
+    def _status(self, d: Path) -> Optional[str]:
+        if d.name not in self._statuses:
+            import pyarrow.parquet as pq
+
+            try:
+                self._statuses[d.name] = str(pq.read_table(
+                    d / "summary.parquet", columns=["status"]).column("status")[0])
+            except Exception:  # noqa: BLE001 - being written: next time
+                return None
+        return self._statuses[d.name]
 
     def _loop(self) -> None:
         while not self.done.wait(self.INTERVAL_S):
@@ -692,13 +720,18 @@ class _Progress:
         now = time.monotonic()
         if self.first_start is None and (c["running"] or finished):
             self.first_start = now
+        if self.first_start is None:
+            return
+        if self.bar is None:
+            self._make_bar()
         eta = "—"
         if finished and self.first_start is not None:
             per = (now - self.first_start) / finished
             left = per * (c["remaining"] + 0.5 * c["running"])
             eta = f"{int(left) // 60}:{int(left) % 60:02d}"
-        self.bar.n = finished
-        self.bar.set_postfix_str(
+        filled = round(12 * finished / self.total) if self.total else 12
+        self.bar.set_description_str(
+            f"series {'█' * filled}{'·' * (12 - filled)} {finished}/{self.total}: "
             f"done {c['done']} · failed {c['failed']} · running {c['running']} · "
             f"remaining {c['remaining']} · ETA {eta}", refresh=False)
         self.bar.refresh()

@@ -390,7 +390,7 @@ def test_progress_line_on_a_terminal(tmp_path):
     os.close(master)
     text = b"".join(chunks).decode(errors="replace")
     assert p.returncode == 0, text
-    assert "series (3 trials)" in text
+    assert "series: 3 trial(s) to run" in text
     lines = [ln for ln in text.replace("\r", "\n").splitlines() if "remaining" in ln]
     assert lines, text
     assert all(k in lines[-1] for k in ("done", "failed", "running", "ETA")), lines[-1]
