@@ -32,9 +32,9 @@ Files of a series folder, besides the trial folders and Hydra's ``multirun.yaml`
 Signals. Local launchers start their worker processes in the terminal's process group,
 so Ctrl-C reaches every worker too; a worker that is not running a trial must not die of
 it (joblib would then abort the series and kill the other workers mid-record). So while
-the series runs the CLI blocks SIGINT in its threads — the workers it starts inherit the
-blocked signal (the same trick loky uses for its resource tracker) — and takes it with
-``sigtimedwait`` in a watcher thread; a job unblocks SIGINT only while its trial runs.
+the series runs the CLI ignores and blocks SIGINT — the processes it starts inherit that —
+and takes it with ``sigtimedwait`` in a watcher thread (:class:`_Stopper`); a job enables
+SIGINT only while its trial runs (:func:`_job_signals`).
 """
 
 from __future__ import annotations
@@ -72,6 +72,9 @@ FORMAT = "ramiel-lab series 1"
 #: Hydra's per-job record of the job's overrides (how a trial folder is matched to a job)
 OVERRIDES_FILE = Path(".hydra") / "overrides.yaml"
 
+#: set by the CLI for the processes a series starts: "1" if Ctrl-C is to stop a running
+#: trial (the CLI's own SIGINT was not ignored), "0" if not
+SIGINT_ENV = "RAMIEL_LAB_SERIES_SIGINT"
 #: the four trial statuses, then what a job can end as without one
 RECORDED = ("completed", "fell", "aborted", "fault")
 COUNT_KEYS = (*RECORDED, "incomplete", "error", "not_run")
@@ -423,7 +426,7 @@ class SeriesRun:
 
     def __enter__(self) -> SeriesRun:
         self._t0 = time.monotonic()
-        self._stopper = _Stopper(self._on_stop)
+        self._stopper = _Stopper(self._on_stop, self.stop_file)
         self._stopper.start()
         self._progress = _Progress(self)
         self._progress.start()
@@ -440,17 +443,13 @@ class SeriesRun:
         first = not self.stopped
         self.stopped = True
         if first:
-            with contextlib.suppress(OSError):
-                atomic_write_json(self.stop_file, {"signal": int(signum), "at": _now(),
-                                                   "pid": os.getpid()})
-            try:
-                running = _Progress(self).counts()["running"]
-            except Exception:  # noqa: BLE001 - only for the message
-                running = 0
+            if not self.stop_file.exists():  # (a job that got the Ctrl-C wrote it first)
+                with contextlib.suppress(OSError):
+                    atomic_write_json(self.stop_file, {"signal": int(signum), "at": _now(),
+                                                       "pid": os.getpid(), "by": "cli"})
             self._progress_write(
                 f"stopping the series ({signal.Signals(signum).name}): no new trial starts; "
-                f"{running} running trial(s) end with status aborted and write their "
-                "records")
+                "the running ones end with status aborted and write their records")
         else:
             self._progress_write("still stopping: waiting for the running trials to write "
                                  f"their records (kill -9 {os.getpid()} leaves without them)")
@@ -571,12 +570,21 @@ class _Stopper:
     next ones say that it is stopping. Nothing is raised in the main thread, which is
     inside the launcher: joblib, interrupted, would kill its workers mid-record.
 
-    SIGINT is blocked in the main thread (so every worker process started from now on
-    starts with it blocked and survives a Ctrl-C while idle) and taken by a watcher
-    thread with ``sigtimedwait``; SIGTERM gets a handler that does not raise."""
+    The terminal sends Ctrl-C to the whole process group, the launcher's local worker
+    processes included; a worker that is not running a trial must not die of it (joblib
+    would then abort the series and kill the other workers mid-record; submitit's local
+    controller would kill its task a second later). So while the series runs SIGINT is
+    *ignored and blocked* here: every process started from now on inherits both (a
+    disposition of SIG_IGN survives exec) and is immune until a job of ours enables it
+    around its trial; here, a blocked signal stays pending even though ignored (Linux) and
+    a watcher thread takes it with ``sigtimedwait``. The resource trackers of
+    multiprocessing and loky are started first: starting one later would unblock SIGINT
+    in this thread. A job that gets a Ctrl-C itself also writes the stop marker, which the
+    watcher notices too. SIGTERM gets a handler that does not raise."""
 
-    def __init__(self, on_stop: Callable[[int], None]):
+    def __init__(self, on_stop: Callable[[int], None], stop_file: Path):
         self.on_stop = on_stop
+        self.stop_file = stop_file
         self.done = threading.Event()
         self.thread: Optional[threading.Thread] = None
         self.active = threading.current_thread() is threading.main_thread()
@@ -584,26 +592,31 @@ class _Stopper:
         self.old_int: Any = None
         self.old_term: Any = None
 
-    def _handler(self, signum: int, frame: Any) -> None:
+    def _handler(self, signum: int, frame: Any) -> None:  # noqa: ARG002
         self.on_stop(signum)
 
     def start(self) -> None:
         if not self.active:
             return
+        _start_resource_trackers()
         self.old_int = signal.getsignal(signal.SIGINT)
-        if self.old_int is not signal.SIG_IGN:  # a background job's ignored SIGINT stays so
-            signal.signal(signal.SIGINT, self._handler)
-        self.old_term = signal.signal(signal.SIGTERM, self._handler)
+        os.environ[SIGINT_ENV] = "0" if self.old_int is signal.SIG_IGN else "1"
         self.old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        self.old_term = signal.signal(signal.SIGTERM, self._handler)
         self.thread = threading.Thread(target=self._watch, name="ramiel-series-signals",
                                        daemon=True)
         self.thread.start()
 
     def _watch(self) -> None:
+        marker_seen = False
         while not self.done.is_set():
             got = signal.sigtimedwait({signal.SIGINT}, 0.2)
             if got is not None:
                 self.on_stop(got.si_signo)
+            elif not marker_seen and self.stop_file.exists():  # a job got the Ctrl-C
+                marker_seen = True
+                self.on_stop(signal.SIGINT)
 
     def close(self) -> None:
         if not self.active:
@@ -613,10 +626,23 @@ class _Stopper:
             self.thread.join()
         while signal.sigtimedwait({signal.SIGINT}, 0) is not None:  # came meanwhile
             self.on_stop(signal.SIGINT)
-        signal.pthread_sigmask(signal.SIG_SETMASK, self.old_mask)
         signal.signal(signal.SIGTERM, self.old_term)
-        if self.old_int is not signal.SIG_IGN:
-            signal.signal(signal.SIGINT, self.old_int)
+        signal.signal(signal.SIGINT, self.old_int)
+        signal.pthread_sigmask(signal.SIG_SETMASK, self.old_mask)
+
+
+def _start_resource_trackers() -> None:
+    """Start multiprocessing's and loky's resource trackers now (once per process): the
+    stdlib one unblocks SIGINT in the thread that starts it (Python 3.11), which would
+    undo :class:`_Stopper`'s block if a launcher started it later."""
+    with contextlib.suppress(Exception):
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    with contextlib.suppress(Exception):
+        from joblib.externals.loky.backend import resource_tracker as loky_tracker
+
+        loky_tracker.ensure_running()
 
 
 class _Progress:
@@ -759,19 +785,26 @@ def job_echo(msg: str) -> None:
 
 
 @contextlib.contextmanager
-def _job_signals(stop_file: Path) -> Iterator[None]:
+def _job_signals(stop_file: Path, came: list[int]) -> Iterator[None]:
     """While a job runs: Ctrl-C and SIGTERM stop its trial (KeyboardInterrupt, which the
-    runner turns into status aborted with complete files), SIGINT unblocked (the CLI
-    started this process with it blocked), and a watcher thread that signals the main
-    thread when the series' stop marker appears (a stop of the CLI, or on a cluster)."""
+    runner turns into status aborted with complete files; ``came`` gets the signal), and a
+    watcher thread signals the main thread when the series' stop marker appears (a stop
+    of the CLI, or one that reached another job). The CLI started this process with
+    SIGINT ignored and blocked (see :class:`_Stopper`); it is enabled here unless the CLI
+    itself ignored it (a background job), and ignored and blocked again afterwards."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old_int = signal.getsignal(signal.SIGINT)
-    ignored = old_int is signal.SIG_IGN
-    if not ignored:
-        signal.signal(signal.SIGINT, raise_keyboard_interrupt)
-    old_term = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
+    live = os.environ.get(SIGINT_ENV, "0" if old_int is signal.SIG_IGN else "1") == "1"
+
+    def stop(signum: int, frame: Any) -> None:
+        came.append(signum)
+        raise_keyboard_interrupt(signum, frame)
+
+    if live:
+        signal.signal(signal.SIGINT, stop)
+    old_term = signal.signal(signal.SIGTERM, stop)
     done = threading.Event()
     main = threading.main_thread().ident
     assert main is not None
@@ -779,7 +812,7 @@ def _job_signals(stop_file: Path) -> Iterator[None]:
     def watch() -> None:
         while not done.wait(0.2):
             if stop_file.exists():
-                signal.pthread_kill(main, signal.SIGTERM if ignored else signal.SIGINT)
+                signal.pthread_kill(main, signal.SIGINT if live else signal.SIGTERM)
                 return
 
     # the watcher first, while SIGINT is still blocked here: it inherits the block, so a
@@ -787,6 +820,9 @@ def _job_signals(stop_file: Path) -> Iterator[None]:
     # calibration lock)
     watcher = threading.Thread(target=watch, name="ramiel-series-stop", daemon=True)
     watcher.start()
+    with contextlib.suppress(OSError):  # a Ctrl-C from before this job: the marker decides
+        while signal.sigtimedwait({signal.SIGINT}, 0) is not None:
+            pass
     old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         yield
@@ -795,8 +831,7 @@ def _job_signals(stop_file: Path) -> Iterator[None]:
         watcher.join()
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         signal.signal(signal.SIGTERM, old_term)
-        if not ignored:
-            signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGINT, old_int)
 
 
 def run_job(cfg: Any, run_dir: Path, *, series_dir: Path, job_num: int,
@@ -822,17 +857,21 @@ def run_job(cfg: Any, run_dir: Path, *, series_dir: Path, job_num: int,
     elif stop_file.exists():
         out.update(status="not_run", error="the series was stopped before this trial started")
     else:
+        came: list[int] = []
         try:
-            with _job_signals(stop_file):
+            with _job_signals(stop_file, came):
                 _run(cfg, run_dir, out, echo, run_trial)
         except KeyboardInterrupt:  # came between the trial and the end of the job
             if out.get("status") is None:
                 out.update(status="not_run", error="stopped (Ctrl-C/SIGTERM) before the trial "
                                                    "started")
-        if out.get("interrupted") and in_cli:  # the trial ran in the CLI's own process
+        # a Ctrl-C stops the whole series, also when it reached this job first (or only:
+        # the trial ran in the CLI's own process); a SIGTERM to one job (a cluster's time
+        # limit, a scancel) stops only that trial — unless it came from the CLI itself
+        if (signal.SIGINT in came or (came and in_cli)) and not stop_file.exists():
             with contextlib.suppress(OSError):
-                atomic_write_json(stop_file, {"signal": "SIGINT", "at": _now(),
-                                              "pid": os.getpid()})
+                atomic_write_json(stop_file, {"signal": int(came[0]), "at": _now(),
+                                              "pid": os.getpid(), "by": "job"})
     out["ended"] = _now()
     d = series_dir / JOBS_DIR / run_id
     try:

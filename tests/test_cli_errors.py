@@ -190,7 +190,7 @@ def test_multirun_flag_among_the_overrides_works(tmp_path):
     r = cli("run", "trial=calibration", "-m", "seed=0,1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (series,) = list((tmp_path / "runs").glob("series-*"))
-    assert len([d for d in series.iterdir() if d.is_dir()]) == 2
+    assert len([d for d in series.iterdir() if d.is_dir() and not d.name.startswith(".")]) == 2
 
 
 def test_continuous_hop_beyond_the_physics_bound_is_refused(tmp_path):

@@ -294,11 +294,16 @@ def _wait_running(runs: Path, n: int, p: subprocess.Popen, timeout: float = 120)
 
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm-cli"])
 def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
-    """Ctrl-C in a terminal: SIGINT to the whole process group (the CLI and its joblib
-    workers). SIGTERM to the CLI alone: the series' stop marker stops the workers. Either
-    way: the running trials end aborted with complete files, the queued one never
-    starts, exit 130 — and the series can be resumed (Ctrl-C case)."""
-    args = ["-m", TWO, *LONG, "seed=0,1,2"]
+    """Ctrl-C in a terminal: SIGINT to the whole process group — the CLI and all its
+    joblib workers, here one of them idle (3 workers, 2 trials): an idle worker that died
+    of it would make joblib abort the series and kill the others mid-record. SIGTERM to
+    the CLI alone (2 workers, 3 trials): the series' stop marker stops the workers and
+    the queued trial never starts. Either way the running trials end aborted with
+    complete files, exit 130 — and the series can be resumed (Ctrl-C case)."""
+    if how == "ctrl-c":
+        args = ["-m", "hydra.launcher.n_jobs=3", *LONG, "seed=0,1"]
+    else:
+        args = ["-m", TWO, *LONG, "seed=0,1,2"]
     p = _start(tmp_path, *args)
     _wait_running(tmp_path / "runs", 2, p)
     time.sleep(0.3)
@@ -311,7 +316,8 @@ def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
     assert "Traceback" not in err + out
     (series,) = series_dirs(tmp_path / "runs")
     rec = record(series)
-    assert rec["state"] == "stopped" and counts(rec) == {"aborted": 2, "not_run": 1}
+    assert rec["state"] == "stopped"
+    assert counts(rec) == ({"aborted": 2} if how == "ctrl-c" else {"aborted": 2, "not_run": 1})
     dirs = trial_dirs(series)
     assert len(dirs) == 2
     for d in dirs:
@@ -324,9 +330,9 @@ def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
     r = cli(*args, "resume=true", cwd=tmp_path)
     assert r.returncode == 0, (r.stdout, r.stderr)
     rec = record(series)
-    assert counts(rec) == {"completed": 3} and rec["runs"][-1]["skipped"] == 0
+    assert counts(rec) == {"completed": 2} and rec["runs"][-1]["skipped"] == 0
     now = trial_dirs(series)
-    assert len(now) == 3 and all(summary(d)["status"] == "completed" for d in now)
+    assert len(now) == 2 and all(summary(d)["status"] == "completed" for d in now)
     # the stopped attempts are kept aside, out of the series' trials
     aside = sorted((series / ".superseded").glob("*/*"))
     assert sorted(d.name for d in aside) == sorted(d.name for d in dirs)
