@@ -38,6 +38,11 @@ hydra:
         ramiel-lab run trial=calibration
         ramiel-lab run trial=calibration robot.instance.seed=3 results_dir=/data/runs
         ramiel-lab run -m trial=calibration robot.instance.seed='range(4)'
+        ramiel-lab run -m trial=continuous_hop seed='range(16)' hydra.launcher.n_jobs=2
+        ramiel-lab run -m trial=continuous_hop seed='range(16)' resume=true   # finish a stopped series
+        ramiel-lab run -m hydra/launcher=slurm trial=continuous_hop seed='range(64)'
+      A series (-m) runs its trials in parallel (hydra/launcher: joblib, submitit_local, slurm) into
+      results_dir/series-<id>/ with series.json; resume=true|SERIES_DIR skips the trials already done.
       Hydra's own flags: ramiel-lab run --hydra-help
     template: |
       ${hydra.help.header}

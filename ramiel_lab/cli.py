@@ -293,6 +293,9 @@ def run(hydra_args: tuple[str, ...]) -> None:
       ramiel-lab run trial=calibration
       ramiel-lab run trial=calibration robot.instance.seed=3 results_dir=/data/runs
       ramiel-lab run -m trial=calibration robot.instance.seed='range(4)'
+      ramiel-lab run -m trial=continuous_hop seed='range(16)' hydra.launcher.n_jobs=2
+      ramiel-lab run -m trial=continuous_hop seed='range(16)' resume=true  # after Ctrl-C
+      ramiel-lab run -m hydra/launcher=slurm trial=continuous_hop seed='range(64)'
       ramiel-lab run trial=calibration --cfg job      # print the composed config
       ramiel-lab run --help                           # Hydra's help: groups, options
     """
