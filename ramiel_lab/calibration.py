@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import CalibrationError, describe_os_error, writable_dir_problem
 from .robot import N_WIRES
-from .schemas import STALE_RESIDUAL_M
+from .schemas import STALE_RESIDUAL_M  # noqa: F401 - re-exported; the config default too
 
 SCHEMA_VERSION = 1
 #: in simulation a trial still runs (with a warning) on a calibration whose misfit is at

@@ -121,7 +121,7 @@ def _validate(argv: list[str], *, check_results: bool = True,
                                            .startswith("hydra")], multirun=args.multirun)
     except RamielError as e:
         fail(str(e), e.exit_code)
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001
         fail(describe_config_error(e))
     return cfg
 
@@ -150,7 +150,7 @@ def _parse_run_args(argv: list[str]) -> _RunArgs:
     args = arg_parser.parse_args(argv)
     try:
         parsed = OverridesParser.create().parse_overrides(args.overrides)
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
         fail(describe_config_error(e))
     out = _RunArgs(args, [], [], [], [], [])
     for o in parsed:
@@ -203,7 +203,7 @@ def _prepare_series(cfg: Any, argv: list[str], resume: Optional[str]) -> Any:
         try:
             sweep_dir = Path(str(compose_config(ra.first + ra.hydra, return_hydra_config=True)
                                  .hydra.sweep.dir))
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001
             fail(f"hydra.sweep.dir cannot be resolved before the series starts: "
                  f"{describe_config_error(e)}")
     launcher = "joblib"
@@ -231,7 +231,7 @@ def _check_output_dir(overrides: list[str], *, multirun: bool) -> None:
     try:
         hcfg = compose_config(overrides, return_hydra_config=True).hydra
         out = Path(str(hcfg.sweep.dir if multirun else hcfg.run.dir))
-    except Exception:
+    except Exception:  # noqa: BLE001 - resolved by Hydra at run time (e.g. ${hydra.job...})
         return
     key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
     if out.exists() and not out.is_dir():
@@ -344,10 +344,10 @@ def run(hydra_args: tuple[str, ...]) -> None:
         if isinstance(e, (HydraException, OmegaConfBaseException)):
             fail(describe_config_error(e))
         raise
-    except BaseException:  # a stop outside the series' own handling (e.g. start-up)
+    except BaseException as e:  # a stop outside the series' own handling (Hydra start-up)
         if series is not None:
-            series.stopped = True
-            series.finish()
+            series.stopped = series.stopped or isinstance(e, KeyboardInterrupt)
+            series.finish(error=None if series.stopped else e)
         raise
     if series is not None:
         code = series.finish()
@@ -448,7 +448,7 @@ def recover(run_dirs: tuple[Path, ...]) -> None:
         summarize = None
         try:  # the trial's own metrics (hop counts, heights) and events for what was recorded
             summarize = trial_summarizer(load_trial(str(read_provenance(d)["trial"])))
-        except Exception:
+        except Exception:  # noqa: BLE001 - recovery must work even if the plugin is gone
             pass
         try:
             report = _recover(d, summarize=summarize)

@@ -203,7 +203,7 @@ def read_trial_folder(d: Path) -> TrialFolder:
             row = pq.read_table(d / SUMMARY_FILE, columns=["status", "status_reason"]
                                 ).to_pylist()[0]
             tf.status, tf.status_reason = row["status"], row["status_reason"] or ""
-        except Exception:
+        except Exception:  # noqa: BLE001 - an unreadable summary: not done, shown as such
             tf.status = None
     tf.complete = tf.status is not None and not tf.running and not is_incomplete(d)
     return tf
@@ -592,7 +592,7 @@ class _Stopper:
         self.old_int: Any = None
         self.old_term: Any = None
 
-    def _handler(self, signum: int, frame: Any) -> None:  # noqa: ARG002
+    def _handler(self, signum: int, frame: Any) -> None:
         self.on_stop(signum)
 
     def start(self) -> None:
@@ -737,7 +737,7 @@ class _Progress:
         while not self.done.wait(self.INTERVAL_S):
             try:
                 self._update()
-            except Exception:
+            except Exception:  # noqa: BLE001 - the progress line must never end a series
                 pass
 
     def _update(self) -> None:
@@ -898,7 +898,7 @@ def _run(cfg: Any, run_dir: Path, out: dict[str, Any], echo: Callable[[str], Non
         out.update(status="error", error=str(e))
         echo(f"error: {' '.join(_job_overrides())}: {e}")
         return
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001 - a bug: the runner recorded a fault if it could
         import logging
 
         from .errors import ECHOED
@@ -927,5 +927,5 @@ def _job_overrides() -> list[str]:
         from hydra.core.hydra_config import HydraConfig
 
         return list(HydraConfig.get().overrides.task)
-    except Exception:
+    except Exception:  # noqa: BLE001
         return []
