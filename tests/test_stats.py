@@ -62,10 +62,12 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     if not (keep and len(list(root.glob("series-*"))) == 2):
         shutil.rmtree(root, ignore_errors=True)
         base.mkdir(parents=True, exist_ok=True)
-        _run(["run", "-m", "trial=continuous_hop", "trial.hops=1,2", f"results_dir={root}"],
-             base)
-        _run(["run", "-m", "trial=continuous_hop", "trial.hops=2,4", "trial.hop_height_m=0.3",
-              "seed=1", f"results_dir={root}"], base)
+        # one worker (series run in parallel by default): the trials' start times, and so
+        # the tables' trial order checked below, are the sweep's order
+        _run(["run", "-m", "hydra.launcher.n_jobs=1", "trial=continuous_hop", "trial.hops=1,2",
+              f"results_dir={root}"], base)
+        _run(["run", "-m", "hydra.launcher.n_jobs=1", "trial=continuous_hop", "trial.hops=2,4",
+              "trial.hop_height_m=0.3", "seed=1", f"results_dir={root}"], base)
     series = sorted(root.glob("series-*"))
     assert len(series) == 2
     return {"base": base, "root": root, "A": series[0], "B": series[1]}
