@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import mujoco
@@ -17,9 +18,19 @@ J_TOL = 1e-12  # MuJoCo ten_J vs analytic, measured ~2e-15
 FD_TOL = 1e-7
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def kin(robot):
+    # function scope (construction is cheap): every test then runs __init__, so mutation
+    # testing also tries __init__'s mutants against every test here (docs/testing.md)
     return WireKinematics(robot)
+
+
+def _off_axis(robot):
+    """The same robot with its leg attachments moved off the leg axis (the real ones all sit
+    on it, at x = y = 0, where half of each rotation matrix never multiplies anything)."""
+    offsets = np.array([[0.03, -0.02, 0.01], [-0.025, 0.015, -0.02], [0.01, 0.035, 0.0],
+                        [-0.03, -0.01, 0.02], [0.02, 0.025, -0.01], [0.015, -0.03, 0.015]])
+    return dataclasses.replace(robot, leg_anchors_m=robot.leg_anchors_m + offsets)
 
 
 def _poses(robot, n=300, seed=1):
@@ -28,7 +39,11 @@ def _poses(robot, n=300, seed=1):
     return np.vstack([corners, rng.uniform(robot.q_min, robot.q_max, size=(n, 3))])
 
 
-def test_g_equals_mujoco_tendon_length(robot, backend_cfg, kin):
+@pytest.mark.parametrize("geometry", ["as_built", "off_axis_leg_anchors"])
+def test_g_equals_mujoco_tendon_length(robot, backend_cfg, geometry):
+    if geometry == "off_axis_leg_anchors":
+        robot = _off_axis(robot)
+    kin = WireKinematics(robot)
     m = build_model(robot, backend_cfg)
     d = mujoco.MjData(m)
     ix = ModelIndex.of(m, robot)
@@ -72,6 +87,31 @@ def test_solve_pose_inverts_g(robot, kin):
     for q in _poses(robot, n=20, seed=4):
         q_hat, res = kin.solve_pose(kin.lengths(q))
         np.testing.assert_allclose(q_hat, q, atol=1e-9)
+        assert np.abs(res).max() < 1e-12  # consistent lengths: reproduced exactly
+
+
+def test_solve_pose_true_pose_is_a_fixed_point(robot, kin):
+    """Started at the pose that produced the lengths, one Gauss-Newton step stays there
+    (from the default start, one step is far from enough)."""
+    for q in _poses(robot, n=10, seed=8):
+        q_hat, res = kin.solve_pose(kin.lengths(q), q0=q, iters=1)
+        np.testing.assert_allclose(q_hat, q, rtol=0, atol=1e-12)
+        assert np.abs(res).max() < 1e-12
+
+
+def test_solve_pose_inconsistent_lengths_least_squares(robot, kin):
+    """Six measured lengths, three joints: with measurement noise no pose fits exactly. The
+    answer is the least-squares pose: residual r = g(q̂) − L ≠ 0 with J_m(q̂)ᵀ r = 0 (first-
+    order optimality), ‖r‖ no larger than at nearby poses, and q̂ close to the true pose."""
+    rng = np.random.default_rng(9)
+    for q in _poses(robot, n=10, seed=10):
+        noisy = kin.lengths(q) + rng.normal(scale=1e-3, size=6)
+        q_hat, res = kin.solve_pose(noisy)
+        assert np.linalg.norm(res) > 1e-5  # not reproducible: 6 equations, 3 unknowns
+        assert np.abs(kin.jacobian(q_hat).T @ res).max() < 1e-8  # ‖r‖ ~ 1e-3
+        for dq in rng.normal(scale=1e-4, size=(20, 3)):
+            assert np.linalg.norm(res) <= np.linalg.norm(kin.lengths(q_hat + dq) - noisy)
+        assert np.abs(q_hat - q).max() < 0.05
 
 
 # ----------------------------------------------------------------------- spanning
