@@ -188,12 +188,14 @@ class TensionSolver(abc.ABC):
         return TensionSolution(f, -(jac_m.T @ f), False, status)
 
     def _last_resort(self, jac_m: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Only if a fallback solver fails outright: clipped regularised least squares."""
+        """Only if a fallback solver fails outright: regularised least squares, which
+        solve() clips into the box like any other answer."""
         w2 = self.w2
         h = (jac_m * w2) @ jac_m.T + self.eps * np.eye(N_WIRES)
         f = np.linalg.solve(h, -(jac_m * w2) @ tau)
-        f = np.nan_to_num(f, nan=self.f_min, posinf=self.f_max, neginf=self.f_min)
-        return np.clip(f, self.f_min, self.f_max)
+        # overflowing (finite but absurd) input can make f NaN or ±inf: NaN -> 0 and ±inf ->
+        # ±largest float, both of which the clip in solve() turns into f_min or f_max
+        return np.nan_to_num(f)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(f_min_n={self.f_min}, f_max_n={self.f_max}, "
