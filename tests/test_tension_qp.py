@@ -385,6 +385,22 @@ def test_non_default_bounds_are_honoured(kin, name):
         assert sol.tension_n.min() >= 20.0 and sol.tension_n.max() <= 150.0
 
 
+@pytest.mark.parametrize("name", ["daqp", "cvxpy"])
+def test_zero_jacobian_gives_least_tension(name):
+    """No wire can act (J_m = 0): τ = 0 is met by any f, so the least-norm one, f_min
+    everywhere; any other τ is unreachable and the fallback keeps the least tension too."""
+    s = make_tension_solver({"solver": name})
+    jac = np.zeros((6, 3))
+    sol = s.solve(jac, np.zeros(3))
+    assert sol.status == "optimal"
+    np.testing.assert_allclose(sol.tension_n, F_MIN, atol=1e-7)
+    for tau in (np.array([1.0, -2.0, 100.0]), np.array([0.0, 0.0, 1e4])):
+        sol = s.solve(jac, tau)
+        assert sol.status == "fallback"
+        np.testing.assert_allclose(sol.tension_n, F_MIN, atol=1e-6)
+        np.testing.assert_array_equal(sol.tau_achieved, 0.0)
+
+
 # --------------------------------------------------------------------------- failure handling
 
 
@@ -421,6 +437,9 @@ def test_qp_failure_is_not_trusted_and_last_resort_answers():
     _check_common(sol, _OPEN_JAC)
     np.testing.assert_allclose(sol.tension_n, _OPEN_F, atol=1e-2)  # ε = 1e-4 bias
     np.testing.assert_allclose(sol.tau_achieved, tau, atol=1e-2)
+    # ...and the bias is ridge shrinkage: the ε-regularised answer is the shorter one
+    assert np.linalg.norm(_OPEN_F) - 1e-2 < np.linalg.norm(sol.tension_n) < np.linalg.norm(
+        _OPEN_F)
 
 
 def test_last_resort_clips_into_the_box(kin):
