@@ -85,7 +85,7 @@ def test_jacobian_matches_central_differences(robot, kin):
 
 def test_solve_pose_inverts_g(robot, kin):
     for q in _poses(robot, n=20, seed=4):
-        q_hat, _res = kin.solve_pose(kin.lengths(q))
+        q_hat, res = kin.solve_pose(kin.lengths(q))
         np.testing.assert_allclose(q_hat, q, atol=1e-9)
         assert np.abs(res).max() < 1e-12  # consistent lengths: reproduced exactly
 

@@ -109,11 +109,10 @@ def test_config_from_a_mapping_is_normalised():
     assert s.cfg == TensionQPConfig(f_max_n=100.0) and s.cfg.solver == d.solver
 
 
-def test_config_from_an_object_with_some_attributes():
-    """Any object with attributes (e.g. a partial config node): missing ones default."""
-    from types import SimpleNamespace
-
-    s = make_tension_solver(SimpleNamespace(solver="cvxpy", f_max_n=100.0))
+def test_config_from_a_partial_node():
+    """A plain dict or a partial config node: the keys it has are used, missing ones
+    default."""
+    s = make_tension_solver({"solver": "cvxpy", "f_max_n": 100.0})
     assert s.name == "cvxpy" and s.cfg == TensionQPConfig(solver="cvxpy", f_max_n=100.0)
     partial = OmegaConf.create({"fallback_reg": 1e-3})
     assert make_tension_solver(partial).cfg == TensionQPConfig(fallback_reg=1e-3)
