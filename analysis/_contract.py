@@ -1,41 +1,25 @@
 """The results-store contract this package reads: file names, columns, metadata keys.
 
-Only names are taken from the core (``ramiel_lab.results``, becoming the package
-``ramiel_lab.results`` with ``contract.py``); everything is read with pyarrow here, never
-through the core's readers (they repair folders on read, and ``stats`` must never write to
-a folder it reads).
+Only names are taken from the core (:mod:`ramiel_lab.results.contract`); the files are read
+with pyarrow here, so ``stats`` needs nothing of the store but its contract (and, like the
+core's readers, never writes to a folder it reads).
 """
 
 from __future__ import annotations
 
-try:  # the refactored store (ramiel_lab/results/contract.py)
-    from ramiel_lab.results.contract import (  # type: ignore[import-not-found,unused-ignore]
-        CONFIG_FILE,
-        EVENT_COLUMNS,
-        EVENTS_FILE,
-        LOCK_FILE,
-        META_PREFIX,
-        PARTS_DIR,
-        PROVENANCE_FILE,
-        STATUSES,
-        SUMMARY_COLUMNS,
-        SUMMARY_FILE,
-        TIMESERIES_FILE,
-    )
-except ImportError:  # today's single module
-    from ramiel_lab.results import (  # type: ignore[no-redef,unused-ignore]
-        CONFIG_FILE,
-        EVENT_COLUMNS,
-        EVENTS_FILE,
-        LOCK_FILE,
-        META_PREFIX,
-        PARTS_DIR,
-        PROVENANCE_FILE,
-        STATUSES,
-        SUMMARY_COLUMNS,
-        SUMMARY_FILE,
-        TIMESERIES_FILE,
-    )
+from ramiel_lab.results.contract import (
+    CONFIG_FILE,
+    EVENT_COLUMNS,
+    EVENTS_FILE,
+    LOCK_FILE,
+    META_PREFIX,
+    PARTS_DIR,
+    PROVENANCE_FILE,
+    STATUSES,
+    SUMMARY_COLUMNS,
+    SUMMARY_FILE,
+    TIMESERIES_FILE,
+)
 
 #: Metadata keys (without the prefix) this package reads.
 KV_CONFIG = "config"

@@ -8,7 +8,8 @@
 
 Nothing here reads :attr:`SensorReading.truth`. Slack wires are flagged from
 ``SensorReading.tension_meas_n``: in simulation that is an ideal load cell (the rope force,
-DESIGN.md §4); a hardware backend must report a rope-force estimate there (motor current
+DESIGN.md §4) — simulator truth in disguise, a known deviation from the sensing rule that
+issue 9 removes; a hardware backend must report a rope-force estimate there (motor current
 minus the spool's inertial force), not the commanded current, or slack goes unseen. An
 encoder-only detector (length beyond g(q̂) by a deadband) was tried and made the estimate
 run away (it down-weights the wires that disagree with a wrong estimate); not used.
