@@ -1,10 +1,11 @@
-# ramiel-lab top-level config. Groups: trial, backend, robot. See `ramiel-lab run --help`.
+# ramiel-lab top-level config. Groups: trial, backend, plant, robot. See `ramiel-lab run --help`.
 defaults:
   - ramiel_schema
   - robot: ramiel
   - estimator: default
   - controller: default
   - backend: mujoco
+  - plant: ideal
   - trial: calibration
   - _self_
   # a series (-m) runs its trials in parallel, one worker per core (hydra.launcher.n_jobs

@@ -31,6 +31,7 @@ import numpy as np
 
 from .errors import BackendStateError
 from .robot import N_WIRES, RobotParams
+from .schemas import plant_config
 
 
 class CommandMode(str, enum.Enum):
@@ -128,9 +129,14 @@ class Backend(ABC):
     is_simulation: ClassVar[bool] = False
 
     def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, plant: Any = None) -> None:
+        """``robot``: the nominal model (what the controller believes). ``plant``: how a
+        simulated robot differs from it and what its sensors do (``cfg.plant``,
+        :class:`ramiel_lab.schemas.PlantConfig`; None = ``plant=ideal``'s defaults).
+        A hardware backend ignores ``plant``: the real robot is the plant."""
         self.cfg = cfg
         self.robot = robot
+        self.plant_cfg = plant_config(plant)
         self.control_dt_s = 1.0 / float(control_rate_hz)
         self.rng = rng
         self._state = _State.NEW

@@ -26,6 +26,7 @@ from .schemas import (
     LandingLegConfig,
     LegConfig,
     MotorConfig,
+    PlantConfig,
     RamielConfig,
     RobotConfig,
     TrialConfig,
@@ -46,6 +47,7 @@ __all__ = [
     "LandingLegConfig",
     "LegConfig",
     "MotorConfig",
+    "PlantConfig",
     "RamielConfig",
     "RobotConfig",
     "StandGains",
@@ -65,5 +67,6 @@ def register_schemas() -> None:
     cs.store(group="robot", name="base_robot", node=RobotConfig)
     cs.store(group="estimator", name="base_estimator", node=EstimatorConfig)
     cs.store(group="controller", name="base_controller", node=ControllerConfig)
+    cs.store(group="plant", name="base_plant", node=PlantConfig)
     cs.store(group="controller/stand", name="base_stand", node=StandGains)
     cs.store(group="controller/hop", name="base_hop", node=HopGains)

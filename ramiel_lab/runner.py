@@ -323,7 +323,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
         rng = np.random.default_rng(int(cfg.seed))
         try:  # a backend that cannot be built from this config is a config error
             backend = backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz,
-                                  rng=rng)
+                                  rng=rng, plant=cfg.get("plant"))
             backend.connect()
         except (ValueError, TypeError) as e:
             raise ConfigError(f"backend {cfg.backend.name!r} cannot be built from this "

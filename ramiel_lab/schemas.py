@@ -128,6 +128,95 @@ class RobotConfig:
     seated_slide_m: float = MISSING
 
 
+# --------------------------------------------------------------------------- plant
+
+# The simulated plant: how the robot a simulation (or the CAN emulator) moves and senses
+# differs from the nominal model ``robot`` that the estimator and controller use.
+# ``conf/plant/ideal.yaml`` (the default) is the nominal robot with honest, mildly noisy
+# sensors; ``conf/plant/lab.yaml`` adds the losses and disturbances fitted to the paper
+# (``analysis/fit_lab_plant.py``, docs/plant.md). Every loss has an ``enabled`` switch.
+
+
+@dataclass
+class PlantSensorsConfig:
+    """What the robot's sensors report, and how badly (noise from the trial rng)."""
+
+    # motor encoders: wound length quantised to robot.motor.encoder_counts_per_rev
+    encoder_quantise: bool = True
+    encoder_noise_m: float = 0.0  # extra white noise on the wound length (std)
+    # winding speed from 1 kHz count differences: ~1.5 mm/s steps, ~0.5 mm/s RMS
+    encoder_speed_noise_mps: float = 0.0005
+    current_noise_a: float = 0.05  # measured motor current, white (std)
+    # body IMU, sampled at imu_rate_hz and held between samples
+    imu_rate_hz: float = 1000.0
+    imu_acc_noise_std_mps2: float = 0.05
+    imu_gyro_noise_std_radps: float = 0.003
+    imu_acc_bias_std_mps2: float = 0.0  # constant per trial, drawn at connect()
+    imu_gyro_bias_std_radps: float = 0.0  # constant per trial, drawn at connect()
+    # RealSense T265 visual-inertial odometry: body pose and velocity at t265_rate_hz,
+    # reported t265_latency_s late, with white noise, a constant bias and a random-walk drift
+    t265_rate_hz: float = 200.0
+    t265_latency_s: float = 0.0
+    t265_pos_noise_std_m: float = 0.001
+    t265_vel_noise_std_mps: float = 0.01
+    t265_vel_bias_std_mps: float = 0.0  # constant per trial
+    t265_pos_drift_mps_per_sqrt_s: float = 0.0  # position random walk (std after 1 s)
+    t265_att_noise_std_rad: float = 0.002
+
+
+@dataclass
+class TransitFrictionConfig:
+    """Friction where a wire passes its transit point (a bearing in the wire module):
+    capstan-type, T_motor side = T_leg side * exp(mu * wrap * sign(winding speed)), plus a
+    viscous force on the wire. The paper blames it for its 0.3-0.4 m jump shortfall."""
+
+    enabled: bool = False
+    mu: float = 0.0  # capstan friction coefficient
+    wrap_angle_rad: float = 1.5708  # wrap of the wire around the transit bearing
+    viscous_ns_per_m: float = 0.0  # viscous wire force per wire speed
+    smooth_speed_mps: float = 0.01  # sign(v) ~ tanh(v / this): no chatter at rest
+
+
+@dataclass
+class RopeConfig:
+    """Rope compliance. Disabled: the model's stiff default (robot.wire.solreflimit_*)."""
+
+    compliance_enabled: bool = False
+    elongation_at_max_tension: float = 0.01  # Table I: ~1 % at 230 N
+    damping_ratio: float = 0.5  # of the rope's axial mode
+
+
+@dataclass
+class TetherConfig:
+    """The power cable hung from a point at height ``anchor_m[2]`` (the paper: 2 m): slack
+    it pulls with its hanging weight only; taut it pulls like a spring towards the anchor."""
+
+    enabled: bool = False
+    anchor_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 2.0])  # world
+    length_m: float = 1.6  # cable length from the hanging point to the body
+    stiffness_n_per_m: float = 300.0  # once taut
+    damping_ns_per_m: float = 10.0
+    mass_kg_per_m: float = 0.15  # its hanging weight pulls down on the body
+
+
+@dataclass
+class PlantConfig:
+    name: str = "ideal"
+    # ---- the robot as built, against the nominal model (robot.*) ----
+    body_mass_scale: float = 1.0
+    leg_mass_scale: float = 1.0
+    inertia_scale: float = 1.0  # body and leg moments of inertia
+    anchor_error_m: float = 0.0  # each anchor coordinate off by up to +- this (robot.instance.seed)
+    rotor_inertia_scale: float = 1.0
+    landing_spring_scale: float = 1.0
+    # ---- transport: a command reaches the motors this many control ticks later ----
+    command_delay_ticks: int = 1  # the CAN round trip, one control period
+    sensors: PlantSensorsConfig = field(default_factory=PlantSensorsConfig)
+    transit_friction: TransitFrictionConfig = field(default_factory=TransitFrictionConfig)
+    rope: RopeConfig = field(default_factory=RopeConfig)
+    tether: TetherConfig = field(default_factory=TetherConfig)
+
+
 # --------------------------------------------------------------------------- calibration
 
 #: RMS misfit of six calibrated wire lengths to one pose above which a calibration looks
@@ -166,6 +255,7 @@ class RamielConfig:
     robot: RobotConfig = MISSING
     estimator: Any = MISSING
     controller: Any = MISSING
+    plant: PlantConfig = field(default_factory=PlantConfig)
     seed: int = 0  # trial RNG: sensor noise, disturbances
     results_dir: str = "runs"
     calibration: str = "latest"  # "latest" or a path to a calibration.json / its folder
@@ -203,3 +293,25 @@ def as_dataclass(cfg: Any, cls: type[T]) -> T:
         known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
         return cls(**{k: v for k, v in cfg.items() if k in known})
     raise ConfigError(f"expected a {cls.__name__} config, got {type(cfg).__name__}")
+
+
+def plant_config(plant: Any = None) -> PlantConfig:
+    """A :class:`PlantConfig` from ``cfg.plant`` (DictConfig), a (nested) mapping, a
+    PlantConfig, or None (``plant=ideal``'s defaults). Unknown keys raise ConfigError."""
+    if isinstance(plant, PlantConfig):
+        return plant
+    if plant is None:
+        return PlantConfig()
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(PlantConfig), plant)
+    except Exception as e:  # noqa: BLE001 - OmegaConf's key/type errors vary
+        raise ConfigError(f"plant: {one_line_omegaconf(e)}") from None
+    obj = OmegaConf.to_object(merged)
+    assert isinstance(obj, PlantConfig)
+    return obj
+
+
+def one_line_omegaconf(e: Exception) -> str:
+    """The first line of an OmegaConf error (its full message spans several)."""
+    return str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+

@@ -415,6 +415,41 @@ def validate_estimator(cfg: Any) -> None:
     number(cfg, f"{e}.madgwick_beta", ge=0, unit="1/s")
 
 
+def validate_plant(cfg: Any) -> None:
+    """``cfg.plant`` (absent = the defaults): scales positive, noise levels and losses
+    non-negative, rates positive."""
+    if get(cfg, "plant", None) is None:
+        return
+    p = "plant"
+    for k in ("body_mass_scale", "leg_mass_scale", "inertia_scale", "rotor_inertia_scale",
+              "landing_spring_scale"):
+        number(cfg, f"{p}.{k}", gt=0, unit="")
+    number(cfg, f"{p}.anchor_error_m", ge=0, lt=0.02)
+    number(cfg, f"{p}.command_delay_ticks", ge=0, le=100, integer=True, unit="")
+    s = f"{p}.sensors"
+    for k in ("encoder_noise_m", "encoder_speed_noise_mps", "current_noise_a",
+              "imu_acc_noise_std_mps2", "imu_gyro_noise_std_radps", "imu_acc_bias_std_mps2",
+              "imu_gyro_bias_std_radps", "t265_latency_s", "t265_pos_noise_std_m",
+              "t265_vel_noise_std_mps", "t265_vel_bias_std_mps",
+              "t265_pos_drift_mps_per_sqrt_s", "t265_att_noise_std_rad"):
+        number(cfg, f"{s}.{k}", ge=0)
+    number(cfg, f"{s}.imu_rate_hz", gt=0, unit="Hz")
+    number(cfg, f"{s}.t265_rate_hz", gt=0, unit="Hz")
+    f = f"{p}.transit_friction"
+    number(cfg, f"{f}.mu", ge=0, lt=2, unit="")
+    number(cfg, f"{f}.wrap_angle_rad", ge=0, le=2 * math.pi)
+    number(cfg, f"{f}.viscous_ns_per_m", ge=0, unit="N s/m")
+    number(cfg, f"{f}.smooth_speed_mps", gt=0)
+    number(cfg, f"{p}.rope.elongation_at_max_tension", gt=0, lt=0.1, unit="")
+    number(cfg, f"{p}.rope.damping_ratio", ge=0, unit="")
+    t = f"{p}.tether"
+    numbers(cfg, f"{t}.anchor_m", 3)
+    number(cfg, f"{t}.length_m", gt=0)
+    number(cfg, f"{t}.stiffness_n_per_m", ge=0, unit="N/m")
+    number(cfg, f"{t}.damping_ns_per_m", ge=0, unit="N s/m")
+    number(cfg, f"{t}.mass_kg_per_m", ge=0, unit="kg/m")
+
+
 # --------------------------------------------------------------------------- all of it
 
 
@@ -432,6 +467,7 @@ def validate_config(cfg: Any, *, trial_cls: type | None = None,
     validate_robot(cfg)
     validate_controller(cfg)
     validate_estimator(cfg)
+    validate_plant(cfg)
     trial_cls = trial_cls or load_trial(str(get(cfg, "trial.name")))
     backend_cls = backend_cls or load_backend(str(get(cfg, "backend.name")))
     for cls in (trial_cls, backend_cls):

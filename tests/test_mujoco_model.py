@@ -55,8 +55,8 @@ def test_seated_one_second_without_warnings(make_backend):
     assert np.abs(be.data.qvel).max() < 1e-3  # settled
     np.testing.assert_allclose(r.truth.body_pos_m, t0.body_pos_m, atol=1e-4)
     # level and still: gravity straight up, no rate (5 sigma of the configured noise)
-    acc_tol = 5 * be.cfg.imu_acc_noise_std_mps2 + 1e-9
-    gyro_tol = 5 * be.cfg.imu_gyro_noise_std_radps + 1e-9
+    acc_tol = 5 * be.sensors_cfg.imu_acc_noise_std_mps2 + 1e-9
+    gyro_tol = 5 * be.sensors_cfg.imu_gyro_noise_std_radps + 1e-9
     np.testing.assert_allclose(r.imu_acc_mps2, [0.0, 0.0, 9.81], atol=acc_tol)
     assert np.abs(r.imu_gyro_radps).max() < gyro_tol
     # MuJoCo's CoG = Table I's masses placed by the pose: the 9.8 kg body at the gimbal
@@ -110,7 +110,7 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend):
     # 1 A makes 230 N / 50 A = 4.6 N (Table I), less at most the 0.05 N spool friction
     assert rope[i] == pytest.approx(230.0 / 50.0, abs=0.06)
     # the spool has stopped (reading = truth + the configured speed noise)
-    assert abs(r.winding_speed_mps[i]) < 5 * be.cfg.encoder_speed_noise_mps + 1e-6
+    assert abs(r.winding_speed_mps[i]) < 5 * be.sensors_cfg.encoder_speed_noise_mps + 1e-6
     assert np.all(np.delete(rope, i) == 0.0)
     # a taut rope stretches a measurable, bounded amount: at 4.6 N this model's rope
     # (solreflimit 3 ms) stretches 13 um on wire 3 (20 um on a lifting wire); a rigid

@@ -112,7 +112,7 @@ def test_hydra_app_does_not_import_the_cli():
     ("estimator.wire_length_std_m=0", "estimator.wire_length_std_m=0.0 must be > 0 m"),
     ("estimator.implementation=quick", "estimator.implementation='quick' must be one of fast"),
     ("backend.physics_rate_hz=1500", "integer multiple of control_rate_hz"),
-    ("backend.imu_gyro_noise_std_radps=-0.1", "backend.imu_gyro_noise_std_radps=-0.1"),
+    ("plant.sensors.imu_gyro_noise_std_radps=-0.1", "plant.sensors.imu_gyro_noise_std_radps=-0.1"),
 ])
 def test_bad_physical_value_names_key_and_range(override, needle):
     cfg = compose_config(["trial=continuous_hop", override])

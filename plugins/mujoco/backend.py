@@ -84,8 +84,9 @@ class MujocoBackend(Backend):
     is_simulation = True
 
     def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
-                 rng: np.random.Generator) -> None:
-        super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng)
+                 rng: np.random.Generator, plant: Any = None) -> None:
+        super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng, plant=plant)
+        self.sensors_cfg = self.plant_cfg.sensors
         cfg = self.cfg = as_dataclass(cfg, MujocoBackendConfig)  # DictConfig access costs µs
         n = substeps(cfg.physics_rate_hz, control_rate_hz)
         if cfg.start_pose not in _START_POSES:
@@ -124,7 +125,7 @@ class MujocoBackend(Backend):
         self.xml_hash = model_hash(spec.to_xml())
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model, self.robot)
-        c = self.cfg
+        c = self.sensors_cfg
         self._acc_bias = self.rng.normal(0.0, c.imu_acc_bias_std_mps2, 3)
         self._gyro_bias = self.rng.normal(0.0, c.imu_gyro_bias_std_radps, 3)
         self._vel_bias = self.rng.normal(0.0, c.t265_vel_bias_std_mps, 3)
@@ -260,11 +261,6 @@ class MujocoBackend(Backend):
         v.number(cfg, f"{b}.jig_height_m", gt=0)
         v.numbers(cfg, f"{b}.jig_solref", 2, gt=0, unit="", what="time constant, damping ratio")
         v.numbers(cfg, f"{b}.jig_solimp", 5, unit="")
-        for k in ("encoder_noise_m", "encoder_speed_noise_mps", "current_noise_a",
-                  "imu_acc_noise_std_mps2", "imu_gyro_noise_std_radps", "imu_acc_bias_std_mps2",
-                  "imu_gyro_bias_std_radps", "t265_vel_noise_std_mps", "t265_vel_bias_std_mps",
-                  "t265_latency_s"):
-            v.number(cfg, f"{b}.{k}", ge=0, unit="")
         if bool(v.get(cfg, "viewer", False)) and missing_display():
             raise ConfigError(missing_display())
         try:
@@ -492,7 +488,7 @@ class MujocoBackend(Backend):
     # ------------------------------------------------------------------ read
     def _read(self) -> SensorReading:
         self._require_model()
-        d, ix, c, rng = self.data, self.idx, self.cfg, self.rng
+        d, ix, c, rng = self.data, self.idx, self.sensors_cfg, self.rng
         s = d.qpos[ix.spool_qpos].copy()
         sd = d.qvel[ix.spool_dof].copy()
         enc = s + self.encoder_offset_m
@@ -563,7 +559,7 @@ class MujocoBackend(Backend):
         return d.site_xmat[ix.imu_site].reshape(3, 3) @ v_site
 
     def _reset_vel_buffer(self) -> None:
-        n = round(float(self.cfg.t265_latency_s) / self.control_dt_s)
+        n = round(float(self.sensors_cfg.t265_latency_s) / self.control_dt_s)
         v = self._body_vel_world()
         self._vel_buffer = collections.deque([v.copy() for _ in range(n + 1)], maxlen=n + 1)
 

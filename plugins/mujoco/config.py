@@ -38,18 +38,4 @@ class MujocoBackendConfig(BackendConfig):
     jig_height_m: float = 1.5
     jig_solref: list[float] = field(default_factory=lambda: [0.002, 1.0])
     jig_solimp: list[float] = field(default_factory=lambda: [0.95, 0.99, 0.001, 0.5, 2.0])
-
-    # ---- sensor models (noise drawn from the trial rng) ---------------------------------
-    encoder_quantise: bool = True  # round wound length to robot.motor.encoder_counts_per_rev
-    encoder_noise_m: float = 0.0  # extra white noise on the wound length (std)
-    # winding speed from 1 kHz count differences: 1.53 µm/count per ms = 1.5 mm/s steps,
-    # ~0.45 mm/s RMS (uniform), so 0.5 mm/s white
-    encoder_speed_noise_mps: float = 0.0005  # white noise on the winding speed (std)
-    current_noise_a: float = 0.0  # white noise on the measured motor current (std)
-    imu_acc_noise_std_mps2: float = 0.05
-    imu_gyro_noise_std_radps: float = 0.003
-    imu_acc_bias_std_mps2: float = 0.0  # constant per trial, drawn at connect()
-    imu_gyro_bias_std_radps: float = 0.0  # constant per trial, drawn at connect()
-    t265_vel_noise_std_mps: float = 0.01  # T265 body-velocity white noise (std, world frame)
-    t265_vel_bias_std_mps: float = 0.0  # constant per trial, drawn at connect()
-    t265_latency_s: float = 0.0  # body velocity is reported this late (rounded to ticks)
+    # the sensor models and the plant's deviations: ramiel_lab.schemas.PlantConfig (plant=)
