@@ -70,7 +70,8 @@ class AppliedCommand:
 
 @dataclass(frozen=True)
 class SimTruth:
-    """Simulator ground truth. For logging and tests only: controllers never read it."""
+    """Simulator ground truth. For logging and judging results only: controllers,
+    estimators and fault detectors never read it (a reading without it runs the same)."""
 
     q: np.ndarray  # (3,) roll, pitch [rad], slide [m]
     qd: np.ndarray  # (3,)
@@ -78,26 +79,36 @@ class SimTruth:
     cog_m: np.ndarray  # (3,) whole-robot centre of gravity, world frame
     body_pos_m: np.ndarray  # (3,) gimbal centre, world
     body_quat: np.ndarray  # (4,) w, x, y, z, world
-    wire_tension_n: np.ndarray  # (6,) rope force in the wire
+    wire_tension_n: np.ndarray  # (6,) rope force in the wire (logged as tension_true_*)
     wire_path_m: np.ndarray  # (6,) true g(q): transit point → leg anchor length
     winding_m: np.ndarray  # (6,) true spool position (no offset, no quantisation)
     body_contact: bool = False  # body or landing leg touching the floor
+    snapped: tuple[int, ...] = ()  # wires the plant has broken (the detector must find them)
 
 
 @dataclass(frozen=True)
 class SensorReading:
-    """Everything the robot's own sensors give at one control tick."""
+    """Everything the robot's own sensors give at one control tick, and nothing else.
+
+    The T265 fields hold its latest sample (``t265_t_s`` is when that pose was true: it
+    arrives ``t265`` latency late, at its own rate); the IMU fields its latest sample.
+    ``tension_est_n`` is no sensor: it is the rope force a wire module estimates from its
+    current and encoder (:class:`ramiel_lab.sensing.RopeForceEstimator`, the same on every
+    backend)."""
 
     t_s: float
     winding_m: np.ndarray  # (6,) encoder wound length, arbitrary zero per power-up
     winding_speed_mps: np.ndarray  # (6,)
     current_a: np.ndarray  # (6,) measured motor current
-    tension_meas_n: np.ndarray  # (6,) sim: rope force; hardware: from the current
+    tension_est_n: np.ndarray  # (6,) rope-force estimate from current and encoder
     imu_acc_mps2: np.ndarray  # (3,) body frame, specific force
     imu_gyro_radps: np.ndarray  # (3,) body frame
     body_vel_mps: np.ndarray  # (3,) world frame, visual-inertial odometry (T265)
+    body_pos_m: np.ndarray  # (3,) T265 pose: gimbal centre in its world frame
+    body_quat: np.ndarray  # (4,) T265 pose: body attitude w, x, y, z
+    t265_t_s: float = float("nan")  # when the T265 sample above was taken
     truth: SimTruth | None = None  # None on hardware
-    faults: tuple[str, ...] = ()  # e.g. ("wire 3 snapped",)
+    faults: tuple[str, ...] = ()  # what the backend itself reports (drive, bus, simulator)
 
 
 def _vec6(x: Any) -> np.ndarray:

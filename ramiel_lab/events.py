@@ -71,8 +71,10 @@ def ground_signal(ts: pd.DataFrame, source: Literal["contact", "detector"]) -> n
 
 def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "contact", *,
                 min_flight_s: float = 0.03, min_stance_s: float = 0.02,
-                min_jump_m: float = 0.01) -> pd.DataFrame:
+                min_jump_m: float = 0.01, cog: str = "cog") -> pd.DataFrame:
     """A row per lift-off (EVENT_COLUMNS). ``touchdown_t`` is NaN if the log ends in the air.
+    Heights from the column ``{cog}_z``: ``cog`` (the robot's own sensors, every backend)
+    or ``cog_true`` (simulation truth).
 
     A "flight" whose CoG jump height is known and below ``min_jump_m`` is no hop (the
     foot lifted off the floor by the wire pretension while the robot is seated) and is
@@ -81,7 +83,8 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
         return pd.DataFrame({c: pd.Series(dtype="int64" if c == "hop" else "float64")
                              for c in EVENT_COLUMNS})
     t = ts["t"].to_numpy(dtype=float)
-    z = ts["cog_z"].to_numpy(dtype=float) if "cog_z" in ts else np.full(len(t), np.nan)
+    zc = f"{cog}_z"
+    z = ts[zc].to_numpy(dtype=float) if zc in ts else np.full(len(t), np.nan)
     g = _debounce(ground_signal(ts, source), t, min_flight_s, min_stance_s)
     lift = np.flatnonzero(g[:-1] & ~g[1:]) + 1  # first airborne sample
     rows: list[dict[str, Any]] = []
@@ -101,8 +104,49 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
     return df.astype({"hop": "int64"} | {c: "float64" for c in EVENT_COLUMNS[1:]})
 
 
+def true_name(column: str) -> str:
+    """The name of a height column's simulation-truth twin: ``apex_cog_height_m`` →
+    ``apex_cog_height_true_m`` (the unit stays last)."""
+    return column[:-2] + "_true_m" if column.endswith("_m") else column + "_true"
+
+
+HEIGHT_COLUMNS = ("takeoff_cog_height_m", "apex_cog_height_m", "cog_jump_height_m")
+
+
+def heights_from(ts: pd.DataFrame, events: pd.DataFrame, cog: str) -> pd.DataFrame:
+    """The heights of the same hops (``events``' lift-offs and touchdowns) from another
+    CoG column, ``{cog}_z``: take-off = the last sample before lift-off, apex = the
+    highest one until touchdown (as :func:`detect_hops` does)."""
+    out = events.copy()
+    t = ts["t"].to_numpy(float)
+    zc = f"{cog}_z"
+    z = ts[zc].to_numpy(float) if zc in ts else np.full(len(t), np.nan)
+    take, apex = [], []
+    for lo, td in zip(events["liftoff_t"].to_numpy(float),
+                      events["touchdown_t"].to_numpy(float), strict=True):
+        i = int(np.searchsorted(t, lo))
+        j = int(np.searchsorted(t, td)) if np.isfinite(td) else len(t)
+        seg = z[i:j]
+        apex.append(float(np.nanmax(seg)) if np.isfinite(seg).any() else float("nan"))
+        take.append(float(z[i - 1]) if i > 0 else float("nan"))
+    out["takeoff_cog_height_m"] = np.asarray(take, float)
+    out["apex_cog_height_m"] = np.asarray(apex, float)
+    out["cog_jump_height_m"] = out["apex_cog_height_m"] - out["takeoff_cog_height_m"]
+    return out
+
+
+def with_true_heights(events: pd.DataFrame, true_events: pd.DataFrame) -> pd.DataFrame:
+    """``events`` with ``true_events``' heights of the same hops beside its own
+    (``…_true_m``, :func:`true_name`)."""
+    out = events.copy()
+    for c in HEIGHT_COLUMNS:
+        out[true_name(c)] = true_events[c].to_numpy(float)
+    return out
+
+
 def hop_summary(events: pd.DataFrame) -> dict:
-    """Summary columns: hop count and the best hop's heights (highest CoG jump)."""
+    """Summary columns: hop count and the best hop's heights (highest CoG jump); with the
+    truth's heights beside them (``…_true_m``) if ``events`` has them."""
     out: dict[str, Any] = {"hop_count": len(events), "takeoff_cog_height_m": None,
            "apex_cog_height_m": None, "cog_jump_height_m": None}
     ok = events.dropna(subset=["cog_jump_height_m"])
@@ -111,6 +155,9 @@ def hop_summary(events: pd.DataFrame) -> dict:
         out.update(takeoff_cog_height_m=float(best["takeoff_cog_height_m"]),
                    apex_cog_height_m=float(best["apex_cog_height_m"]),
                    cog_jump_height_m=float(best["cog_jump_height_m"]))
+    if true_name("cog_jump_height_m") in events:
+        for c in HEIGHT_COLUMNS:
+            out[true_name(c)] = float(best[true_name(c)]) if len(ok) else None
     return out
 
 
@@ -143,13 +190,15 @@ def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
             "touchdown_lag_ms": float(np.mean(lag_td) * 1e3) if lag_td else float("nan")}
 
 
-def drift_m(ts: pd.DataFrame) -> float:
-    """Largest horizontal distance of the CoG (``cog_x``, ``cog_y``: sim truth, or the real
-    robot's odometry / motion capture) from where it was at the first row. NaN if unknown."""
-    if "cog_x" not in ts or "cog_y" not in ts or len(ts) == 0:
+def drift_m(ts: pd.DataFrame, cog: str = "cog") -> float:
+    """Largest horizontal distance of the CoG (``{cog}_x``, ``{cog}_y``: ``cog`` from the
+    robot's sensors, ``cog_true`` the simulation's truth) from where it was at the first
+    row. NaN if unknown."""
+    cx, cy = f"{cog}_x", f"{cog}_y"
+    if cx not in ts or cy not in ts or len(ts) == 0:
         return float("nan")
-    x = ts["cog_x"].to_numpy(float)
-    y = ts["cog_y"].to_numpy(float)
+    x = ts[cx].to_numpy(float)
+    y = ts[cy].to_numpy(float)
     ok = np.isfinite(x) & np.isfinite(y)
     if not ok.any():
         return float("nan")

@@ -85,3 +85,18 @@ def reflected_spool_inertia(robot: RobotParams, kin: WireKinematics,
     drags every spool along (the hop's effective mass, the stand's pendulum model)."""
     jac = kin.jacobian(np.asarray(q, float))
     return robot.spool_armature_kg * np.sum(jac**2, axis=0)
+
+
+def cog_body_frame_m(robot: RobotParams, q: np.ndarray) -> np.ndarray:
+    """The whole robot's centre of gravity (3,) in the body frame (origin = gimbal centre)
+    at joint pose ``q``, from the nominal masses: the body's CoM and the leg's, moved by
+    the gimbal and the slide as :class:`WireKinematics` moves the leg anchors. With the
+    body's pose (the T265) it is the CoG the robot measures of itself."""
+    c = robot.cfg
+    r, p, s = float(q[0]), float(q[1]), float(q[2])
+    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
+    # Rx(r) Ry(p) (0, 0, z): the leg CoM sits on the leg axis
+    z = float(c.leg.com_z_m) - s
+    leg = np.array([sp * z, -sr * cp * z, cr * cp * z])
+    m_b, m_l = float(c.body.mass_kg), float(c.leg.mass_kg)
+    return (m_b * np.asarray(c.body.com_m, float) + m_l * leg) / (m_b + m_l)

@@ -89,11 +89,15 @@ class TrialContext:
                  q_est: np.ndarray = _NAN3, qd_est: np.ndarray = _NAN3,
                  wire_len_m: np.ndarray | None = None,
                  wire_speed_mps: np.ndarray | None = None,
+                 cog_m: np.ndarray = _NAN3,
                  extra: Mapping[str, Any] | None = None) -> None:
         """One time-series row with the DESIGN.md §4 columns, then ``extra``.
 
         ``wire_len_m``/``wire_speed_mps``: the calibrated lengths if the caller has them
         (the estimator does); else computed here from the calibration (NaN without one).
+        ``cog_m``: the CoG from the robot's sensors (T265 + joint estimate; NaN unknown).
+        In simulation the truth follows: ``q_true``/``qd_true``, ``tension_true``,
+        ``cog_true``, contacts.
         Built from one concatenated array and precomputed keys: it runs every tick."""
         tr = reading.truth
         if wire_len_m is None:
@@ -105,33 +109,36 @@ class TrialContext:
         if wire_speed_mps is None:
             wire_speed_mps = _NAN6
         vals = np.concatenate((
-            q_est, qd_est, *((tr.q, tr.qd) if tr is not None else ()),
-            wire_len_m, wire_speed_mps, reading.winding_m, tension_cmd_n,
-            reading.tension_meas_n, reading.current_a,
+            q_est, qd_est, wire_len_m, wire_speed_mps, reading.winding_m, tension_cmd_n,
+            reading.tension_est_n, reading.current_a,
             applied.current_a if applied is not None else _NAN6,
-            tr.cog_m if tr is not None else _NAN3, reading.imu_acc_mps2,
-            reading.imu_gyro_radps, reading.body_vel_mps)).tolist()
+            cog_m, reading.imu_acc_mps2, reading.imu_gyro_radps, reading.body_vel_mps,
+            reading.body_pos_m,
+            *((tr.q, tr.qd, tr.wire_tension_n, tr.cog_m) if tr is not None else ()),
+        )).tolist()
         row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
+        row.update(zip(_KEYS_EST, vals, strict=False))
         if tr is not None:
-            row.update(zip(_KEYS_TRUTH_A, vals[:12], strict=False))
+            row.update(zip(_KEYS_TRUTH, vals[len(_KEYS_EST):], strict=True))
             row["foot_contact"] = bool(tr.foot_contact)
             row["body_contact"] = bool(tr.body_contact)
-            row.update(zip(_KEYS_B, vals[12:], strict=False))
-        else:
-            row.update(zip(_KEYS_EST_A, vals[:6], strict=False))
-            row.update(zip(_KEYS_B, vals[6:], strict=False))
         if extra:
             row.update(extra)
         self.recorder.log(row)
 
 
-_KEYS_EST_A = tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
-_KEYS_TRUTH_A = _KEYS_EST_A + tuple(f"{p}_{n}" for p in ("q_true", "qd_true")
-                                    for n in JOINT_NAMES)
-_KEYS_B = (tuple(f"{p}_{i}" for p in ("wire_len", "wire_speed", "winding", "tension_cmd",
-                                      "tension_meas", "current", "current_cmd")
-                 for i in range(N_WIRES))
-           + tuple(f"{p}_{a}" for p in ("cog", "imu_acc", "imu_gyro", "body_vel") for a in "xyz"))
+# the robot's own columns (every backend): tension_meas_* is the wire modules' rope-force
+# estimate, cog_* the CoG from the T265 pose and the joint estimate, body_pos_* the T265
+_KEYS_EST = (tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
+             + tuple(f"{p}_{i}" for p in ("wire_len", "wire_speed", "winding", "tension_cmd",
+                                          "tension_meas", "current", "current_cmd")
+                     for i in range(N_WIRES))
+             + tuple(f"{p}_{a}" for p in ("cog", "imu_acc", "imu_gyro", "body_vel", "body_pos")
+                     for a in "xyz"))
+# simulation truth beside them
+_KEYS_TRUTH = (tuple(f"{p}_{n}" for p in ("q_true", "qd_true") for n in JOINT_NAMES)
+               + tuple(f"tension_true_{i}" for i in range(N_WIRES))
+               + tuple(f"cog_true_{a}" for a in "xyz"))
 
 
 class Trial(ABC):

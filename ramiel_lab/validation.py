@@ -375,6 +375,7 @@ def validate_controller(cfg: Any) -> None:
     number(cfg, f"{c}.pretension_n", ge=(f_min, f"{c}.qp.f_min_n"),
            le=(f_max, f"{c}.qp.f_max_n"))
     number(cfg, f"{c}.pretension_s", gt=0)
+    number(cfg, f"{c}.gyro_bias_s", ge=0)
     number(cfg, f"{c}.stale_residual_m", gt=0)
 
     s_lo, s_hi = slide_range(cfg)

@@ -34,15 +34,17 @@ def backend_cfg(cfg):
 
 @pytest.fixture
 def make_backend(backend_cfg, robot):
-    """Factory for connected MuJoCo backends (shut down after the test)."""
+    """Factory for connected MuJoCo backends (shut down after the test); ``plant``: a
+    ``cfg.plant`` override mapping (None: plant=ideal)."""
     from ramiel_lab_plugins.mujoco import MujocoBackend
 
     made = []
 
-    def make(bcfg=None, rbt=None, control_rate_hz=1000.0, seed=0):
+    def make(bcfg=None, rbt=None, control_rate_hz=1000.0, seed=0, plant=None):
         be = MujocoBackend(bcfg if bcfg is not None else backend_cfg,
                            rbt if rbt is not None else robot,
-                           control_rate_hz=control_rate_hz, rng=np.random.default_rng(seed))
+                           control_rate_hz=control_rate_hz, rng=np.random.default_rng(seed),
+                           plant=plant)
         be.connect()
         made.append(be)
         return be

@@ -98,5 +98,10 @@ def test_time_limit_stop_logs_its_zero_current_tick(tmp_path):
     assert last["phase"] == "stopped", ts["phase"].iloc[-5:].tolist()
     assert (last[[f"current_cmd_{i}" for i in range(6)]] == 0).all()
     assert (last[[f"tension_cmd_{i}" for i in range(6)]] == 0).all()
-    assert last["t"] > 1.5 and (ts["phase"] == "stopped").sum() == 1
+    # the zero command takes the transport delay (one tick) to reach the drives: the
+    # stop is the last 1-2 rows, every one of them commanding zero
+    stopped = ts[ts["phase"] == "stopped"]
+    assert last["t"] > 1.5 and 1 <= len(stopped) <= 2
+    assert list(stopped.index) == list(ts.index[-len(stopped):])
+    assert (stopped[[f"tension_cmd_{i}" for i in range(6)]] == 0).all().all()
     assert "stop hook failed" not in r.stdout + r.stderr

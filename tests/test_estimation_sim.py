@@ -10,10 +10,11 @@
    the impact. With the EKF's touchdown down-weighting (0.1 s, DESIGN.md §2) the peak slide
    error is lower than with it switched off.
 
-Sim sensor noise is the backend default (conf/backend/mujoco.yaml, MujocoBackendConfig):
-encoder quantisation (1.53 µm), winding-speed noise 0.5 mm/s, IMU 0.05 m/s² / 0.003 rad/s,
-T265 velocity 0.01 m/s; the measured current is exact (``current_noise_a`` = 0) and the
-IMU and T265 biases are 0.
+Sim sensors are ``plant=ideal``'s (conf/plant/ideal.yaml, PlantSensorsConfig): encoder
+quantisation (1.53 µm), winding-speed noise 0.5 mm/s, current noise 0.05 A, IMU 0.05 m/s² /
+0.003 rad/s at 1 kHz, T265 at 200 Hz (velocity 0.01 m/s, position 1 mm); the IMU and T265
+biases are 0. Slack flags come from the wire modules' rope-force estimate; commands reach
+the drives one tick late.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class Rig:
         from ramiel_lab_plugins.mujoco import MujocoBackend
 
         self.be = MujocoBackend(cfg.backend, robot, control_rate_hz=1.0 / DT,
-                                rng=np.random.default_rng(seed))
+                                rng=np.random.default_rng(seed), plant=cfg.plant)
         self.be.connect()
         self.cfg, self.robot, self.kin, self.cal = cfg, robot, kin, cal
         self.est_cfg = est_cfg if est_cfg is not None else cfg.estimator
@@ -87,7 +88,7 @@ class Rig:
             acc += r.imu_acc_mps2
         be.hold_body(body_pos, place=True)
         q0, _ = initial_pose(self.kin, self.cal, r.winding_m, Q_JIG)
-        self.est = StateEstimator(self.kin, self.cal, self.est_cfg, DT, q0)
+        self.est = StateEstimator(self.kin, self.cal, self.est_cfg, DT, q0, self.robot)
         self.est.att.reset(quat_from_accel(acc / n))
         self.state = self.est.step(r)
 

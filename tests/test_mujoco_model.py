@@ -99,6 +99,7 @@ def test_rope_zero_when_slack_tension_when_taut(make_backend):
     cur = np.zeros(N_WIRES)
     cur[i] = 1.0  # 4.6 N: winds the slack in slowly
     be.command(Command.currents(cur))
+    be.step()  # the command's transport delay (one tick)
     be.step()
     r = be.read()
     rope = r.truth.wire_tension_n  # the simulator's rope force
@@ -177,7 +178,7 @@ def test_encoder_offset_and_quantisation(make_backend):
 
 
 def test_tension_command_and_clip(make_backend):
-    be = make_backend()
+    be = make_backend(plant={"command_delay_ticks": 0})  # the drive model, not the bus
     be.enable()
     f = np.array([10.0, 0, 0, 0, 0, 500.0])
     a = be.command(Command.tensions(f))
@@ -201,10 +202,16 @@ def test_wire_snaps_beyond_breaking_tension(make_backend):
     for _ in range(50):
         be.step()
     r = be.read()
-    assert r.faults == ("wire 1 snapped",)
-    assert r.tension_meas_n[1] == 0.0 and r.winding_speed_mps[1] > 1.0  # limp, spool runs
+    # only the truth knows: the backend reports no fault (the trial's detector must find
+    # it from the encoders, tests/test_sensing.py)
+    assert r.faults == () and r.truth.snapped == (1,)
+    assert be.plant_events == ("wire 1 snapped",)
+    assert r.truth.wire_tension_n[1] == 0.0 and r.winding_speed_mps[1] > 1.0  # limp, spool runs
+    # the wire module's estimate falls from the 230 N it read before to a few newtons
+    assert r.tension_est_n[1] < 20.0, r.tension_est_n[1]
     be.reset()  # a new trial: wire replaced
-    assert be.read().faults == () and be.model.tendon_limited[be.idx.tendon[1]] == 1
+    assert be.read().truth.snapped == () and be.plant_events == ()
+    assert be.model.tendon_limited[be.idx.tendon[1]] == 1
 
 
 def test_lifecycle_and_instability(make_backend):

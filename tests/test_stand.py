@@ -32,10 +32,10 @@ TS_COLUMNS = (["t", "phase"]
               + ["imu_acc_x", "imu_acc_y", "imu_acc_z", "imu_gyro_x", "imu_gyro_y", "imu_gyro_z"]
               # ... and, in simulation, the truth beside it
               + [f"q_true_{j}" for j in _J] + [f"qd_true_{j}" for j in _J] + ["foot_contact"])
-# §4 also names these truth columns (the rope force, and the CoG beside the sensor-based
-# cog_*); not logged yet: see test_timeseries_has_the_truth_columns_design_names
-TS_TRUTH_COLUMNS_MISSING = ([f"tension_true_{i}" for i in range(6)]
-                            + ["cog_true_x", "cog_true_y", "cog_true_z"])
+# §4 also names these truth columns: the rope force beside the wire modules' estimate
+# tension_meas_*, and the CoG beside the sensor-based cog_*
+TS_TRUTH_COLUMNS = ([f"tension_true_{i}" for i in range(6)]
+                    + ["cog_true_x", "cog_true_y", "cog_true_z"])
 
 
 @pytest.fixture(scope="module")
@@ -131,13 +131,10 @@ def test_leg_world_tilt_composes_body_and_joint():
     assert r == pytest.approx(0.05, abs=1e-12) and p == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="DESIGN.md §4: tension_true_* (the simulator's rope "
-                   "force) and cog_true_* are not logged; cog_* holds the truth and "
-                   "tension_meas_* the rope force (issue: sensing contract)")
 def test_timeseries_has_the_truth_columns_design_names(stand_run):
     _, run, _ = stand_run
     names = set(pq.read_schema(run / "timeseries.parquet").names)
-    assert not set(TS_TRUTH_COLUMNS_MISSING) - names, sorted(set(TS_TRUTH_COLUMNS_MISSING) - names)
+    assert not set(TS_TRUTH_COLUMNS) - names, sorted(set(TS_TRUTH_COLUMNS) - names)
 
 
 def _cols(prefix: str) -> list[str]:
@@ -174,7 +171,7 @@ def test_logged_values_trace_to_their_sources(stand_run, robot, backend_cfg):
     stretch = path - ctrl[_cols("wire_len")].to_numpy()
     assert stretch.min() > -2e-5 and stretch.max() < 3e-4, (stretch.min(), stretch.max())
     hold = (ctrl["phase"] == "hold").to_numpy()
-    tension = ctrl[_cols("tension_meas")].to_numpy()
+    tension = ctrl[_cols("tension_true")].to_numpy()
     # more load, more stretch: the lifting wires (~40 N while holding) vs the others (~5 N)
     assert tension[hold][:, :3].min() > 3 * tension[hold][:, 3:].max()
     assert stretch[hold][:, :3].min() > 3 * stretch[hold][:, 3:].max()

@@ -102,9 +102,9 @@ def test_50A_on_held_leg_gives_230N(make_backend, robot):
         for _ in range(100):
             be.step()
         r = be.read()
-        measured.append(r.tension_meas_n[i])
+        measured.append(r.tension_est_n[i])  # the wire module's estimate
         rope.append(r.truth.wire_tension_n[i])
-        assert r.current_a[i] == pytest.approx(50.0)
+        assert r.current_a[i] == pytest.approx(50.0, abs=0.25)  # 0.05 A noise, 5 sigma
         path = r.truth.wire_path_m[i]
         stretch.append(r.truth.winding_m[i] + path - be.idx.l_ref_m[i])
         elongation.append(stretch[-1] / path)

@@ -47,7 +47,7 @@ def liftoffs(ts: pd.DataFrame, min_rise_m: float = 0.05) -> list[float]:
     the next contact (or the end of the log). The wire pretension lifting the resting foot
     by a millimetre and the leg retracting after the landing raise the CoG by < 1 cm."""
     fc = ts["foot_contact"].astype(bool).to_numpy()
-    z = ts["cog_z"].to_numpy(float)
+    z = ts["cog_true_z"].to_numpy(float)
     t = ts["t"].to_numpy(float)
     out = []
     for i in np.flatnonzero(fc[:-1] & ~fc[1:]) + 1:

@@ -99,6 +99,9 @@ END_STATES = ("seated", "not_seated", "limp")
 
 
 _NAN = float("nan")
+_NAN3 = (_NAN, _NAN, _NAN)
+_MEM_COG = ("cog_x", "cog_y", "cog_z", "cog_true_x", "cog_true_y", "cog_true_z")
+_MEM_KEYS = ("t", "phase", "foot_contact", *_MEM_COG)
 _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
 
 
@@ -233,17 +236,19 @@ class _HopTrial(ClosedLoopTrial):
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         tr = self._last_truth = reading.truth
         # what summarize() needs, kept in memory (the recorder streams to disk)
-        mem = self.__dict__.setdefault("_mem", {"t": [], "phase": [], "foot_contact": [],
-                                                "cog_x": [], "cog_y": [], "cog_z": []})
+        mem = self.__dict__.setdefault("_mem", {k: [] for k in _MEM_KEYS})
         mem["t"].append(float(reading.t_s))
         mem["phase"].append(phase)
         mem["foot_contact"].append(bool(tr.foot_contact) if tr is not None else None)
-        cog = tr.cog_m if tr is not None else (np.nan, np.nan, np.nan)
-        mem["cog_x"].append(float(cog[0]))
-        mem["cog_y"].append(float(cog[1]))
-        mem["cog_z"].append(float(cog[2]))
+        # the CoG the robot measures (T265 + joint estimate; NaN before the estimator
+        # runs), and the truth's beside it
+        cog = state.cog_m if state is not None else _NAN3
+        cog_true = tr.cog_m if tr is not None else _NAN3
+        for k, x in zip(_MEM_COG, (*cog, *cog_true), strict=True):
+            mem[k].append(float(x))
         # the true gimbal-centre height (how high the body is; NaN without truth)
-        extra = {**extra, "body_z_true": float(tr.body_pos_m[2]) if tr is not None else _NAN}
+        if tr is not None:
+            extra = {**extra, "body_z_true": float(tr.body_pos_m[2])}
         super()._log(reading, applied, phase, f, tau, sol, state, extra)
 
     def _finish(self, status: str, reason: str, end_reason: str,
@@ -263,7 +268,9 @@ class _HopTrial(ClosedLoopTrial):
     def _timeseries(self) -> pd.DataFrame:
         mem = dict(self.__dict__.get("_mem", {}))
         if mem and all(x is None for x in mem["foot_contact"]):
-            del mem["foot_contact"]  # hardware: no contact truth
+            del mem["foot_contact"]  # hardware: no truth
+            for k in _MEM_COG[3:]:
+                del mem[k]
         ts = pd.DataFrame(mem)
         ts["commanded_cog_height_m"] = self.extra_columns.get("commanded_cog_height_m",
                                                                float("nan"))
@@ -283,10 +290,21 @@ class _HopTrial(ClosedLoopTrial):
 
 
 def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
-    """Summary fields and the events table from a (possibly partial) time series."""
+    """Summary fields and the events table from a (possibly partial) time series.
+
+    Lift-offs and touchdowns: the foot-contact truth in simulation, else the controller's
+    phase detector. Heights and drift: from the robot's own sensors (``cog_*``: T265 pose
+    + joint estimate) on every backend, with the truth's (``…_true_m``, ``drift_true_m``)
+    beside them in simulation: their difference is the measurement error."""
     has_truth = "foot_contact" in ts and ts["foot_contact"].notna().any()
     det = ev.detect_hops(ts, "detector")
-    events = ev.detect_hops(ts, "contact") if has_truth else det
+    if has_truth and "cog_true_z" in ts:
+        # the hops the truth sees (its CoG also drops the pretension's millimetre lift of
+        # the foot), measured with the robot's sensors and with the truth
+        true_ev = ev.detect_hops(ts, "contact", cog="cog_true")
+        events = ev.with_true_heights(ev.heights_from(ts, true_ev, "cog"), true_ev)
+    else:
+        events = ev.detect_hops(ts, "contact") if has_truth else det
     out = ev.hop_summary(events)
     out["event_source"] = "contact" if has_truth else "detector"
     out["hop_count_detector"] = len(det)
@@ -298,6 +316,8 @@ def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     cmd = ts["commanded_cog_height_m"].dropna() if "commanded_cog_height_m" in ts else []
     out["commanded_cog_height_m"] = float(cmd.iloc[-1]) if len(cmd) else None
     out["drift_m"] = ev.drift_m(ts)
+    if has_truth and "cog_true_x" in ts:
+        out["drift_true_m"] = ev.drift_m(ts, cog="cog_true")
     return out, events
 
 

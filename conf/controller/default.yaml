@@ -14,4 +14,5 @@ qp:
   fallback_reg: 1.0e-4
 pretension_n: 5.0
 pretension_s: 0.4
+gyro_bias_s: 1.0             # seated, limp, still: the gyro's mean rate is its bias (trial=stand needs ~1e-4 rad/s)
 stale_residual_m: 0.003

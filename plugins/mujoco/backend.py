@@ -31,9 +31,11 @@ from ramiel_lab.backend import (
 from ramiel_lab.errors import BackendFault, BackendStateError, ConfigError
 from ramiel_lab.robot import N_WIRES, RobotParams
 from ramiel_lab.schemas import as_dataclass
+from ramiel_lab.sensing import RopeForceEstimator
 
 from .config import MujocoBackendConfig
 from .model import ModelIndex, build_spec, model_hash, scene_xml
+from .sensors import SensorModel
 
 _START_POSES = ("seated",)
 _SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settles
@@ -87,6 +89,8 @@ class MujocoBackend(Backend):
                  rng: np.random.Generator, plant: Any = None) -> None:
         super().__init__(cfg, robot, control_rate_hz=control_rate_hz, rng=rng, plant=plant)
         self.sensors_cfg = self.plant_cfg.sensors
+        # a command reaches the drives this many ticks after command() (the CAN round trip)
+        self.command_delay_ticks = int(self.plant_cfg.command_delay_ticks)
         cfg = self.cfg = as_dataclass(cfg, MujocoBackendConfig)  # DictConfig access costs µs
         n = substeps(cfg.physics_rate_hz, control_rate_hz)
         if cfg.start_pose not in _START_POSES:
@@ -111,12 +115,17 @@ class MujocoBackend(Backend):
         self._applied_current = np.zeros(N_WIRES)
         self._snapped = np.zeros(N_WIRES, bool)
         self._faults: list[str] = []
+        self._plant_events: list[str] = []
         self._jig = False
         self._seated_qpos: np.ndarray | None = None
-        self._vel_buffer: collections.deque = collections.deque()
-        self._acc_bias = np.zeros(3)
-        self._gyro_bias = np.zeros(3)
-        self._vel_bias = np.zeros(3)
+        self.sensors = SensorModel(self.sensors_cfg, control_dt_s=self.control_dt_s,
+                                   encoder_resolution_m=self.encoder_resolution_m, rng=rng)
+        # the wire modules' own rope-force estimate (nominal motor model, as on hardware)
+        self.rope_force = RopeForceEstimator(robot, self.control_dt_s)
+        # commands on their way to the drives: (control tick they arrive, currents)
+        self._pending: collections.deque[tuple[int, np.ndarray]] = collections.deque()
+        self._tick = 0  # control ticks stepped since connect
+        self._reading: SensorReading | None = None  # this tick's reading (read() repeats it)
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _connect(self) -> None:
@@ -125,17 +134,14 @@ class MujocoBackend(Backend):
         self.xml_hash = model_hash(spec.to_xml())
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model, self.robot)
-        c = self.sensors_cfg
-        self._acc_bias = self.rng.normal(0.0, c.imu_acc_bias_std_mps2, 3)
-        self._gyro_bias = self.rng.normal(0.0, c.imu_gyro_bias_std_radps, 3)
-        self._vel_bias = self.rng.normal(0.0, c.t265_vel_bias_std_mps, 3)
+        self.sensors.draw_biases()
         self.reset()
 
     def _enable(self) -> None:
         self._set_current(np.zeros(N_WIRES))
 
     def _disable(self) -> None:
-        self._set_current(np.zeros(N_WIRES))
+        self._set_current(np.zeros(N_WIRES))  # at once: limp does not wait for the queue
         if self.data is not None:
             self.data.ctrl[:] = 0.0
 
@@ -158,6 +164,7 @@ class MujocoBackend(Backend):
         m.tendon_limited[ix.tendon] = 1  # reconnect cut/snapped wires
         self._snapped[:] = False
         self._faults = []
+        self._plant_events = []
         self._jig = False
         self._cmd_current[:] = 0.0
         self._applied_current[:] = 0.0
@@ -181,7 +188,7 @@ class MujocoBackend(Backend):
         self._set_slack(self.initial_slack_m)
         d.time = 0.0
         mujoco.mj_forward(m, d)
-        self._reset_vel_buffer()
+        self._restart_sensors()
 
     def _set_slack(self, slack_m: np.ndarray) -> None:
         """Move the spools so that wire i has ``slack_m[i]`` of slack at the current pose
@@ -229,7 +236,7 @@ class MujocoBackend(Backend):
         d.eq_active[ix.eq_weld] = 1
         self._jig = True
         mujoco.mj_forward(m, d)
-        self._reset_vel_buffer()
+        self._restart_sensors()
 
     @classmethod
     def export_model(cls, backend_cfg: Any, robot: RobotParams) -> str:
@@ -311,7 +318,7 @@ class MujocoBackend(Backend):
             path = d.ten_length[ix.tendon] - ix.d0_m - s
             d.qpos[ix.spool_qpos] = np.minimum(s, ix.l_ref_m - path - 1e-3)
         mujoco.mj_forward(m, d)
-        self._reset_vel_buffer()
+        self._restart_sensors()
 
     @property
     def jig_attached(self) -> bool:
@@ -347,7 +354,7 @@ class MujocoBackend(Backend):
         self._jig = False
         if place:
             mujoco.mj_forward(m, d)
-            self._reset_vel_buffer()
+            self._restart_sensors()
 
     def release_body(self) -> None:
         """Let go of a :meth:`hold_body` hold (the robot falls freely from where it is)."""
@@ -367,16 +374,25 @@ class MujocoBackend(Backend):
         self.set_external_wrench()
 
     def cut_wire(self, i: int, reason: str = "cut") -> None:
-        """Make wire ``i`` limp for good (its rope limit is removed); the spool runs free."""
+        """Make wire ``i`` limp for good (its rope limit is removed); the spool runs free.
+        Only the truth says so (:attr:`SimTruth.snapped`): like a real wire module, the
+        backend reports nothing, and the trial's detector must find it from the encoders
+        (:class:`ramiel_lab.sensing.SnapDetector`)."""
         self._require_model()
         if not self._snapped[i]:
             self._snapped[i] = True
             self.model.tendon_limited[self.idx.tendon[i]] = 0
-            self._faults.append(f"wire {i} {reason}")
+            self._plant_events.append(f"wire {i} {reason}")
 
     @property
     def faults(self) -> tuple[str, ...]:
+        """What the backend itself reports: simulator failures, bad commands."""
         return tuple(self._faults)
+
+    @property
+    def plant_events(self) -> tuple[str, ...]:
+        """What happened to the simulated robot (truth: a snapped wire, ...)."""
+        return tuple(self._plant_events)
 
     # ------------------------------------------------------------------ command / step
     def _command(self, cmd: Command) -> AppliedCommand:
@@ -389,7 +405,9 @@ class MujocoBackend(Backend):
             req = vals.copy()
         else:  # pragma: no cover
             raise ValueError(f"unknown command mode {cmd.mode}")
-        self._set_current(req)
+        # the transport delay: the drives get it command_delay_ticks control ticks later
+        self._pending.append((self._tick + self.command_delay_ticks, np.array(req, float)))
+        req = self._current_due()
         lo, hi = self.current_limits_a(self.data.qvel[self.idx.spool_dof])
         cur = np.clip(req, lo, hi)
         return AppliedCommand(
@@ -397,12 +415,26 @@ class MujocoBackend(Backend):
         )
 
     def _set_current(self, current_a: np.ndarray) -> None:
+        """What the drives apply from now on (zero: also forget the queued commands)."""
         self._cmd_current = np.array(current_a, float)
+        if not self._cmd_current.any():
+            self._pending.clear()
+
+    def _current_due(self) -> np.ndarray:
+        """The request the drives work on in this tick's step (the latest one arrived)."""
+        cur = self._cmd_current
+        for due, c in self._pending:
+            if due > self._tick:
+                break
+            cur = c
+        return cur
 
     def _step(self) -> None:
         self._require_model()
+        while self._pending and self._pending[0][0] <= self._tick:
+            self._cmd_current = self._pending.popleft()[1]
         self.physics_steps(self.n_substeps)
-        self._vel_buffer.append(self._body_vel_world())
+        self._tick += 1
         if getattr(self, "_viewer", None) is not None:
             self._viewer_sync()
 
@@ -483,46 +515,39 @@ class MujocoBackend(Backend):
                 mujoco.mj_step1(m, d)
         self._applied_current = cur
         mujoco.mj_forward(m, d)
+        self._reading = None  # a new state: the next read() samples the sensors
         self._check_health("physics step")
 
     # ------------------------------------------------------------------ read
     def _read(self) -> SensorReading:
+        """The sensors at this tick (sampled once per state: repeated reads repeat it)."""
         self._require_model()
-        d, ix, c, rng = self.data, self.idx, self.sensors_cfg, self.rng
-        s = d.qpos[ix.spool_qpos].copy()
-        sd = d.qvel[ix.spool_dof].copy()
-        enc = s + self.encoder_offset_m
-        if c.encoder_quantise:
-            res = self.encoder_resolution_m
-            enc = np.round(enc / res) * res
-        if c.encoder_noise_m > 0:
-            enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
-        speed = sd + (
-            rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
-            if c.encoder_speed_noise_mps > 0
-            else 0.0
-        )
-        cur = self._applied_current.copy()
-        if c.current_noise_a > 0:
-            cur = cur + rng.normal(0.0, c.current_noise_a, N_WIRES)
-        tension = d.sensordata[ix.tension_adr].copy()
-        acc = d.sensordata[ix.acc_adr : ix.acc_adr + 3] + self._acc_bias
-        gyro = d.sensordata[ix.gyro_adr : ix.gyro_adr + 3] + self._gyro_bias
-        acc = acc + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
-        gyro = gyro + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
-        vel = self._vel_buffer[0] + self._vel_bias + rng.normal(0.0, c.t265_vel_noise_std_mps, 3)
-        return SensorReading(
-            t_s=float(d.time),
+        if self._reading is not None:
+            return self._reading
+        d, ix, sn = self.data, self.idx, self.sensors
+        t = float(d.time)
+        enc, speed = sn.encoders(d.qpos[ix.spool_qpos], d.qvel[ix.spool_dof],
+                                 self.encoder_offset_m)
+        cur = sn.currents(self._applied_current)
+        acc, gyro = sn.imu(t, d.sensordata[ix.acc_adr:ix.acc_adr + 3],
+                           d.sensordata[ix.gyro_adr:ix.gyro_adr + 3])
+        cam = sn.t265(t, d.xpos[ix.body], d.xquat[ix.body], self._body_vel_world())
+        self._reading = SensorReading(
+            t_s=t,
             winding_m=enc,
             winding_speed_mps=speed,
             current_a=cur,
-            tension_meas_n=tension,
-            imu_acc_mps2=acc,
-            imu_gyro_radps=gyro,
-            body_vel_mps=vel,
+            tension_est_n=self.rope_force(cur, speed),
+            imu_acc_mps2=acc.copy(),
+            imu_gyro_radps=gyro.copy(),
+            body_vel_mps=cam.vel_mps.copy(),
+            body_pos_m=cam.pos_m.copy(),
+            body_quat=cam.quat.copy(),
+            t265_t_s=cam.t_s,
             truth=self.truth(),
             faults=tuple(self._faults),
         )
+        return self._reading
 
     def truth(self) -> SimTruth:
         """Ground truth at the current state (consistent: data is forward-fresh)."""
@@ -540,6 +565,7 @@ class MujocoBackend(Backend):
             wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s,
             winding_m=s,
             body_contact=body,
+            snapped=tuple(int(i) for i in np.flatnonzero(self._snapped)),
         )
 
     def _contacts(self) -> tuple[bool, bool]:
@@ -558,10 +584,13 @@ class MujocoBackend(Backend):
         v_site = d.sensordata[ix.vel_adr : ix.vel_adr + 3]
         return d.site_xmat[ix.imu_site].reshape(3, 3) @ v_site
 
-    def _reset_vel_buffer(self) -> None:
-        n = round(float(self.sensors_cfg.t265_latency_s) / self.control_dt_s)
-        v = self._body_vel_world()
-        self._vel_buffer = collections.deque([v.copy() for _ in range(n + 1)], maxlen=n + 1)
+    def _restart_sensors(self) -> None:
+        """A new still state (reset, jig, reseat, placed body): the sensors start over."""
+        d, ix = self.data, self.idx
+        self.sensors.restart(float(d.time), d.xpos[ix.body], d.xquat[ix.body],
+                             self._body_vel_world())
+        self.rope_force.reset()
+        self._reading = None
 
     # ------------------------------------------------------------------ health
     def warning_counts(self) -> dict[str, int]:

@@ -16,13 +16,18 @@ import numpy as np
 
 from ..backend import Command
 from ..calibration import MILD_STALE_FACTOR
-from ..errors import BackendStateError, CalibrationError
+from ..errors import BackendFault, BackendStateError, CalibrationError
 from ..estimation import quat_from_accel, roll_pitch_rad
 from ..robot import JOINT_NAMES, N_WIRES
 from ..trial import Trial
 from .pipeline import RobotState, StateEstimator, TensionAllocator, initial_pose
 
 _NAN = float("nan")
+#: more winding than this while the pretension takes up the slack means a broken wire
+#: (robot.instance slack is 5-40 mm; a limp spool at 5 N winds on)
+_MAX_TAKE_UP_M = 0.15
+#: limp() waits at most this many ticks for the drives to apply the zero command
+_LIMP_MAX_TICKS = 10
 
 
 class ClosedLoopTrial(Trial):
@@ -47,16 +52,35 @@ class ClosedLoopTrial(Trial):
         n = max(1, round(float(ccfg.pretension_s) / ctx.dt_s))
         reading = ctx.backend.read()
         self._ticking = True
-        acc_sum = np.zeros(3)  # the robot sits still: the mean specific force is gravity
+        # seated, limp, still: the gyro's mean rate is its bias
+        n_bias = round(float(ccfg.gyro_bias_s) / ctx.dt_s)
+        gyro_sum = np.zeros(3)
+        for _ in range(n_bias):
+            applied, reading = ctx.tick(Command.zero())
+            gyro_sum += reading.imu_gyro_radps
+            self._log(reading, applied, "gyro_bias", np.zeros(N_WIRES), None, None, None, {})
+        gyro_bias = gyro_sum / n_bias if n_bias else np.zeros(3)
+        # the robot sits: the mean specific force is gravity
+        acc_sum = np.zeros(3)
+        w0 = reading.winding_m.copy()
         for _ in range(n):
             applied, reading = ctx.tick(Command.tensions(f))
             acc_sum += reading.imu_acc_mps2
             self._log(reading, applied, "pretension", f, None, None, None, {})
+            # taking up the slack winds a few cm at most; a wire that winds on is broken
+            # (the encoders' signature: there is no estimate yet to compare it with)
+            gone = np.flatnonzero(reading.winding_m - w0 > _MAX_TAKE_UP_M)
+            if gone.size:
+                raise BackendFault("; ".join(
+                    f"wire {i} snapped (length signature: wound "
+                    f"{reading.winding_m[i] - w0[i]:.2f} m in during the pretension, more "
+                    f"than any slack)" for i in gone))
         q_guess = np.array([0.0, 0.0, float(ctx.robot.cfg.seated_slide_m)])
         q0, rms = initial_pose(ctx.kin, cal, reading.winding_m, q_guess)
         self.initial_residual_m = rms
         self._check_fit(rms, float(ccfg.stale_residual_m))
-        self.est = StateEstimator(ctx.kin, cal, ctx.cfg.estimator, ctx.dt_s, q0)
+        self.est = StateEstimator(ctx.kin, cal, ctx.cfg.estimator, ctx.dt_s, q0, ctx.robot)
+        self.est.set_gyro_bias(gyro_bias)
         # start the attitude filter from the averaged accelerometer, not one noisy sample
         self.est.att.reset(quat_from_accel(acc_sum / n))
         self.state = self.est.step(reading)
@@ -104,6 +128,8 @@ class ClosedLoopTrial(Trial):
         applied, reading = self.ctx.tick(Command.tensions(f))
         self.state = self.est.step(reading, touchdown=touchdown)
         self._log(reading, applied, phase, f, tau, sol, self.state, extra or {})
+        if self.state.snapped:  # found from the encoders: the runner goes limp
+            raise BackendFault("; ".join(self.state.snapped))
         return self.state
 
     def on_stop(self) -> None:
@@ -111,9 +137,14 @@ class ClosedLoopTrial(Trial):
             self.limp("stopped")
 
     def limp(self, phase: str = "limp") -> None:
-        """Zero current on every wire for one tick (what any failure ends with)."""
-        applied, reading = self.ctx.tick(Command.zero())
-        self._log(reading, applied, phase, np.zeros(N_WIRES), None, None, None, {})
+        """Zero current on every wire (what any failure ends with): ticks of zero command
+        until the drives apply it — the command's transport delay, a tick or two — each
+        logged, so the record ends with the zero-current tick."""
+        for _ in range(_LIMP_MAX_TICKS):
+            applied, reading = self.ctx.tick(Command.zero())
+            self._log(reading, applied, phase, np.zeros(N_WIRES), None, None, None, {})
+            if not np.any(applied.current_a):
+                break
 
     # ---- logging ---------------------------------------------------------------------
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
@@ -146,6 +177,7 @@ class ClosedLoopTrial(Trial):
                 qd_est=state.qd,
                 wire_len_m=state.wire_len_m,
                 wire_speed_mps=state.wire_speed_mps,
+                cog_m=state.cog_m,
                 extra=row,
             )
         else:

@@ -6,13 +6,18 @@
     controller(RobotState) ─▶ τ (roll, pitch torque, slide force)
     τ ─ J_m(q̂) ─ tension QP ─▶ wire tensions f ─▶ Command.tensions(f)
 
-Nothing here reads :attr:`SensorReading.truth`. Slack wires are flagged from
-``SensorReading.tension_meas_n``: in simulation that is an ideal load cell (the rope force,
-DESIGN.md §4) — simulator truth in disguise, a known deviation from the sensing rule that
-issue 9 removes; a hardware backend must report a rope-force estimate there (motor current
-minus the spool's inertial force), not the commanded current, or slack goes unseen. An
-encoder-only detector (length beyond g(q̂) by a deadband) was tried and made the estimate
-run away (it down-weights the wires that disagree with a wrong estimate); not used.
+Nothing here reads :attr:`SensorReading.truth`: the pipeline runs the same with it removed
+(tests/test_sensing_rule.py). Slack wires are flagged from the wire modules' rope-force
+estimate (:attr:`SensorReading.tension_est_n`: motor current less the spool's inertial and
+friction force, :mod:`ramiel_lab.sensing`), never from the simulator's rope force. An
+encoder-only slack detector (length beyond g(q̂) by a deadband) was tried and made the
+estimate run away (it down-weights the wires that disagree with a wrong estimate); not used.
+
+The CoG the robot measures of itself: the T265's body pose (brought forward over its
+latency with its velocity) and the body-frame CoG at the estimated joints
+(:func:`ramiel_lab.kinematics.cog_body_frame_m`). The gyro bias is estimated while the robot
+sits still (:meth:`StateEstimator.set_gyro_bias`) and removed before the attitude filter.
+A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDetector`).
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..estimation import AttitudeEstimator, JointEKF
-from ..kinematics import WireKinematics
+from ..kinematics import WireKinematics, cog_body_frame_m
+from ..robot import RobotParams
+from ..sensing import SnapDetector
 from .tension import TensionSolution, make_tension_solver
 
 
@@ -43,6 +50,8 @@ class RobotState:
     wire_len_m: np.ndarray  # (6,) calibrated path lengths
     wire_speed_mps: np.ndarray  # (6,)
     slack: np.ndarray  # (6,) bool
+    cog_m: np.ndarray  # (3,) world CoG from the T265 pose and the joint estimate
+    snapped: tuple[str, ...] = ()  # wires the snap detector found, as fault messages
     # J_m = ∂g/∂q (6, 3) the EKF evaluated this tick (at its predicted state, one tick
     # before the update: differs from J_m(q̂) by ∂J_m/∂q·Δq, Δq ≈ the update ≲ 1e-4), so
     # the tension QP need not recompute it; None → the allocator computes J_m(q̂)
@@ -53,8 +62,9 @@ class StateEstimator:
     """Calibration + EKF + Madgwick: SensorReading → RobotState."""
 
     def __init__(self, kin: WireKinematics, calibration: Calibration, est_cfg: Any,
-                 dt_s: float, q0: np.ndarray) -> None:
+                 dt_s: float, q0: np.ndarray, robot: RobotParams) -> None:
         self.kin = kin
+        self.robot = robot
         self.cal = calibration
         self.ekf = JointEKF(kin, est_cfg, dt_s, q0)
         self.att = AttitudeEstimator(est_cfg, dt_s)
@@ -63,19 +73,43 @@ class StateEstimator:
         self._len0 = (np.asarray(calibration.wire_path_at_jig_m, float)
                       + np.asarray(calibration.winding_at_jig_m, float))
         self._slack_n = self.ekf.slack_tension_threshold_n
+        self.gyro_bias_radps = np.zeros(3)
+        self.snap = SnapDetector(dt_s)
+
+    def set_gyro_bias(self, bias_radps: np.ndarray) -> None:
+        """The gyro's offset, measured while the robot sits still (subtracted from now on)."""
+        self.gyro_bias_radps = np.asarray(bias_radps, float).reshape(3).copy()
 
     def step(self, reading: Any, *, touchdown: bool = False) -> RobotState:
         lengths = self._len0 - reading.winding_m
         speeds = -reading.winding_speed_mps
-        slack = reading.tension_meas_n < self._slack_n  # = ekf.slack_from_tension
+        slack = reading.tension_est_n < self._slack_n  # = ekf.slack_from_tension
         # no slack wire → slack=None: the same R, without the per-tick mask work
         q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown,
                               slack=slack if slack.any() else None)
         jac = self.ekf.wire_jacobian()  # J_m of this tick, reused by the tension QP
-        quat = self.att.step(reading.imu_acc_mps2, reading.imu_gyro_radps)
+        gyro = reading.imu_gyro_radps - self.gyro_bias_radps
+        quat = self.att.step(reading.imu_acc_mps2, gyro)
         roll, pitch = self.att.roll_pitch_rad(quat)
-        return RobotState(reading.t_s, q, qd, quat, roll, pitch, reading.imu_gyro_radps,
-                          reading.body_vel_mps, lengths, speeds, slack, jac)
+        snapped = self.snap.check(lengths, self.kin.lengths(q))
+        return RobotState(reading.t_s, q, qd, quat, roll, pitch, gyro,
+                          reading.body_vel_mps, lengths, speeds, slack,
+                          measured_cog_m(self.robot, reading, q), snapped, jac)
+
+
+def measured_cog_m(robot: RobotParams, reading: Any, q: np.ndarray) -> np.ndarray:
+    """The world CoG from the robot's own sensors: the T265 pose, brought forward from when
+    it was taken to now with the T265 velocity, and the body-frame CoG at the joint
+    estimate ``q``. NaN while the T265 has given nothing."""
+    pos = np.asarray(reading.body_pos_m, float)
+    age_s = reading.t_s - reading.t265_t_s
+    if np.isfinite(age_s) and age_s > 0:
+        pos = pos + np.asarray(reading.body_vel_mps, float) * age_s
+    w, x, y, z = np.asarray(reading.body_quat, float)
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return pos + rot @ cog_body_frame_m(robot, q)
 
 
 class TensionAllocator:

@@ -142,6 +142,9 @@ class ControllerConfig:
     qp: TensionQPConfig = field(default_factory=TensionQPConfig)
     pretension_n: float = 5.0  # every wire, seated, before the estimator starts
     pretension_s: float = 0.4
+    # seated and limp before the pretension: the mean gyro rate is the gyro's bias (the
+    # pretension itself rocks the body, so it cannot be measured then)
+    gyro_bias_s: float = 1.0
     stale_residual_m: float = STALE_RESIDUAL_M  # RMS misfit of six lengths to one pose
     stand: Any = MISSING  # controller/stand/*.yaml (StandGains)
     hop: Any = MISSING  # controller/hop/*.yaml (HopGains)

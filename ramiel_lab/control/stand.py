@@ -36,6 +36,13 @@ noise averaged over the last half of the align phase) dominated: with 0.6 s of a
 max 0.007-0.014 rad; slide error < 0.1 mm; with the truth in the loop instead of the
 estimates the same controller holds 0.001 rad.
 
+Honest sensing (issue 9): with β_standing = 0 the attitude is the integrated gyro, so a
+gyro bias b tilts the body by ≈ 28·b·t. The loop measures the bias while the robot sits
+limp (``controller.gyro_bias_s``, 1 s: the mean of 1000 samples of 0.003 rad/s noise is
+off by ~1e-4 rad/s) and removes it; with a 0.2 s average (2e-4 rad/s) seed 0's hold tilt
+was 0.043 rad, with 1 s 0.015-0.019 rad (seeds 0-3, plant=ideal), with no gyro noise at
+all 0.009 rad.
+
 Slide: PD on a minimum-jerk reference with the body weight and m_B ẍ_ref fed forward.
 """
 

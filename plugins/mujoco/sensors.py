@@ -1,0 +1,152 @@
+"""The robot's own sensors, as the simulation reports them (``plant.sensors``).
+
+Only what RAMIEL measures (DESIGN.md §1, §4): the six motor encoders (wound length,
+quantised to the counts at the motor shaft, and speed), the six motor currents, the body
+IMU (specific force and rate in the body frame) and the RealSense T265 (body pose and
+velocity). Each has the imperfections :class:`ramiel_lab.schemas.PlantSensorsConfig`
+sets, drawn from the trial rng:
+
+- IMU: sampled at ``imu_rate_hz`` and held between samples; white noise; a constant bias
+  per trial (drawn at connect).
+- T265: a sample every 1/``t265_rate_hz`` (200 Hz), delivered ``t265_latency_s`` later;
+  position with white noise, a per-trial velocity bias and a random-walk drift (the
+  odometry's scale/drift error; the drift's velocity is the velocity bias), attitude with
+  white noise.
+- currents: the drive's applied current plus white noise. Encoders: quantised plus noise.
+
+The exact values stay in :class:`ramiel_lab.backend.SimTruth`.
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ramiel_lab.robot import N_WIRES
+from ramiel_lab.schemas import PlantSensorsConfig
+
+
+@dataclass(frozen=True)
+class T265Sample:
+    t_s: float
+    pos_m: np.ndarray
+    quat: np.ndarray
+    vel_mps: np.ndarray
+
+
+def _small_rotation(quat: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
+    """``quat`` turned by the small rotation vector ``rotvec`` (body frame)."""
+    dq = np.empty(4)
+    angle = float(np.linalg.norm(rotvec))
+    if angle == 0.0:
+        return quat.copy()
+    mujoco.mju_axisAngle2Quat(dq, rotvec / angle, angle)
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, quat, dq)
+    return out
+
+
+class SensorModel:
+    """IMU, T265, encoders and currents of one simulated robot, sampled once per tick."""
+
+    def __init__(self, cfg: PlantSensorsConfig, *, control_dt_s: float,
+                 encoder_resolution_m: float, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.dt_s = float(control_dt_s)
+        self.encoder_resolution_m = float(encoder_resolution_m)
+        self.rng = rng
+        self.acc_bias = np.zeros(3)
+        self.gyro_bias = np.zeros(3)
+        self.vel_bias = np.zeros(3)
+        self._imu_period_s = 1.0 / float(cfg.imu_rate_hz)
+        self._t265_period_s = 1.0 / float(cfg.t265_rate_hz)
+        self._imu: tuple[np.ndarray, np.ndarray] | None = None
+        self._imu_next_t = 0.0
+        self._t265_next_t = 0.0
+        self._t265_queue: collections.deque[T265Sample] = collections.deque()
+        self._t265: T265Sample | None = None
+        self._drift_m = np.zeros(3)
+
+    def draw_biases(self) -> None:
+        """The per-trial constant biases (at connect)."""
+        c, rng = self.cfg, self.rng
+        self.acc_bias = rng.normal(0.0, c.imu_acc_bias_std_mps2, 3)
+        self.gyro_bias = rng.normal(0.0, c.imu_gyro_bias_std_radps, 3)
+        self.vel_bias = rng.normal(0.0, c.t265_vel_bias_std_mps, 3)
+        self.vel_bias[2] = 0.0  # gravity makes the odometry's vertical axis observable
+
+    def restart(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
+                vel_mps: np.ndarray) -> None:
+        """The sensors (re)start at a still state (reset, jig, reseat): the T265's history
+        is that state, its drift zero; the IMU takes a fresh sample."""
+        self._imu = None
+        self._imu_next_t = t_s
+        self._drift_m = np.zeros(3)
+        s0 = T265Sample(t_s, np.array(pos_m, float), np.array(quat, float),
+                        np.array(vel_mps, float))
+        self._t265_queue = collections.deque([s0])
+        self._t265 = s0
+        self._t265_next_t = t_s + self._t265_period_s
+
+    # ---- per tick -----------------------------------------------------------------
+    def encoders(self, winding_m: np.ndarray, winding_speed_mps: np.ndarray,
+                 offset_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, rng = self.cfg, self.rng
+        enc = np.asarray(winding_m, float) + offset_m
+        if c.encoder_quantise:
+            res = self.encoder_resolution_m
+            enc = np.round(enc / res) * res
+        if c.encoder_noise_m > 0:
+            enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
+        speed = np.asarray(winding_speed_mps, float).copy()
+        if c.encoder_speed_noise_mps > 0:
+            speed = speed + rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
+        return enc, speed
+
+    def currents(self, applied_a: np.ndarray) -> np.ndarray:
+        cur = np.asarray(applied_a, float).copy()
+        if self.cfg.current_noise_a > 0:
+            cur = cur + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
+        return cur
+
+    def imu(self, t_s: float, acc_true: np.ndarray,
+            gyro_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The latest IMU sample at ``t_s`` (a new one when its period has passed)."""
+        if self._imu is None or t_s >= self._imu_next_t - 1e-9:
+            c, rng = self.cfg, self.rng
+            acc = np.asarray(acc_true, float) + self.acc_bias \
+                + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
+            gyro = np.asarray(gyro_true, float) + self.gyro_bias \
+                + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
+            self._imu = (acc, gyro)
+            self._imu_next_t = max(self._imu_next_t + self._imu_period_s, t_s + 1e-9)
+        return self._imu
+
+    def t265(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
+             vel_mps: np.ndarray) -> T265Sample:
+        """The T265 sample delivered by ``t_s``: one is taken every period (of the true
+        state then) and arrives ``t265_latency_s`` later."""
+        c, rng = self.cfg, self.rng
+        while t_s >= self._t265_next_t - 1e-9:
+            # the drift walks between samples; its mean rate is the velocity bias
+            step = self._t265_period_s
+            self._drift_m = (self._drift_m + self.vel_bias * step
+                             + rng.normal(0.0, c.t265_pos_drift_mps_per_sqrt_s * np.sqrt(step), 3))
+            self._t265_queue.append(T265Sample(
+                t_s,
+                np.asarray(pos_m, float) + self._drift_m
+                + rng.normal(0.0, c.t265_pos_noise_std_m, 3),
+                _small_rotation(np.asarray(quat, float),
+                                rng.normal(0.0, c.t265_att_noise_std_rad, 3)),
+                np.asarray(vel_mps, float) + self.vel_bias
+                + rng.normal(0.0, c.t265_vel_noise_std_mps, 3)))
+            self._t265_next_t += self._t265_period_s
+        lat = float(c.t265_latency_s)
+        q = self._t265_queue
+        while q and q[0].t_s + lat <= t_s + 1e-9:
+            self._t265 = q.popleft()
+        assert self._t265 is not None
+        return self._t265

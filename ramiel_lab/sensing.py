@@ -1,0 +1,89 @@
+"""What a wire module can measure, computed the same way on every backend.
+
+The robot has no load cell: a wire module knows its motor current and its encoder. The
+rope force is estimated from them as the module itself could (DESIGN.md §4, issue 9):
+
+    F_rope ≈ k_F·I − a·ẅ − F_c·tanh(ẇ/v_s) − b·ẇ
+
+with k_F the wire force per ampere (:attr:`RobotParams.wire_force_per_amp_n`), a the
+rotor inertia reflected to the wire (:attr:`RobotParams.spool_armature_kg`), ẇ, ẅ the
+winding speed and acceleration (+ = winding in; ẅ from successive encoder speeds) and
+F_c, b the nominal spool friction of ``robot.motor`` (``spool_friction_n``,
+``spool_damping_ns_per_m``). What it does not know (transit-point friction, a different
+rotor inertia of the plant) is its error; tests/test_sensing.py states the bound.
+
+Every backend fills :attr:`ramiel_lab.backend.SensorReading.tension_est_n` with
+:class:`RopeForceEstimator`; the slack flags of the estimator and the ``tension_meas_*``
+columns read that, never the simulator's rope force (``tension_true_*``).
+
+:class:`SnapDetector` finds a snapped wire from the encoders alone: an intact wire can be
+longer than its path at the pose (slack) but never much shorter; a snapped one is wound in
+by its motor without load and soon is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .robot import N_WIRES, RobotParams
+
+#: speed scale of the smoothed Coulomb sign (tanh(v / this)): as the MuJoCo spool's
+#: ``frictionloss`` behaves (a soft constraint), no chatter at rest
+FRICTION_SMOOTH_SPEED_MPS = 0.01
+
+
+def rope_force_estimate_n(current_a: np.ndarray, winding_speed_mps: np.ndarray,
+                          winding_acc_mps2: np.ndarray, robot: RobotParams) -> np.ndarray:
+    """The rope force (6,) [N] a wire module can estimate: motor force minus the spool's
+    inertial force and its modelled friction (module docstring)."""
+    m = robot.cfg.motor
+    v = np.asarray(winding_speed_mps, float)
+    friction = (float(m.spool_friction_n) * np.tanh(v / FRICTION_SMOOTH_SPEED_MPS)
+                + float(m.spool_damping_ns_per_m) * v)
+    return (robot.wire_force_per_amp_n * np.asarray(current_a, float)
+            - robot.spool_armature_kg * np.asarray(winding_acc_mps2, float) - friction)
+
+
+class RopeForceEstimator:
+    """:func:`rope_force_estimate_n` with the winding acceleration from successive encoder
+    speeds: a backward difference over ``n_avg`` ticks of ``dt_s``. One tick (default)
+    gives the mean rope force of the last tick, as the current held over it (~0.35 N of
+    noise from 0.5 mm/s speed noise on a 0.5 kg spool); it cannot follow a rope that
+    snaps taut within a tick (the error is then one tick late: up to a few hundred N for
+    a tick at a hard landing)."""
+
+    def __init__(self, robot: RobotParams, dt_s: float, n_avg: int = 1) -> None:
+        self.robot = robot
+        self.dt_s = float(dt_s)
+        self.n_avg = max(1, int(n_avg))
+        self._speeds: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self._speeds = []
+
+    def __call__(self, current_a: np.ndarray, winding_speed_mps: np.ndarray) -> np.ndarray:
+        v = np.asarray(winding_speed_mps, float).copy()
+        self._speeds.append(v)
+        if len(self._speeds) > self.n_avg + 1:
+            del self._speeds[0]
+        k = len(self._speeds) - 1
+        acc = (v - self._speeds[0]) / (k * self.dt_s) if k else np.zeros(N_WIRES)
+        return rope_force_estimate_n(current_a, v, acc, self.robot)
+
+
+class SnapDetector:
+    """A wire is snapped when its calibrated length stays ``shortfall_m`` shorter than its
+    path at the estimated pose for ``hold_s`` (an intact rope stretches ≲ 1 %, ~6 mm at
+    230 N; the estimate's path error stays a few mm). Returns the fault messages."""
+
+    def __init__(self, dt_s: float, shortfall_m: float = 0.05, hold_s: float = 0.01) -> None:
+        self.shortfall_m = float(shortfall_m)
+        self.n_hold = max(1, round(float(hold_s) / float(dt_s)))
+        self._count = np.zeros(N_WIRES, int)
+
+    def check(self, wire_len_m: np.ndarray, path_est_m: np.ndarray) -> tuple[str, ...]:
+        short = np.asarray(path_est_m, float) - np.asarray(wire_len_m, float)
+        self._count = np.where(short > self.shortfall_m, self._count + 1, 0)
+        return tuple(f"wire {i} snapped (length signature: {short[i] * 1e3:.0f} mm shorter "
+                     f"than its path at the estimated pose)"
+                     for i in np.flatnonzero(self._count >= self.n_hold))

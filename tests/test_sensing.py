@@ -1,0 +1,241 @@
+"""Honest sensing (issue 9 part 1): what the loop reads is what the robot measures.
+
+- The rope-force estimate (:mod:`ramiel_lab.sensing`) against its formula and against the
+  simulator's rope force (``tension_true_*``) over a whole hop trial. Bound, measured on
+  ``continuous_hop`` seed 0 (plant=ideal): median error 0.2 N, 90 % of ticks < 0.7 N; the
+  99th percentile is 13 N (lifting wires) / 37 N (retracting), from the ticks when a rope
+  snaps taut at touchdown (the estimate is one tick late, docstring of
+  :class:`RopeForceEstimator`). Asserted: median < 0.5 N, 90th percentile < 1.5 N.
+- The sensed CoG (T265 pose + joint estimate) against the truth.
+- A snapped wire is found from the encoders, not reported by the simulator.
+- The sensing rule end to end: a backend whose readings carry no truth at all runs every
+  trial to the same status, with bit-identical estimates and commands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from ramiel_lab_plugins.mujoco import MujocoBackend
+
+from ramiel_lab import runner
+from ramiel_lab.kinematics import cog_body_frame_m
+from ramiel_lab.robot import N_WIRES, robot_params
+from ramiel_lab.runner import compose_config, run_trial
+from ramiel_lab.sensing import RopeForceEstimator, SnapDetector, rope_force_estimate_n
+
+W = [f"{p}_{i}" for p in ("tension_meas",) for i in range(N_WIRES)]
+T = [f"tension_true_{i}" for i in range(N_WIRES)]
+
+
+def _run(root: Path, *overrides: str) -> Path:
+    cfg = compose_config([f"results_dir={root}", *overrides])
+    return run_trial(cfg, echo=lambda *a: None).run_dir
+
+
+def _summary(d: Path) -> dict:
+    return pq.read_table(d / "summary.parquet").to_pylist()[0]
+
+
+# ----------------------------------------------------------------- the estimate, by hand
+
+
+def test_rope_force_estimate_is_motor_force_less_inertia_and_friction(robot):
+    # Table I: 230 N at 50 A -> 4.6 N/A; the armature is the rotor reflected to the wire
+    k = robot.wire_force_per_amp_n
+    a = robot.spool_armature_kg
+    fc = float(robot.cfg.motor.spool_friction_n)
+    assert 4.5 < k < 4.7 and 0.3 < a < 1.0
+    cur = np.array([10.0, 10.0, 10.0, 0.0, 0.0, -2.0])
+    speed = np.array([0.0, 1.0, -1.0, 0.0, 0.0, 0.0])  # +: winding in
+    acc = np.array([0.0, 0.0, 0.0, 20.0, -20.0, 0.0])
+    f = rope_force_estimate_n(cur, speed, acc, robot)
+    assert f[0] == pytest.approx(10 * k)  # still: the motor's force is the rope's
+    # winding in, friction takes from the rope; paying out, the rope also pulls friction
+    assert f[1] == pytest.approx(10 * k - fc, abs=1e-6)
+    assert f[2] == pytest.approx(10 * k + fc, abs=1e-6)
+    # accelerating the spool in costs force, decelerating gives it
+    assert f[3] == pytest.approx(-20 * a) and f[4] == pytest.approx(20 * a)
+    assert f[5] == pytest.approx(-2 * k)
+
+
+def test_estimator_differences_successive_speeds(robot):
+    est = RopeForceEstimator(robot, dt_s=0.001)
+    cur = np.full(N_WIRES, 5.0)
+    first = est(cur, np.zeros(N_WIRES))
+    np.testing.assert_allclose(first, 5.0 * robot.wire_force_per_amp_n)  # no history: a=0
+    second = est(cur, np.full(N_WIRES, 0.01))  # +10 m/s² over one tick
+    expected = rope_force_estimate_n(cur, np.full(N_WIRES, 0.01), np.full(N_WIRES, 10.0),
+                                     robot)
+    np.testing.assert_allclose(second, expected)
+    est.reset()
+    np.testing.assert_allclose(est(cur, np.full(N_WIRES, 0.5)),
+                               rope_force_estimate_n(cur, np.full(N_WIRES, 0.5),
+                                                     np.zeros(N_WIRES), robot))
+
+
+def test_snap_detector_needs_a_held_shortfall():
+    det = SnapDetector(dt_s=0.001, shortfall_m=0.05, hold_s=0.005)
+    path = np.full(N_WIRES, 0.6)
+    slack = path + 0.2  # slack: longer than the path, never a snap
+    assert det.check(slack, path) == ()
+    short = path.copy()
+    short[2] -= 0.06
+    for _ in range(4):
+        assert det.check(short, path) == ()
+    (msg,) = det.check(short, path)
+    assert msg.startswith("wire 2 snapped") and "60 mm shorter" in msg
+    assert det.check(path, path) == ()  # the count restarts once it is back
+
+
+# ----------------------------------------------------------------- against the simulator
+
+
+@pytest.fixture(scope="module")
+def hop_run(tmp_path_factory) -> Path:
+    return _run(tmp_path_factory.mktemp("sensing"), "trial=continuous_hop", "trial.hops=3")
+
+
+def test_rope_force_estimate_against_truth(hop_run):
+    ts = pd.read_parquet(hop_run / "timeseries.parquet")
+    err = np.abs(ts[W].to_numpy() - ts[T].to_numpy())
+    assert np.median(err) < 0.5, np.median(err)
+    assert np.percentile(err, 90) < 1.5, np.percentile(err, 90)
+    # and it is no copy of the truth: noisy everywhere
+    assert (err > 1e-6).mean() > 0.95
+
+
+def test_sensed_cog_tracks_the_truth(hop_run):
+    ts = pd.read_parquet(hop_run / "timeseries.parquet")
+    ctrl = ts.dropna(subset=["cog_z"])
+    assert len(ctrl) > 0.9 * len(ts)  # every controlled tick has one
+    err = np.abs(ctrl[["cog_x", "cog_y", "cog_z"]].to_numpy()
+                 - ctrl[["cog_true_x", "cog_true_y", "cog_true_z"]].to_numpy())
+    assert err.max() < 0.02, err.max(axis=0)  # 1 mm T265 noise + the joint estimate
+    assert err.max() > 1e-4  # a measurement, not the truth
+    s = _summary(hop_run)
+    assert abs(s["cog_jump_height_m"] - s["cog_jump_height_true_m"]) < 0.01
+    assert s["cog_jump_height_m"] != s["cog_jump_height_true_m"]
+    ev = pd.read_parquet(hop_run / "events.parquet")
+    assert {"cog_jump_height_true_m", "takeoff_cog_height_true_m"} <= set(ev.columns)
+
+
+def test_body_frame_cog_matches_mujoco(make_backend, robot):
+    """The nominal mass model's CoG at the true joints and body pose is MuJoCo's
+    ``subtree_com`` (spools and gimbal rings, 1e-5 / 1e-3 kg, are the difference)."""
+    be = make_backend()
+    for q in ([0.0, 0.0, 0.3], [0.5, -0.4, 0.7], [-0.7, 0.2, 0.1]):
+        be.attach_jig(np.array(q))
+        tr = be.truth()
+        w, x, y, z = tr.body_quat
+        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        np.testing.assert_allclose(tr.body_pos_m + rot @ cog_body_frame_m(robot, tr.q),
+                                   tr.cog_m, atol=5e-4)
+        be.release_jig()
+
+
+def test_t265_pose_arrives_at_its_rate_and_latency(cfg):
+    """200 Hz, 20 ms late: the reported sample is the pose of 20 ms ago, updated every
+    5 control ticks."""
+    rb = robot_params(cfg.robot)
+    be = MujocoBackend(cfg.backend, rb, control_rate_hz=1000.0, rng=np.random.default_rng(0),
+                       plant={"sensors": {"t265_latency_s": 0.02, "t265_pos_noise_std_m": 0.0}})
+    be.connect()
+    try:
+        be.hold_body([0.0, 0.0, 1.0], place=True)
+        be.enable()
+        stamps, pos, true_z = [], [], []
+        be.release_body()  # falls freely: the height changes every tick
+        for _ in range(60):
+            be.step()
+            r = be.read()
+            stamps.append(r.t265_t_s)
+            pos.append(r.body_pos_m[2])
+            true_z.append((r.t_s, r.truth.body_pos_m[2]))
+        stamps = np.array(stamps)
+        t = np.array([a for a, _ in true_z])
+        assert len(np.unique(stamps[30:])) in (6, 7)  # 30 ticks at 200 Hz
+        assert np.all(t[30:] - stamps[30:] >= 0.02 - 1e-9)
+        assert np.all(t[30:] - stamps[30:] < 0.025 + 1e-9)
+        # the reported height is the true one at the stamp (noise off)
+        k = 45
+        assert pos[k] == pytest.approx(float(np.interp(stamps[k], t, [z for _, z in true_z])),
+                                       abs=1e-9)
+        assert pos[k] > true_z[k][1] + 1e-4  # falling: 20 ms ago it was higher
+    finally:
+        be.shutdown()
+
+
+def test_commands_reach_the_drives_one_tick_late(make_backend):
+    from ramiel_lab.backend import Command
+
+    be = make_backend()
+    be.enable()
+    cur = np.zeros(N_WIRES)
+    cur[0] = 3.0
+    a1 = be.command(Command.currents(cur))
+    assert a1.current_a[0] == 0.0  # the CAN round trip: not yet
+    be.step()
+    a2 = be.command(Command.currents(np.zeros(N_WIRES)))
+    assert a2.current_a[0] == 3.0  # the previous request arrives now
+    be.step()
+    be.disable()  # limp is immediate
+    assert not be._cmd_current.any()
+
+
+def test_a_snapped_wire_is_found_from_the_encoders(tmp_path):
+    """A wire that breaks above 231 N breaks at the first push of a hop: the simulator
+    reports nothing; the loop's detector sees the wire wound in far past its path."""
+    d = _run(tmp_path, "trial=continuous_hop", "trial.hops=1",
+             "robot.wire.breaking_tension_n=231")
+    s = _summary(d)
+    assert s["status"] == "fault", s
+    assert "snapped (length signature" in s["status_reason"], s["status_reason"]
+    ts = pd.read_parquet(d / "timeseries.parquet")
+    assert ts["phase"].iloc[-1] == "stopped"  # the zero-current tick that ends it
+
+
+# ----------------------------------------------------------------- the sensing rule
+
+
+class NoTruthMujoco(MujocoBackend):
+    """The MuJoCo backend with the truth removed from every reading (and from the
+    calibration's truth check): what the loop gets from a real robot."""
+
+    truth_initial_winding_m = None  # type: ignore[assignment]
+
+    def _read(self):
+        return dataclasses.replace(super()._read(), truth=None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides", [
+    ("trial=calibration",),
+    ("trial=stand", "trial.hold_s=1.0"),
+    ("trial=high_jump", "trial.commanded_height=1.0"),
+    ("trial=continuous_hop", "trial.hops=3"),
+], ids=lambda o: o[0].split("=")[1])
+def test_without_truth_every_trial_runs_the_same(tmp_path, monkeypatch, overrides):
+    with_truth = _run(tmp_path / "a", *overrides)
+    monkeypatch.setattr(runner, "load_backend", lambda name: NoTruthMujoco)
+    without = _run(tmp_path / "b", *overrides)
+    a, b = _summary(with_truth), _summary(without)
+    assert a["status"] == b["status"] == "completed", (a["status_reason"], b["status_reason"])
+    assert a["hop_count"] == b["hop_count"]
+    ta = pd.read_parquet(with_truth / "timeseries.parquet")
+    tb = pd.read_parquet(without / "timeseries.parquet")
+    assert not [c for c in tb.columns if c.endswith(("_true", "_contact"))
+                or "_true_" in c], "truth columns without truth"
+    # the loop never saw the truth: every estimate and command is bit-identical
+    own = [c for c in tb.columns if c.startswith(("q_est", "qd_est", "tension_cmd",
+                                                   "tension_meas", "cog_", "current_"))]
+    assert len(own) >= 30
+    assert len(ta) == len(tb)
+    pd.testing.assert_frame_equal(ta[own], tb[own])
