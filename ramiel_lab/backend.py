@@ -82,6 +82,9 @@ class SimTruth:
     wire_path_m: np.ndarray  # (6,) true g(q): transit point → leg anchor length
     winding_m: np.ndarray  # (6,) true spool position (no offset, no quantisation)
     body_contact: bool = False  # body or landing leg touching the floor
+    # the plant's losses and disturbances (plugins/mujoco/plant.py); None if not modelled
+    tether_force_n: np.ndarray | None = None  # (3,) power cable on the body, world
+    motor_side_tension_n: np.ndarray | None = None  # (6,) wire force at the spool (friction)
 
 
 @dataclass(frozen=True)

@@ -197,6 +197,12 @@ class TetherConfig:
     stiffness_n_per_m: float = 300.0  # once taut
     damping_ns_per_m: float = 10.0
     mass_kg_per_m: float = 0.15  # its hanging weight pulls down on the body
+    attach_body_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.1])  # body frame
+    # per trial, from the trial rng (so trials differ by seed): the hanging point off its
+    # nominal place horizontally (std per axis), and the cable swinging at its pendulum
+    # mode with a horizontal force of this amplitude (std per axis, random phase)
+    anchor_offset_std_m: float = 0.0
+    swing_force_std_n: float = 0.0
 
 
 @dataclass

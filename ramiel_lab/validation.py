@@ -448,6 +448,9 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{t}.stiffness_n_per_m", ge=0, unit="N/m")
     number(cfg, f"{t}.damping_ns_per_m", ge=0, unit="N s/m")
     number(cfg, f"{t}.mass_kg_per_m", ge=0, unit="kg/m")
+    numbers(cfg, f"{t}.attach_body_m", 3)
+    number(cfg, f"{t}.anchor_offset_std_m", ge=0, lt=2)
+    number(cfg, f"{t}.swing_force_std_n", ge=0, lt=100, unit="N")
 
 
 # --------------------------------------------------------------------------- all of it

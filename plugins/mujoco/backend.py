@@ -34,6 +34,7 @@ from ramiel_lab.schemas import as_dataclass
 
 from .config import MujocoBackendConfig
 from .model import ModelIndex, build_spec, model_hash, scene_xml
+from .plant import Plant, plant_robot
 
 _START_POSES = ("seated",)
 _SETTLE_SLACK_M = 0.5  # extra slack on every wire while the seated robot settles
@@ -103,6 +104,9 @@ class MujocoBackend(Backend):
         irng = np.random.default_rng(int(inst.seed))
         self.encoder_offset_m = irng.uniform(*inst.encoder_offset_range_m, size=N_WIRES)
         self.initial_slack_m = irng.uniform(*inst.initial_slack_range_m, size=N_WIRES)
+        # the robot as built (plugins/mujoco/plant.py); self.robot stays the nominal model
+        self.plant_robot = plant_robot(robot, self.plant_cfg)
+        self.plant: Plant | None = None
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
         self.idx: ModelIndex | None = None
@@ -120,15 +124,17 @@ class MujocoBackend(Backend):
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _connect(self) -> None:
-        spec = build_spec(self.robot, self.cfg)
+        spec = build_spec(self.plant_robot, self.cfg)
         self.model = spec.compile()
         self.xml_hash = model_hash(spec.to_xml())
         self.data = mujoco.MjData(self.model)
-        self.idx = ModelIndex.of(self.model, self.robot)
+        self.idx = ModelIndex.of(self.model, self.plant_robot)
         c = self.sensors_cfg
         self._acc_bias = self.rng.normal(0.0, c.imu_acc_bias_std_mps2, 3)
         self._gyro_bias = self.rng.normal(0.0, c.imu_gyro_bias_std_radps, 3)
         self._vel_bias = self.rng.normal(0.0, c.t265_vel_bias_std_mps, 3)
+        # per-trial disturbances (drawn only when enabled: plant=ideal draws nothing)
+        self.plant = Plant(self.plant_cfg, self.model, self.idx, self.plant_robot, self.rng)
         self.reset()
 
     def _enable(self) -> None:
@@ -154,6 +160,8 @@ class MujocoBackend(Backend):
         self._require_model()
         m, d, ix, r = self.model, self.data, self.idx, self.robot
         mujoco.mj_resetData(m, d)
+        if self.plant is not None:
+            self.plant.reset(d)  # mj_resetData zeroed qfrc_applied; the plant forgets too
         d.eq_active[:] = 0
         m.tendon_limited[ix.tendon] = 1  # reconnect cut/snapped wires
         self._snapped[:] = False
@@ -181,6 +189,8 @@ class MujocoBackend(Backend):
         self._set_slack(self.initial_slack_m)
         d.time = 0.0
         mujoco.mj_forward(m, d)
+        if self.plant is not None:
+            self.plant.reset(d)  # the rope's stiffness at the start pose
         self._reset_vel_buffer()
 
     def _set_slack(self, slack_m: np.ndarray) -> None:
@@ -287,7 +297,7 @@ class MujocoBackend(Backend):
         exactly taut (rope at its rest length) with the joints at ``q_jig``."""
         from ramiel_lab.kinematics import WireKinematics
 
-        path = WireKinematics(self.robot).lengths(np.asarray(q_jig, float))
+        path = WireKinematics(self.plant_robot).lengths(np.asarray(q_jig, float))  # as built
         return self.idx.l_ref_m - path + self.encoder_offset_m
 
     def release_jig(self, reseat: bool = True) -> None:
@@ -470,10 +480,13 @@ class MujocoBackend(Backend):
         req = self._cmd_current
         limits = self.current_limits_a
         cur = self._applied_current
+        plant = self.plant
         for k in range(n):
             lo, hi = limits(d.qvel[dof])
             cur = np.minimum(np.maximum(req, lo), hi)
             d.ctrl[:] = cur
+            if plant is not None:
+                plant.apply(d)  # friction, rope compliance, tether (plugins/mujoco/plant.py)
             mujoco.mj_step2(m, d)
             ten = d.sensordata[tadr]
             if ten.max() > self.breaking_tension_n:
@@ -540,7 +553,15 @@ class MujocoBackend(Backend):
             wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s,
             winding_m=s,
             body_contact=body,
+            **self._plant_truth(),
         )
+
+    def _plant_truth(self) -> dict[str, Any]:
+        p = self.plant
+        if p is None:
+            return {}
+        return {"tether_force_n": p.tether_force_n.copy(),
+                "motor_side_tension_n": p.motor_side_tension_n.copy()}
 
     def _contacts(self) -> tuple[bool, bool]:
         d, ix = self.data, self.idx
@@ -610,4 +631,5 @@ class MujocoBackend(Backend):
             "instance_seed": int(self.robot.cfg.instance.seed),
             "encoder_offset_m": [float(x) for x in self.encoder_offset_m],
             "initial_slack_m": [float(x) for x in self.initial_slack_m],
+            **(self.plant.describe() if self.plant is not None else {"plant": self.plant_cfg.name}),
         }

@@ -1,0 +1,328 @@
+"""The simulated robot as built, where it differs from the nominal model (``robot``).
+
+One place for every way the plant departs from :class:`ramiel_lab.robot.RobotParams`, so
+the MuJoCo backend and a CAN emulator answering for the wire modules share it. It holds
+no backend state beyond an ``MjModel``/``MjData`` pair (and the ids of
+:class:`~.model.ModelIndex`). Every part has its switch in ``plant.*``
+(:class:`ramiel_lab.schemas.PlantConfig`); ``plant=ideal`` switches every loss off.
+
+- :func:`plant_robot` — masses, inertias, anchor positions, rotor inertia, landing-leg
+  spring of the robot as built (deviation scales; the anchor errors are drawn from
+  ``robot.instance.seed``: the same robot at every power-up).
+- Transit-point friction (:func:`transit_friction_force_n`): the capstan equation at the
+  bearing where each wire enters its wire module plus a viscous part. The paper (Sec. V-A)
+  blames "friction of the wire at the transit points" for jumping 0.3-0.4 m short of the
+  command. The motor side sees T·exp(μθ·tanh(v/v_s)) while the leg sees T, so the commanded
+  tension (the motor force) is NOT the tension at the leg.
+- Rope compliance (:func:`rope_solref`): Table I's ~1 % elongation at 230 N, as an axial
+  stiffness EA/L of the rope's current free length L (transit point → leg anchor).
+- The power cable hung from 2 m (Sec. V-B, blamed for the falls): :func:`tether_force_n`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+from omegaconf import OmegaConf
+
+from ramiel_lab.robot import N_WIRES, RobotParams, robot_params
+from ramiel_lab.schemas import PlantConfig, RopeConfig, TetherConfig, TransitFrictionConfig
+
+from .model import ModelIndex
+
+G_MPS2 = 9.81
+#: first pendulum mode of a uniform chain hanging from one end: omega = 1.2024 sqrt(g / L)
+#: (the first zero of J0, 2.4048, over 2)
+_CHAIN_MODE = 1.2024
+_MIN_ROPE_PATH_M = 0.05  # stiffness EA/L is capped below this free length
+#: solimp d of a compliant rope's limit: small, so MuJoCo's soft constraint acts as a
+#: plain spring-damper (see rope_solref); its width is irrelevant (dmin = dmax)
+ROPE_IMPEDANCE = 0.01
+
+
+# --------------------------------------------------------------------------- robot as built
+
+
+def plant_robot(robot: RobotParams, plant_cfg: PlantConfig) -> RobotParams:
+    """The robot as built: ``robot`` (the nominal model) with the plant's deviations.
+
+    Body and leg masses times ``body_mass_scale`` / ``leg_mass_scale``, both moments of
+    inertia times ``inertia_scale``, rotor inertia times ``rotor_inertia_scale``, the
+    landing legs' torsion springs times ``landing_spring_scale``; every coordinate of every
+    anchor (body and leg side) off by a uniform draw in ±``anchor_error_m`` from a stream
+    seeded by ``robot.instance.seed`` (a property of the robot, not of the trial). With the
+    defaults the nominal ``robot`` itself is returned."""
+    p = plant_cfg
+    if (p.body_mass_scale == 1.0 and p.leg_mass_scale == 1.0 and p.inertia_scale == 1.0
+            and p.anchor_error_m == 0.0 and p.rotor_inertia_scale == 1.0
+            and p.landing_spring_scale == 1.0):
+        return robot
+    c: Any = OmegaConf.to_container(OmegaConf.create(robot.cfg), resolve=True)
+    c["body"]["mass_kg"] = float(c["body"]["mass_kg"]) * p.body_mass_scale
+    c["leg"]["mass_kg"] = float(c["leg"]["mass_kg"]) * p.leg_mass_scale
+    for part in ("body", "leg"):
+        c[part]["inertia_kgm2"] = [float(x) * p.inertia_scale for x in c[part]["inertia_kgm2"]]
+    c["motor"]["rotor_inertia_kgm2"] = float(c["motor"]["rotor_inertia_kgm2"]) * \
+        p.rotor_inertia_scale
+    ll = c["landing_legs"]
+    ll["spring_stiffness_nm_per_rad"] = float(ll["spring_stiffness_nm_per_rad"]) * \
+        p.landing_spring_scale
+    if p.anchor_error_m > 0.0:
+        # its own stream: the anchors do not move when other instance draws are added
+        rng = np.random.default_rng([int(c["instance"]["seed"]), 0xA2C])
+        err = rng.uniform(-p.anchor_error_m, p.anchor_error_m, size=(N_WIRES, 2, 3))
+        for i, w in enumerate(c["wires"]):
+            w["body_anchor_m"] = [float(x) for x in np.asarray(w["body_anchor_m"]) + err[i, 0]]
+            w["leg_anchor_m"] = [float(x) for x in np.asarray(w["leg_anchor_m"]) + err[i, 1]]
+    return robot_params(OmegaConf.create(c))
+
+
+# --------------------------------------------------------------------------- transit friction
+
+
+def capstan_ratio(winding_speed_mps: Any, cfg: TransitFrictionConfig) -> np.ndarray:
+    """T_motor / T_leg = exp(μ θ tanh(v / v_s)): > 1 while winding in (the motor drags the
+    wire through the bearing), < 1 while paying out (the leg does), 1 at rest."""
+    v = np.asarray(winding_speed_mps, float)
+    return np.exp(cfg.mu * cfg.wrap_angle_rad * np.tanh(v / cfg.smooth_speed_mps))
+
+
+def transit_friction_force_n(tension_n: Any, winding_speed_mps: Any,
+                             cfg: TransitFrictionConfig) -> np.ndarray:
+    """Extra force on each spool (+ = winding in) from friction at its transit point.
+
+    ``tension_n``: rope force on the leg side T (>= 0); ``winding_speed_mps``: the spool's
+    speed v (+ = winding in). The capstan (Euler-Eytelwein) equation for a rope wrapped θ
+    around a bearing with friction coefficient μ gives the motor side T·exp(±μθ); the sign
+    of the motion is smoothed as tanh(v / v_s). Plus a viscous force c·v::
+
+        F = -T · (exp(μθ·tanh(v/v_s)) - 1) - c·v
+
+    Zero with ``cfg.enabled`` false."""
+    t = np.maximum(np.asarray(tension_n, float), 0.0)
+    v = np.asarray(winding_speed_mps, float)
+    if not cfg.enabled:
+        return np.zeros(np.broadcast(t, v).shape)
+    return -t * (capstan_ratio(v, cfg) - 1.0) - cfg.viscous_ns_per_m * v
+
+
+def transit_friction_slope_ns_per_m(tension_n: Any, winding_speed_mps: Any,
+                                    cfg: TransitFrictionConfig) -> np.ndarray:
+    """-dF/dv of :func:`transit_friction_force_n` (>= 0), integrated implicitly as the
+    spool's dof damping: near v = 0 it is T·μθ/v_s, thousands of N s/m, which explicit
+    integration at 2 kHz would not survive."""
+    t = np.maximum(np.asarray(tension_n, float), 0.0)
+    v = np.asarray(winding_speed_mps, float)
+    if not cfg.enabled:
+        return np.zeros(np.broadcast(t, v).shape)
+    mt, vs = cfg.mu * cfg.wrap_angle_rad, cfg.smooth_speed_mps
+    th = np.tanh(v / vs)
+    return t * mt * np.exp(mt * th) * (1.0 - th * th) / vs + cfg.viscous_ns_per_m
+
+
+# --------------------------------------------------------------------------- rope
+
+
+def rope_stiffness_n_per_m(path_m: Any, max_tension_n: float, cfg: RopeConfig) -> np.ndarray:
+    """Axial stiffness EA/L of a rope of free length L = ``path_m`` that stretches
+    ``cfg.elongation_at_max_tension`` (Table I: ~1 %) at ``max_tension_n``."""
+    path = np.maximum(np.asarray(path_m, float), _MIN_ROPE_PATH_M)
+    return max_tension_n / (cfg.elongation_at_max_tension * path)
+
+
+def rope_solref(path_m: Any, max_tension_n: float, cfg: RopeConfig, invweight: Any) -> np.ndarray:
+    """Per-tendon MuJoCo ``solref`` (direct form: -stiffness, -damping) that makes each
+    rope limit a spring of :func:`rope_stiffness_n_per_m` with damping ratio
+    ``cfg.damping_ratio``, for a constant impedance ``ROPE_IMPEDANCE`` (solimp d).
+
+    MuJoCo's soft constraint (engine_core_constraint.c: aref = -B v - K d r, R = (1-d)/d Â,
+    Â = ``tendon_invweight0``) moves the violation r as
+    r'' = (1 - d) a0 - K r - B r', a0 the unconstrained acceleration; at d -> 0 that is a
+    physical spring and damper k = K / Â, c = B / Â on the effective mass 1/Â. (At the
+    default d = 0.95 the static stiffness is K / ((1 - d) Â) but the mode runs sqrt(20)
+    times too slow and barely damped: measured, docs/plant.md.) So K = k (1 - d) Â (exact
+    statically) and B = c Â with c = 2ζ sqrt(k / Â)."""
+    k = rope_stiffness_n_per_m(path_m, max_tension_n, cfg)
+    a = np.asarray(invweight, float)
+    c = 2.0 * cfg.damping_ratio * np.sqrt(k / a)
+    return np.stack([-k * (1.0 - ROPE_IMPEDANCE) * a, -c * a], axis=-1)
+
+
+# --------------------------------------------------------------------------- tether
+
+
+def tether_force_n(attach_m: Any, attach_vel_mps: Any, hang_point_m: Any,
+                   cfg: TetherConfig) -> np.ndarray:
+    """Force (world, N) of the power cable on the body at its attachment point.
+
+    The cable (length L, weight w per metre) hangs from ``hang_point_m``. Quasi-static,
+    inextensible while slack, no bending stiffness:
+
+    - slack (distance r <= L): it hangs in a U between the hanging point and the body;
+      in the limit of vertical legs the body carries the length s = (L - h)/2 down to the
+      low point (h: height of the hanging point above the body), and a horizontal pull
+      towards the hanging point of the order of the weight of half the horizontal span d
+      (a deep-sagging chain's horizontal tension): F = w g [(d/2) ê_h - s ê_z];
+    - taut (r > L): the slack force at r = L plus a spring and damper along the cable
+      towards the hanging point, k (r - L) + c ṙ, pulling only.
+
+    Zero with ``cfg.enabled`` false."""
+    if not cfg.enabled:
+        return np.zeros(3)
+    a = np.asarray(attach_m, float)
+    p = np.asarray(hang_point_m, float)
+    rel = p - a
+    r = float(np.linalg.norm(rel))
+    h = float(rel[2])
+    horiz = np.array([rel[0], rel[1], 0.0])
+    d = float(np.linalg.norm(horiz))
+    w = cfg.mass_kg_per_m * G_MPS2
+    s = min(max(0.5 * (cfg.length_m - h), 0.0), cfg.length_m)
+    f = np.array([0.0, 0.0, -w * s])
+    if d > 1e-9:
+        f += 0.5 * w * d * horiz / d
+    if r > cfg.length_m and r > 1e-9:
+        u = rel / r
+        r_dot = -float(np.dot(np.asarray(attach_vel_mps, float), u))  # + = moving away
+        pull = cfg.stiffness_n_per_m * (r - cfg.length_m) + cfg.damping_ns_per_m * r_dot
+        f += max(pull, 0.0) * u
+    return f
+
+
+def tether_swing_frequency_hz(cfg: TetherConfig) -> float:
+    """First pendulum mode of the cable hanging from its point (a uniform chain)."""
+    return _CHAIN_MODE * float(np.sqrt(G_MPS2 / cfg.length_m)) / (2.0 * np.pi)
+
+
+# --------------------------------------------------------------------------- in a simulation
+
+
+@dataclass
+class PlantDraws:
+    """Per-trial values of the plant's disturbances, drawn from the trial rng."""
+
+    hang_point_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    swing_amplitude_n: np.ndarray = field(default_factory=lambda: np.zeros(2))  # x, y
+    swing_phase_rad: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "tether_hang_point_m": [float(x) for x in self.hang_point_m],
+            "tether_swing_amplitude_n": [float(x) for x in self.swing_amplitude_n],
+            "tether_swing_phase_rad": [float(x) for x in self.swing_phase_rad],
+        }
+
+
+class Plant:
+    """The plant's losses and disturbances on one ``MjModel``/``MjData``.
+
+    Call :meth:`apply` in every physics step after ``mj_step1`` (or ``mj_forward``) and
+    before ``mj_step2``: it reads the rope forces and spool speeds of the last step and
+    writes generalized forces into ``qfrc_applied`` as a *delta* over its own previous
+    contribution, so whatever else a user put in ``qfrc_applied``/``xfrc_applied``
+    (tests' pushes and loads) is left alone. It also writes the tendon ``solref`` (rope
+    compliance) and the spool ``dof_damping`` (friction's implicit part) of the model.
+
+    ``rng``: the trial's generator, drawn from only for enabled parts (so
+    ``plant=ideal`` draws nothing and its runs are unchanged)."""
+
+    def __init__(self, cfg: PlantConfig, model: mujoco.MjModel, idx: ModelIndex,
+                 robot: RobotParams, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.model = model
+        self.idx = idx
+        self.friction = cfg.transit_friction
+        self.rope = cfg.rope
+        self.tether = cfg.tether
+        self.max_tension_n = float(robot.cfg.wire.max_tension_n)
+        self.base_damping = model.dof_damping[idx.spool_dof].copy()
+        self.invweight = model.tendon_invweight0[idx.tendon].copy()
+        self.solref0 = model.tendon_solref_lim[idx.tendon].copy()
+        self.solimp0 = model.tendon_solimp_lim[idx.tendon].copy()
+        self.attach_body_m = np.asarray(self.tether.attach_body_m, float)
+        self.draws = PlantDraws(hang_point_m=np.asarray(self.tether.anchor_m, float).copy())
+        if self.tether.enabled:
+            t = self.tether
+            off = rng.normal(0.0, t.anchor_offset_std_m, 2)
+            self.draws.hang_point_m[:2] += off
+            self.draws.swing_amplitude_n = np.abs(rng.normal(0.0, t.swing_force_std_n, 2))
+            self.draws.swing_phase_rad = rng.uniform(0.0, 2.0 * np.pi, 2)
+        self.swing_omega = 2.0 * np.pi * tether_swing_frequency_hz(self.tether)
+        self._qfrc = np.zeros(model.nv)
+        self.tether_force_n = np.zeros(3)
+        self.motor_side_tension_n = np.zeros(N_WIRES)
+        self.active = bool(self.friction.enabled or self.rope.compliance_enabled
+                           or self.tether.enabled)
+
+    def reset(self, data: mujoco.MjData) -> None:
+        """Remove the plant's own forces and model edits (after ``mj_resetData``, which
+        zeroes ``qfrc_applied`` itself); the rope stiffness follows the current pose."""
+        self._qfrc[:] = 0.0
+        self.model.dof_damping[self.idx.spool_dof] = self.base_damping
+        self.tether_force_n = np.zeros(3)
+        self.motor_side_tension_n = np.zeros(N_WIRES)
+        if self.rope.compliance_enabled:
+            d = ROPE_IMPEDANCE
+            self.model.tendon_solimp_lim[self.idx.tendon, :3] = [d, d, 0.001]
+            self._update_rope(data)
+        else:
+            self.model.tendon_solref_lim[self.idx.tendon] = self.solref0
+            self.model.tendon_solimp_lim[self.idx.tendon] = self.solimp0
+
+    def clear(self, data: mujoco.MjData) -> None:
+        """Take the plant's contribution back out of ``qfrc_applied``."""
+        data.qfrc_applied[:] -= self._qfrc
+        self._qfrc[:] = 0.0
+
+    def _update_rope(self, data: mujoco.MjData) -> None:
+        ix = self.idx
+        path = data.ten_length[ix.tendon] - ix.d0_m - data.qpos[ix.spool_qpos]
+        self.model.tendon_solref_lim[ix.tendon] = rope_solref(
+            path, self.max_tension_n, self.rope, self.invweight)
+
+    def apply(self, data: mujoco.MjData) -> None:
+        """Per physics step, between ``mj_step1`` and ``mj_step2``."""
+        if not self.active:
+            return
+        m, ix = self.model, self.idx
+        new = np.zeros(m.nv)
+        if self.rope.compliance_enabled:
+            self._update_rope(data)
+        tension = data.sensordata[ix.tension_adr]  # rope force at the leg, last step
+        v = data.qvel[ix.spool_dof]
+        if self.friction.enabled:
+            f = transit_friction_force_n(tension, v, self.friction)
+            slope = transit_friction_slope_ns_per_m(tension, v, self.friction)
+            # MuJoCo's passive force of this step used the damping set last step; add it
+            # back so the net force is f, and hand the new slope to the implicit integrator
+            prev = m.dof_damping[ix.spool_dof] - self.base_damping
+            new[ix.spool_dof] = f + prev * v
+            m.dof_damping[ix.spool_dof] = self.base_damping + slope
+            self.motor_side_tension_n = tension * capstan_ratio(v, self.friction)
+        else:
+            self.motor_side_tension_n = tension.copy()
+        if self.tether.enabled:
+            xmat = data.xmat[ix.body].reshape(3, 3)
+            point = data.xpos[ix.body] + xmat @ self.attach_body_m
+            vel = data.qvel[ix.root_dof:ix.root_dof + 3]  # free joint: world, body origin
+            ft = tether_force_n(point, vel, self.draws.hang_point_m, self.tether)
+            ph = self.swing_omega * float(data.time) + self.draws.swing_phase_rad
+            ft[:2] += self.draws.swing_amplitude_n * np.sin(ph)
+            self.tether_force_n = ft
+            mujoco.mj_applyFT(m, data, ft, np.zeros(3), point, ix.body, new)
+        data.qfrc_applied[:] += new - self._qfrc
+        self._qfrc = new
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "plant": self.cfg.name,
+            "transit_friction": bool(self.friction.enabled),
+            "rope_compliance": bool(self.rope.compliance_enabled),
+            "tether": bool(self.tether.enabled),
+        }
+        if self.tether.enabled:
+            out.update(self.draws.describe())
+        return out
