@@ -1,0 +1,355 @@
+"""The simulated plant that is not the model (issue 9, plugins/mujoco/plant.py).
+
+Transit-point friction against the capstan formula and in simulation (rope force at the
+leg vs the motor force while a spool winds in / pays out against a held leg); the rope's
+stretch at maximum tension under ``plant=lab`` (Table I: ~1 %); the power-cable tether
+(function and in simulation); the robot as built (masses, anchors, rotor inertia) and the
+trials under a perturbed plant with the nominal gains.
+
+Every simulation here is real MuJoCo physics through the MuJoCo backend.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from ramiel_lab_plugins.mujoco import MujocoBackend
+from ramiel_lab_plugins.mujoco.plant import (
+    capstan_ratio,
+    plant_robot,
+    rope_stiffness_n_per_m,
+    tether_force_n,
+    transit_friction_force_n,
+    transit_friction_slope_ns_per_m,
+)
+
+from ramiel_lab.backend import Command
+from ramiel_lab.robot import N_WIRES, robot_params
+from ramiel_lab.runner import run_trial
+from ramiel_lab.schemas import PlantConfig, TetherConfig, TransitFrictionConfig, plant_config
+
+from conftest import compose_config
+
+
+def _backend(overrides: list[str], seed: int = 0) -> MujocoBackend:
+    cfg = compose_config(overrides)
+    be = MujocoBackend(cfg.backend, robot_params(cfg.robot), control_rate_hz=1000.0,
+                       rng=np.random.default_rng(seed), plant=cfg.plant)
+    be.connect()
+    return be
+
+
+# --------------------------------------------------------------------------- friction
+
+
+def test_capstan_formula_hand_values():
+    """F = -T (exp(mu theta tanh(v/vs)) - 1) - c v, values computed by hand."""
+    cfg = TransitFrictionConfig(enabled=True, mu=0.2, wrap_angle_rad=math.pi / 2,
+                                viscous_ns_per_m=2.0, smooth_speed_mps=0.01)
+    # mu theta = 0.314159; exp(+-0.314159) = 1.369107 / 0.730403; tanh(100) = 1 to 1e-16
+    f = transit_friction_force_n([100.0, 100.0, 100.0, 0.0], [1.0, -1.0, 0.0, 1.0], cfg)
+    np.testing.assert_allclose(f, [-100 * 0.369107 - 2.0,  # winding in: the motor drags
+                                   +100 * 0.269597 + 2.0,  # paying out: the leg drags
+                                   0.0,  # at rest (tanh smoothing): no friction
+                                   -2.0], atol=1e-4)  # slack rope: viscous only
+    # the motor side of a rope wound in at speed carries T exp(mu theta)
+    assert capstan_ratio(1.0, cfg) == pytest.approx(1.369107, abs=1e-6)
+    assert capstan_ratio(-1.0, cfg) == pytest.approx(0.730403, abs=1e-6)
+    # a wider wrap grows the ratio exponentially: theta = pi gives exp(0.628318)
+    wide = TransitFrictionConfig(enabled=True, mu=0.2, wrap_angle_rad=math.pi)
+    assert capstan_ratio(1.0, wide) == pytest.approx(1.874457, abs=1e-6)
+    assert transit_friction_force_n(100.0, 1.0, wide) == pytest.approx(-87.4457, abs=1e-3)
+    # a rope pushes no rope: negative "tension" counts as slack
+    assert transit_friction_force_n(-50.0, 1.0, cfg) == pytest.approx(-2.0)
+    # half way into the smoothing band, tanh(0.5) = 0.462117
+    assert capstan_ratio(0.005, cfg) == pytest.approx(math.exp(0.314159 * 0.462117), rel=1e-5)
+    # switched off: nothing, whatever mu says
+    off = TransitFrictionConfig(enabled=False, mu=0.5, viscous_ns_per_m=3.0)
+    np.testing.assert_array_equal(transit_friction_force_n([100.0], [1.0], off), [0.0])
+
+
+def test_friction_slope_is_the_derivative():
+    """The implicit part handed to MuJoCo (dof damping) is -dF/dv."""
+    cfg = TransitFrictionConfig(enabled=True, mu=0.3, wrap_angle_rad=1.5708,
+                                viscous_ns_per_m=1.5, smooth_speed_mps=0.02)
+    v = np.linspace(-0.1, 0.1, 41)
+    h = 1e-7
+    num = -(transit_friction_force_n(150.0, v + h, cfg)
+            - transit_friction_force_n(150.0, v - h, cfg)) / (2 * h)
+    np.testing.assert_allclose(transit_friction_slope_ns_per_m(150.0, v, cfg), num, rtol=1e-6)
+
+
+def _held_wire_tensions(be: MujocoBackend, slide_speed_mps: float) -> tuple[float, float]:
+    """Wire 0 (a lifting wire) commanded 100 N against a leg held by the jig, while the jig
+    moves the slide from 0.3 m at ``slide_speed_mps`` (+: the lifting wire shortens, its
+    spool winds in). Rope force at the leg (truth) and at the motor side, averaged over
+    the steady middle of the move."""
+    q = np.array([0.0, 0.0, 0.3 if slide_speed_mps > 0 else 0.5])
+    be.attach_jig(q)
+    be.enable()
+    cmd = np.full(N_WIRES, 5.0)  # take up every wire's slack gently
+    be.command(Command.tensions(cmd))
+    for _ in range(400):
+        be.step()
+    for f in np.linspace(5.0, 100.0, 50):
+        cmd[0] = f
+        be.command(Command.tensions(cmd))
+        be.step()
+    leg, motor = [], []
+    dt = be.model.opt.timestep
+    for k in range(2000):  # 1 s: 0.2 m of slide, the jig moved every physics step
+        q[2] += slide_speed_mps * dt
+        be.move_jig(q)
+        be.physics_steps(1)
+        if k >= 600:
+            tr = be.truth()
+            leg.append(tr.wire_tension_n[0])
+            motor.append(tr.motor_side_tension_n[0])
+    assert be.faults == () and be.warning_counts() == {}
+    return float(np.mean(leg)), float(np.mean(motor))
+
+
+@pytest.mark.parametrize("direction", ["winding_in", "paying_out"])
+def test_friction_in_simulation(direction):
+    """The commanded tension is the motor side; the leg sees T_motor exp(-+mu theta).
+    Measured (mu = 0.2, theta = pi/2, no viscous): winding in 73.0 N at the leg, paying out
+    136.9 N, against 100 N commanded; without friction 99.95 N (the spool's 0.05 N)."""
+    speed = 0.2 if direction == "winding_in" else -0.2
+    mt = 0.2 * math.pi / 2
+    fr = ["plant.transit_friction.enabled=true", "plant.transit_friction.mu=0.2",
+          f"plant.transit_friction.wrap_angle_rad={math.pi / 2}",
+          "plant.transit_friction.viscous_ns_per_m=0.0"]
+    be = _backend(fr)
+    try:
+        leg, motor = _held_wire_tensions(be, speed)
+    finally:
+        be.shutdown()
+    be0 = _backend([])
+    try:
+        leg0, _ = _held_wire_tensions(be0, speed)
+    finally:
+        be0.shutdown()
+    print(f"\n{direction}: leg {leg:.2f} N, motor side {motor:.2f} N (100 commanded); "
+          f"no friction {leg0:.2f} N")
+    assert motor == pytest.approx(100.0, abs=1.0)  # the motor side is what was commanded
+    expected = 100.0 * math.exp(-mt if speed > 0 else mt)
+    assert leg == pytest.approx(expected, rel=0.02)
+    assert leg0 == pytest.approx(100.0, abs=0.5)
+
+
+# --------------------------------------------------------------------------- rope
+
+
+def test_rope_stiffness_formula():
+    cfg = PlantConfig().rope
+    assert rope_stiffness_n_per_m(0.5, 230.0, cfg) == pytest.approx(230.0 / 0.005)
+
+
+def test_rope_stretch_at_max_tension_under_plant_lab():
+    """Table I: ~1 % at 230 N. 50 A on each wire against a held leg at three poses of
+    different wire lengths (0.20-1.04 m): the stretch over the path is 0.8-1.2 %.
+    Measured 1.000 % on every wire at every pose (stretch 2.2-10.4 mm)."""
+    # friction off: near rest it holds the rope like stiction (the leg side anywhere
+    # within exp(+-mu theta) of the motor force), which is not what Table I measures
+    be = _backend(["plant=lab", "plant.tether.enabled=false",
+                   "plant.transit_friction.enabled=false"])
+    el, stretch = [], []
+    try:
+        for q in ([0.0, 0.0, 0.0], [0.0, 0.0, 0.8], [0.6, -0.6, 0.7]):
+            be.attach_jig(np.array(q))
+            be.enable()
+            cur = np.zeros(N_WIRES)
+            for i in range(N_WIRES):
+                cur[:] = 0.0
+                cur[i] = 1.0
+                be.command(Command.currents(cur))
+                for _ in range(300):
+                    be.step()
+                for a in np.linspace(1.0, 50.0, 50):
+                    cur[i] = a
+                    be.command(Command.currents(cur))
+                    be.step()
+                for _ in range(150):
+                    be.step()
+                tr = be.read().truth
+                assert tr.wire_tension_n[i] == pytest.approx(230.0, abs=1.5)
+                path = tr.wire_path_m[i]
+                stretch.append(tr.winding_m[i] + path - be.idx.l_ref_m[i])
+                el.append(stretch[-1] / path)
+                be.command(Command.zero())
+                for _ in range(50):
+                    be.step()
+            be.disable()
+        assert be.warning_counts() == {} and be.faults == ()
+    finally:
+        be.shutdown()
+    el_a = np.asarray(el)
+    print(f"\nelongation at 230 N: {el_a.min() * 100:.3f}-{el_a.max() * 100:.3f} %, stretch "
+          f"{min(stretch) * 1e3:.2f}-{max(stretch) * 1e3:.2f} mm")
+    assert np.all((el_a > 0.008) & (el_a < 0.012)), el_a
+
+
+# --------------------------------------------------------------------------- tether
+
+
+def test_tether_force_hand_values():
+    t = TetherConfig(enabled=True, anchor_m=[0.0, 0.0, 2.0], length_m=1.7,
+                     stiffness_n_per_m=300.0, damping_ns_per_m=10.0, mass_kg_per_m=0.15)
+    w = 0.15 * 9.81
+    hang = [0.0, 0.0, 2.0]
+    # slack, straight below: the body carries (L - h)/2 = 0.1 m of cable
+    np.testing.assert_allclose(tether_force_n([0, 0, 0.5], [0, 0, 0], hang, t),
+                               [0.0, 0.0, -0.1 * w], atol=1e-12)
+    # slack, 0.3 m to the side: plus half the span's weight, towards the hanging point
+    np.testing.assert_allclose(tether_force_n([0.3, 0, 0.5], [0, 0, 0], hang, t),
+                               [-0.15 * w, 0.0, -0.1 * w], atol=1e-12)
+    # close below the hanging point (a jump's apex): nearly half the cable hangs on it
+    np.testing.assert_allclose(tether_force_n([0, 0, 1.9], [0, 0, 0], hang, t),
+                               [0.0, 0.0, -0.8 * w], atol=1e-12)
+    # straight below and taut (2 cm over): the spring, and no cable hangs on the body
+    np.testing.assert_allclose(tether_force_n([0, 0, 0.28], [0, 0, 0], hang, t),
+                               [0.0, 0.0, 300.0 * 0.02], atol=1e-9)
+    # taut: 1.0 m to the side, r = 1.80278 > 1.7: a spring along the cable
+    a = np.array([1.0, 0.0, 0.5])
+    r = math.hypot(1.0, 1.5)
+    u = (np.array(hang) - a) / r
+    slack_part = np.array([-0.5 * w, 0.0, -0.1 * w])
+    np.testing.assert_allclose(tether_force_n(a, [0, 0, 0], hang, t),
+                               slack_part + 300.0 * (r - 1.7) * u, atol=1e-9)
+    # moving away at 0.5 m/s adds the damper; moving in fast enough, it only goes slack
+    np.testing.assert_allclose(tether_force_n(a, -0.5 * u, hang, t),
+                               slack_part + (300.0 * (r - 1.7) + 5.0) * u, atol=1e-9)
+    np.testing.assert_allclose(tether_force_n(a, 10.0 * u, hang, t), slack_part, atol=1e-9)
+    np.testing.assert_array_equal(
+        tether_force_n(a, [0, 0, 0], hang, TetherConfig(enabled=False)), np.zeros(3))
+
+
+def test_tether_in_simulation():
+    """A taut cable hung 1.5 m to the side drags the seated robot towards it; the force in
+    the truth is the formula's at the body; trials draw their own hanging point."""
+    on = ["plant.tether.enabled=true", "plant.tether.anchor_m=[1.5,0.0,2.0]",
+          "plant.tether.length_m=1.6"]
+    x = {}
+    for name, ov in (("on", on), ("off", [])):
+        be = _backend(ov)
+        try:
+            x0 = be.truth().body_pos_m.copy()
+            be.enable()
+            for _ in range(300):
+                be.step()
+            tr = be.read().truth
+            x[name] = tr.body_pos_m[0] - x0[0]
+            if name == "on":
+                d, ix = be.data, be.idx
+                point = d.xpos[ix.body] + d.xmat[ix.body].reshape(3, 3) @ [0.0, 0.0, 0.1]
+                f = tether_force_n(point, d.qvel[ix.root_dof:ix.root_dof + 3],
+                                   [1.5, 0.0, 2.0], be.plant_cfg.tether)
+                # the truth is this step's force; the body moved a little since
+                np.testing.assert_allclose(tr.tether_force_n, f, rtol=0.02, atol=0.5)
+                assert tr.tether_force_n[0] > 10.0  # 117 N at the start, less as it is dragged
+            else:
+                assert tr.tether_force_n is None or not np.any(tr.tether_force_n)
+        finally:
+            be.shutdown()
+    print(f"\nbody x after 0.3 s: tether {x['on']:.4f} m, none {x['off']:.4f} m")
+    assert x["on"] > 0.02 and abs(x["off"]) < 1e-3
+    # per trial (seed) draws of the hanging point and swing; plant=ideal draws nothing
+    lab = ["plant=lab"]
+    d0 = _backend(lab, seed=0).describe()
+    d1 = _backend(lab, seed=1).describe()
+    assert d0["tether_hang_point_m"] != d1["tether_hang_point_m"]
+    assert d0["tether_swing_amplitude_n"] != d1["tether_swing_amplitude_n"]
+    assert d0["tether_hang_point_m"][2] == 2.0 and d0["plant"] == "lab"
+    assert "tether_hang_point_m" not in _backend([]).describe()
+
+
+# --------------------------------------------------------------------------- robot as built
+
+
+def test_plant_robot_deviations():
+    cfg = compose_config([])
+    nominal = robot_params(cfg.robot)
+    pc = plant_config({"body_mass_scale": 1.05, "leg_mass_scale": 0.9, "inertia_scale": 1.1,
+                       "anchor_error_m": 0.002, "rotor_inertia_scale": 1.5,
+                       "landing_spring_scale": 0.8})
+    built = plant_robot(nominal, pc)
+    assert plant_robot(nominal, PlantConfig()) is nominal
+    assert built.cfg.body.mass_kg == pytest.approx(9.8 * 1.05)
+    assert built.cfg.leg.mass_kg == pytest.approx(0.45)
+    assert built.cfg.body.inertia_kgm2[0] == pytest.approx(0.225 * 1.1)
+    assert built.spool_armature_kg == pytest.approx(1.5 * nominal.spool_armature_kg)
+    assert built.cfg.landing_legs.spring_stiffness_nm_per_rad == pytest.approx(48.0)
+    for got, nom in ((built.body_anchors_m, nominal.body_anchors_m),
+                     (built.leg_anchors_m, nominal.leg_anchors_m)):
+        err = got - nom
+        assert np.abs(err).max() <= 0.002 and np.abs(err).max() > 0.001
+        assert np.all(err != 0.0)
+    # the same robot at every power-up; another instance is another robot
+    np.testing.assert_array_equal(plant_robot(nominal, pc).body_anchors_m,
+                                  built.body_anchors_m)
+    other = robot_params(compose_config(["robot.instance.seed=1"]).robot)
+    assert not np.allclose(plant_robot(other, pc).body_anchors_m - other.body_anchors_m,
+                           built.body_anchors_m - nominal.body_anchors_m)
+    # the backend builds the plant, keeps the nominal model as self.robot
+    be = _backend(["plant.body_mass_scale=1.05", "plant.anchor_error_m=0.002",
+                   "plant.rotor_inertia_scale=1.5"])
+    try:
+        m, ix = be.model, be.idx
+        assert m.body_subtreemass[ix.body] == pytest.approx(9.8 * 1.05 + 0.5, abs=1e-9)
+        assert be.robot.cfg.body.mass_kg == 9.8
+        np.testing.assert_allclose(m.dof_armature[ix.spool_dof],
+                                   1.5 * nominal.spool_armature_kg)
+        np.testing.assert_allclose(m.site_pos[m.site("transit0").id],
+                                   be.plant_robot.body_anchors_m[0])
+        # calibration truth on the plant's geometry: the nominal one is off by millimetres
+        from ramiel_lab.kinematics import WireKinematics
+        q = np.array([0.0, 0.0, 0.4])
+        mujoco.mj_forward(m, be.data)
+        truth = be.truth_initial_winding_m(q)
+        nominal_truth = (ix.l_ref_m - WireKinematics(nominal).lengths(q)
+                         + be.encoder_offset_m)
+        assert 1e-4 < np.abs(truth - nominal_truth).max() < 0.01
+    finally:
+        be.shutdown()
+
+
+# --------------------------------------------------------------------------- perturbed plant
+
+PERTURBED = {
+    "mass+5%": ["plant.body_mass_scale=1.05"],
+    "mass-5%": ["plant.body_mass_scale=0.95"],
+    "anchors2mm": ["plant.anchor_error_m=0.002"],
+    "rotor1.5": ["plant.rotor_inertia_scale=1.5"],
+}
+TRIALS = {
+    "stand": ["trial=stand"],
+    "high_jump": ["trial=high_jump", "trial.commanded_height=1.0"],
+    "continuous_hop": ["trial=continuous_hop"],
+}
+
+
+def _summary(run_dir: Path) -> dict:
+    return pq.read_table(run_dir / "summary.parquet").to_pylist()[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", list(PERTURBED))
+@pytest.mark.parametrize("trial", list(TRIALS))
+def test_perturbed_plant_trials_complete(tmp_path_factory, variant, trial):
+    """The nominal gains on a plant that is not the model: mass ±5 %, anchors ±2 mm,
+    rotor inertia ×1.5 (each its own robot, so its own calibration folder)."""
+    runs = tmp_path_factory.getbasetemp() / f"perturbed_{variant}"
+    cfg = compose_config([f"results_dir={runs}", *TRIALS[trial], *PERTURBED[variant]])
+    s = _summary(run_trial(cfg, echo=lambda *a: None).run_dir)
+    print(f"\n{variant} {trial}: {s['status']} {s['status_reason']} hops {s['hop_count']} "
+          f"jump {s['cog_jump_height_m']}")
+    assert s["status"] == "completed", s["status_reason"]
+    if trial == "high_jump":
+        assert s["hop_count"] == 1 and 0.85 < s["cog_jump_height_m"] < 1.1
+    if trial == "continuous_hop":
+        assert s["hop_count"] == 7
