@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from conftest import compose_config
 from ramiel_lab_plugins.mujoco import MujocoBackend
 from ramiel_lab_plugins.mujoco.plant import (
     capstan_ratio,
@@ -32,8 +33,6 @@ from ramiel_lab.backend import Command
 from ramiel_lab.robot import N_WIRES, robot_params
 from ramiel_lab.runner import run_trial
 from ramiel_lab.schemas import PlantConfig, TetherConfig, TransitFrictionConfig, plant_config
-
-from conftest import compose_config
 
 
 def _backend(overrides: list[str], seed: int = 0) -> MujocoBackend:
