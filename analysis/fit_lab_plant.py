@@ -54,7 +54,7 @@ class Job:
 
 @dataclass
 class Evaluation:
-    params: dict[str, float]
+    params: dict[str, Any]
     trials: list[dict[str, Any]] = field(default_factory=list)
     achieved: dict[str, Any] = field(default_factory=dict)
     loss: float = math.inf
@@ -81,7 +81,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     return out
 
 
-def _jobs(point: int, params: dict[str, float], base: Sequence[str], targets: str,
+def _jobs(point: int, params: dict[str, Any], base: Sequence[str], targets: str,
           hop_seeds: int, root: Path) -> list[Job]:
     ov = [*base, *(f"{k}={v}" for k, v in params.items())]
     rd = str(root / f"point{point:03d}")
@@ -139,7 +139,7 @@ def score(trials: list[dict[str, Any]], hop_seeds: int) -> tuple[dict[str, Any],
     return ach, float(loss)
 
 
-def _evaluate(points: list[dict[str, float]], args: argparse.Namespace, root: Path,
+def _evaluate(points: list[dict[str, Any]], args: argparse.Namespace, root: Path,
               first: int, pool: Any) -> list[Evaluation]:
     jobs = [j for i, p in enumerate(points)
             for j in _jobs(first + i, p, args.set, args.targets, args.hop_seeds, root)]
@@ -171,13 +171,21 @@ def _brief(ach: dict[str, Any]) -> str:
     return "; ".join(parts)
 
 
-def parse_grid(specs: Sequence[str]) -> dict[str, list[float]]:
-    grid: dict[str, list[float]] = {}
+def _value(text: str) -> Any:
+    """A grid value: a number where it parses as one, else the text (true/false, ...)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def parse_grid(specs: Sequence[str]) -> dict[str, list[Any]]:
+    grid: dict[str, list[Any]] = {}
     for s in specs:
         key, _, vals = s.partition("=")
         if not key or not vals:
             raise SystemExit(f"--grid {s!r}: expected KEY=v1,v2,...")
-        grid[key.strip()] = [float(v) for v in vals.split(",") if v.strip()]
+        grid[key.strip()] = [_value(v.strip()) for v in vals.split(",") if v.strip()]
     return grid
 
 
@@ -188,7 +196,7 @@ def markdown(result: dict[str, Any]) -> str:
     best = result.get("best")
     if best:
         lines += ["## Best point", "", "| parameter | value |", "|---|---|"]
-        lines += [f"| `{k}` | {v:g} |" for k, v in best["params"].items()]
+        lines += [f"| `{k}` | {v} |" for k, v in best["params"].items()]
         lines += ["", "| target | paper | achieved |", "|---|---|---|"]
         a = best["achieved"]
         for kind, h in (("jump1", 1.0), ("jump2", 2.0)):
@@ -210,7 +218,7 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append("")
     lines += ["## Every point", "", "| point | parameters | loss | achieved |", "|---|---|---|---|"]
     for i, ev in enumerate(result["evaluations"]):
-        ps = ", ".join(f"{k.split('.')[-1]}={v:g}" for k, v in ev["params"].items())
+        ps = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in ev["params"].items())
         lines.append(f"| {i} | {ps} | {ev['loss']:.3f} | {_brief(ev['achieved'])} |")
     return "\n".join(lines) + "\n"
 
@@ -241,6 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     points = [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*grid.values())]
     if not points:
         points = [{}]
+    if args.refine > 0 and not all(isinstance(v, float) for p in points for v in p.values()):
+        raise SystemExit("--refine needs numeric grid values")
     args.out.mkdir(parents=True, exist_ok=True)
     tmp = None
     if args.runs is None:

@@ -174,6 +174,7 @@ class TransitFrictionConfig:
     mu: float = 0.0  # capstan friction coefficient
     wrap_angle_rad: float = 1.5708  # wrap of the wire around the transit bearing
     viscous_ns_per_m: float = 0.0  # viscous wire force per wire speed
+    coulomb_n: float = 0.0  # tension-independent drag (bearing seal, guide): F_c tanh(v/v_s)
     smooth_speed_mps: float = 0.01  # sign(v) ~ tanh(v / this): no chatter at rest
 
 

@@ -439,6 +439,7 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{f}.mu", ge=0, lt=2, unit="")
     number(cfg, f"{f}.wrap_angle_rad", ge=0, le=2 * math.pi)
     number(cfg, f"{f}.viscous_ns_per_m", ge=0, unit="N s/m")
+    number(cfg, f"{f}.coulomb_n", ge=0, lt=100, unit="N")
     number(cfg, f"{f}.smooth_speed_mps", gt=0)
     number(cfg, f"{p}.rope.elongation_at_max_tension", gt=0, lt=0.1, unit="")
     number(cfg, f"{p}.rope.damping_ratio", ge=0, unit="")

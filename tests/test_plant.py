@@ -67,6 +67,11 @@ def test_capstan_formula_hand_values():
     assert transit_friction_force_n(-50.0, 1.0, cfg) == pytest.approx(-2.0)
     # half way into the smoothing band, tanh(0.5) = 0.462117
     assert capstan_ratio(0.005, cfg) == pytest.approx(math.exp(0.314159 * 0.462117), rel=1e-5)
+    # a tension-independent drag F_c tanh(v/vs): also on a slack rope
+    drag = TransitFrictionConfig(enabled=True, mu=0.0, coulomb_n=5.0, smooth_speed_mps=0.01)
+    np.testing.assert_allclose(transit_friction_force_n([0.0, 0.0, 0.0], [1.0, -1.0, 0.005],
+                                                        drag), [-5.0, 5.0, -5.0 * 0.462117],
+                               atol=1e-5)
     # switched off: nothing, whatever mu says
     off = TransitFrictionConfig(enabled=False, mu=0.5, viscous_ns_per_m=3.0)
     np.testing.assert_array_equal(transit_friction_force_n([100.0], [1.0], off), [0.0])
@@ -75,7 +80,7 @@ def test_capstan_formula_hand_values():
 def test_friction_slope_is_the_derivative():
     """The implicit part handed to MuJoCo (dof damping) is -dF/dv."""
     cfg = TransitFrictionConfig(enabled=True, mu=0.3, wrap_angle_rad=1.5708,
-                                viscous_ns_per_m=1.5, smooth_speed_mps=0.02)
+                                viscous_ns_per_m=1.5, smooth_speed_mps=0.02, coulomb_n=4.0)
     v = np.linspace(-0.1, 0.1, 41)
     h = 1e-7
     num = -(transit_friction_force_n(150.0, v + h, cfg)

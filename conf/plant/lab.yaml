@@ -28,9 +28,10 @@ sensors:
 # 0.3-0.4 m short of the command. mu is a FIT parameter (analysis/fit_lab_plant.py).
 transit_friction:
   enabled: true
-  mu: 0.1
+  mu: 0.15
   wrap_angle_rad: 1.5708         # a quarter turn around the transit bearing (not published)
-  viscous_ns_per_m: 2.0
+  viscous_ns_per_m: 0.0
+  coulomb_n: 0.0
   smooth_speed_mps: 0.01
 # Table I: ~1 % elongation at 230 N (stiffness EA/L of the rope's current free length)
 rope:
@@ -48,4 +49,4 @@ tether:
   mass_kg_per_m: 0.15
   attach_body_m: [0.0, 0.0, 0.1]
   anchor_offset_std_m: 0.2
-  swing_force_std_n: 0.5
+  swing_force_std_n: 0.1

@@ -97,16 +97,18 @@ def transit_friction_force_n(tension_n: Any, winding_speed_mps: Any,
     ``tension_n``: rope force on the leg side T (>= 0); ``winding_speed_mps``: the spool's
     speed v (+ = winding in). The capstan (Euler-Eytelwein) equation for a rope wrapped θ
     around a bearing with friction coefficient μ gives the motor side T·exp(±μθ); the sign
-    of the motion is smoothed as tanh(v / v_s). Plus a viscous force c·v::
+    of the motion is smoothed as tanh(v / v_s). Plus a viscous force c·v and a drag F_c
+    that does not depend on the tension (the bearing's own friction, seals, wire guides)::
 
-        F = -T · (exp(μθ·tanh(v/v_s)) - 1) - c·v
+        F = -T · (exp(μθ·tanh(v/v_s)) - 1) - c·v - F_c·tanh(v/v_s)
 
     Zero with ``cfg.enabled`` false."""
     t = np.maximum(np.asarray(tension_n, float), 0.0)
     v = np.asarray(winding_speed_mps, float)
     if not cfg.enabled:
         return np.zeros(np.broadcast(t, v).shape)
-    return -t * (capstan_ratio(v, cfg) - 1.0) - cfg.viscous_ns_per_m * v
+    return (-t * (capstan_ratio(v, cfg) - 1.0) - cfg.viscous_ns_per_m * v
+            - cfg.coulomb_n * np.tanh(v / cfg.smooth_speed_mps))
 
 
 def transit_friction_slope_ns_per_m(tension_n: Any, winding_speed_mps: Any,
@@ -120,7 +122,8 @@ def transit_friction_slope_ns_per_m(tension_n: Any, winding_speed_mps: Any,
         return np.zeros(np.broadcast(t, v).shape)
     mt, vs = cfg.mu * cfg.wrap_angle_rad, cfg.smooth_speed_mps
     th = np.tanh(v / vs)
-    return t * mt * np.exp(mt * th) * (1.0 - th * th) / vs + cfg.viscous_ns_per_m
+    return ((t * mt * np.exp(mt * th) + cfg.coulomb_n) * (1.0 - th * th) / vs
+            + cfg.viscous_ns_per_m)
 
 
 # --------------------------------------------------------------------------- rope
