@@ -84,6 +84,9 @@ class SimTruth:
     winding_m: np.ndarray  # (6,) true spool position (no offset, no quantisation)
     body_contact: bool = False  # body or landing leg touching the floor
     snapped: tuple[int, ...] = ()  # wires the plant has broken (the detector must find them)
+    # the plant's losses and disturbances (plugins/mujoco/plant.py); None if not modelled
+    tether_force_n: np.ndarray | None = None  # (3,) power cable on the body, world
+    motor_side_tension_n: np.ndarray | None = None  # (6,) wire force at the spool (friction)
 
 
 @dataclass(frozen=True)

@@ -174,6 +174,7 @@ class TransitFrictionConfig:
     mu: float = 0.0  # capstan friction coefficient
     wrap_angle_rad: float = 1.5708  # wrap of the wire around the transit bearing
     viscous_ns_per_m: float = 0.0  # viscous wire force per wire speed
+    coulomb_n: float = 0.0  # tension-independent drag (bearing seal, guide): F_c tanh(v/v_s)
     smooth_speed_mps: float = 0.01  # sign(v) ~ tanh(v / this): no chatter at rest
 
 
@@ -197,6 +198,12 @@ class TetherConfig:
     stiffness_n_per_m: float = 300.0  # once taut
     damping_ns_per_m: float = 10.0
     mass_kg_per_m: float = 0.15  # its hanging weight pulls down on the body
+    attach_body_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.1])  # body frame
+    # per trial, from the trial rng (so trials differ by seed): the hanging point off its
+    # nominal place horizontally (std per axis), and the cable swinging at its pendulum
+    # mode with a horizontal force of this amplitude (std per axis, random phase)
+    anchor_offset_std_m: float = 0.0
+    swing_force_std_n: float = 0.0
 
 
 @dataclass
