@@ -104,6 +104,7 @@ def _held_wire_tensions(be: MujocoBackend, slide_speed_mps: float) -> tuple[floa
         cmd[0] = f
         be.command(Command.tensions(cmd))
         be.step()
+    be.step()  # the last command's transport delay (one tick)
     leg, motor = [], []
     dt = be.model.opt.timestep
     for k in range(2000):  # 1 s: 0.2 m of slide, the jig moved every physics step

@@ -112,8 +112,8 @@ def test_rope_force_estimate_against_truth(hop_run):
 
 def test_sensed_cog_tracks_the_truth(hop_run):
     ts = pd.read_parquet(hop_run / "timeseries.parquet")
-    ctrl = ts.dropna(subset=["cog_z"])
-    assert len(ctrl) > 0.9 * len(ts)  # every controlled tick has one
+    ctrl = ts[~ts["phase"].isin(["gyro_bias", "pretension"])]
+    assert len(ctrl) > 3000 and ctrl["cog_z"].notna().all()  # once the estimator runs
     err = np.abs(ctrl[["cog_x", "cog_y", "cog_z"]].to_numpy()
                  - ctrl[["cog_true_x", "cog_true_y", "cog_true_z"]].to_numpy())
     assert err.max() < 0.02, err.max(axis=0)  # 1 mm T265 noise + the joint estimate

@@ -188,14 +188,16 @@ def test_logged_values_trace_to_their_sources(stand_run, robot, backend_cfg):
     rise = ts[ts["phase"] == "rise"][_cols("wire_len")]
     assert (rise.max() - rise.min()).min() > 0.1  # every wire moved > 10 cm while rising
 
-    # the current sent is the tension asked for at Table I's 230 N / 50 A, and the drive
-    # delivered it (wire speeds far below 10.7 m/s: the torque-speed limit never clips)
-    run_rows = ts[ts["phase"] != "limp"]
-    tension_cmd = run_rows[_cols("tension_cmd")].to_numpy()
-    np.testing.assert_allclose(run_rows[_cols("current_cmd")].to_numpy(),
-                               np.clip(tension_cmd * 50.0 / 230.0, -50.0, 50.0), rtol=1e-9)
-    np.testing.assert_allclose(run_rows[_cols("current")].to_numpy(),
-                               run_rows[_cols("current_cmd")].to_numpy(), rtol=0, atol=1e-9)
+    # the current the drives applied is the tension asked for one tick earlier (the CAN
+    # round trip, plant.command_delay_ticks=1) at Table I's 230 N / 50 A (wire speeds far
+    # below 10.7 m/s: the torque-speed limit never clips); the measured current is it
+    # plus the current sensor's 0.05 A noise
+    tension_cmd = ts[_cols("tension_cmd")].to_numpy()
+    applied = ts[_cols("current_cmd")].to_numpy()
+    np.testing.assert_allclose(applied[1:],
+                               np.clip(tension_cmd[:-1] * 50.0 / 230.0, -50.0, 50.0), rtol=1e-9)
+    noise = ts[_cols("current")].to_numpy() - applied
+    assert 0.04 < noise.std() < 0.06 and abs(noise.mean()) < 0.005, (noise.std(), noise.mean())
 
     # the IMU of the seated, level body: specific force = g straight up, no rotation
     seated = ts[ts["phase"] == "pretension"]

@@ -140,9 +140,13 @@ class ClosedLoopTrial(Trial):
         """Zero current on every wire (what any failure ends with): ticks of zero command
         until the drives apply it — the command's transport delay, a tick or two — each
         logged, so the record ends with the zero-current tick."""
+        est = getattr(self, "est", None)
         for _ in range(_LIMP_MAX_TICKS):
             applied, reading = self.ctx.tick(Command.zero())
-            self._log(reading, applied, phase, np.zeros(N_WIRES), None, None, None, {})
+            state = None
+            if est is not None:  # the sensors still read: the estimate goes on
+                state = self.state = est.step(reading)
+            self._log(reading, applied, phase, np.zeros(N_WIRES), None, None, state, {})
             if not np.any(applied.current_a):
                 break
 

@@ -13,8 +13,9 @@ friction force, :mod:`ramiel_lab.sensing`), never from the simulator's rope forc
 encoder-only slack detector (length beyond g(q̂) by a deadband) was tried and made the
 estimate run away (it down-weights the wires that disagree with a wrong estimate); not used.
 
-The CoG the robot measures of itself: the T265's body pose (brought forward over its
-latency with its velocity) and the body-frame CoG at the estimated joints
+The CoG the robot measures of itself: the T265's body pose (as it comes, or brought
+forward by ``estimator.t265_latency_s`` with its velocity) and the body-frame CoG at the
+estimated joints
 (:func:`ramiel_lab.kinematics.cog_body_frame_m`). The gyro bias is estimated while the robot
 sits still (:meth:`StateEstimator.set_gyro_bias`) and removed before the attitude filter.
 A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDetector`).
@@ -75,6 +76,7 @@ class StateEstimator:
         self._slack_n = self.ekf.slack_tension_threshold_n
         self.gyro_bias_radps = np.zeros(3)
         self.snap = SnapDetector(dt_s)
+        self.t265_latency_s = float(getattr(est_cfg, "t265_latency_s", 0.0))
 
     def set_gyro_bias(self, bias_radps: np.ndarray) -> None:
         """The gyro's offset, measured while the robot sits still (subtracted from now on)."""
@@ -94,17 +96,18 @@ class StateEstimator:
         snapped = self.snap.check(lengths, self.kin.lengths(q))
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, gyro,
                           reading.body_vel_mps, lengths, speeds, slack,
-                          measured_cog_m(self.robot, reading, q), snapped, jac)
+                          measured_cog_m(self.robot, reading, q, self.t265_latency_s),
+                          snapped, jac)
 
 
-def measured_cog_m(robot: RobotParams, reading: Any, q: np.ndarray) -> np.ndarray:
-    """The world CoG from the robot's own sensors: the T265 pose, brought forward from when
-    it was taken to now with the T265 velocity, and the body-frame CoG at the joint
-    estimate ``q``. NaN while the T265 has given nothing."""
+def measured_cog_m(robot: RobotParams, reading: Any, q: np.ndarray,
+                   t265_latency_s: float = 0.0) -> np.ndarray:
+    """The world CoG from the robot's own sensors: the T265 pose (brought forward by its
+    velocity × ``t265_latency_s``, the lag the lab assumes; 0 = as it comes) and the
+    body-frame CoG at the joint estimate ``q``."""
     pos = np.asarray(reading.body_pos_m, float)
-    age_s = reading.t_s - reading.t265_t_s
-    if np.isfinite(age_s) and age_s > 0:
-        pos = pos + np.asarray(reading.body_vel_mps, float) * age_s
+    if t265_latency_s > 0:
+        pos = pos + np.asarray(reading.body_vel_mps, float) * t265_latency_s
     w, x, y, z = np.asarray(reading.body_quat, float)
     rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],

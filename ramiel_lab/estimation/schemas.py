@@ -32,6 +32,11 @@ class EstimatorConfig:
     initial_std_q_rad_rad_m: list[float] = field(default_factory=lambda: [0.05, 0.05, 0.02])
     initial_std_qd_radps_radps_mps: list[float] = field(
         default_factory=lambda: [0.5, 0.5, 0.5])
+    # ---- the CoG the robot measures (T265 pose + joint estimate) ---------------------
+    # the T265 pose is this late; the CoG brings it forward by its velocity x this. 0 (the
+    # default): the pose as the T265 gives it, as the paper measured (Sec. V: its 2 m jump's
+    # take-off CoG of 0.57 m against 0.90 m with motion capture is that lag, docs/plant.md)
+    t265_latency_s: float = 0.0
     # ---- body attitude (Madgwick IMU filter) ----------------------------------------
     attitude_implementation: str = "lean"  # "lean" (tested equal to ahrs) or "ahrs"
     madgwick_beta: float = 0.04  # gradient-step gain [1/s] (ahrs' ``gain``)
