@@ -65,6 +65,7 @@ def test_a_good_record_validates():
     ("wire_path_at_jig_m", [0.5] * 7), ("residual_m", None), ("residual_m", [0.0] * 3),
     ("check_pose", [0.0] * 6), ("check_pose_recovered", [0.0, 0.0, float("nan")]),
     ("truth_error_m", [0.0] * 3), ("truth_error_m", {"a": 1}),
+    ("winding_at_jig_m", None), ("wire_path_at_jig_m", None),
     ("wire_path_at_jig_m", [0.5] * 5 + [0.0]), ("wire_path_at_jig_m", [-0.5] + [0.5] * 5),
 ])
 def test_validate_names_the_bad_field(field, value):
@@ -91,9 +92,12 @@ def test_validate_messages_say_what_is_expected():
 # ---------------------------------------------------------------------------- check_robot
 
 
-def _kin(lengths, q_min=(-0.5, -0.5, 0.0), q_max=(0.5, 0.5, 0.5)):
-    return SimpleNamespace(q_min=np.array(q_min), q_max=np.array(q_max),
-                           lengths=lambda q: np.array(lengths, float))
+def _kin(lengths, q_min=(-0.5, -0.5, 0.0), q_max=(0.5, 0.5, 0.5), at=(0.0, 0.0, 0.25)):
+    """A stand-in robot whose g(q) is ``lengths`` at the pose ``at`` and grows by 1 m per
+    unit of pose coordinate away from it (so that the pose passed in matters)."""
+    def g(q):
+        return np.array(lengths, float) + float(np.sum(np.asarray(q, float) - np.array(at)))
+    return SimpleNamespace(q_min=np.array(q_min), q_max=np.array(q_max), lengths=g)
 
 
 def test_check_robot_accepts_a_matching_robot_within_the_tolerance():
@@ -101,8 +105,14 @@ def test_check_robot_accepts_a_matching_robot_within_the_tolerance():
     # 1e-4 m exactly is still a match (paths 0 against lengths 1e-4: the difference is exact)
     _record(wire_path_at_jig_m=[0.0] * 6).check_robot(_kin([1e-4] * 6))
     # on the joint limits is inside the range
-    _record(jig_pose=[-0.5, 0.5, 0.0]).check_robot(_kin(PATH))
-    _record(jig_pose=[0.5, -0.5, 0.5]).check_robot(_kin(PATH))
+    _record(jig_pose=[-0.5, 0.5, 0.0]).check_robot(_kin(PATH, at=(-0.5, 0.5, 0.0)))
+    _record(jig_pose=[0.5, -0.5, 0.5]).check_robot(_kin(PATH, at=(0.5, -0.5, 0.5)))
+
+
+def test_check_robot_evaluates_g_at_the_jig_pose():
+    # the same record on a robot whose g matches at another pose only: refused
+    with pytest.raises(CalibrationError, match=r"by up to 10\.00 mm"):
+        _record().check_robot(_kin(PATH, at=(0.0, 0.0, 0.24)))
 
 
 def test_check_robot_refuses_another_geometry_and_says_how_much():
@@ -137,6 +147,27 @@ def test_check_robot_refuses_a_jig_pose_outside_the_joint_range(pose):
 
 def _files(d: Path) -> list[str]:
     return sorted(p.name for p in d.iterdir())
+
+
+def test_save_creates_the_results_folder_and_keeps_letters(tmp_path):
+    cal = _record(calibration_id="Cal-B.2", instance_key="Lab_Robot-A")
+    path = calib.save(cal, tmp_path / "new" / "results")
+    d = tmp_path / "new" / "results" / "calibrations"
+    assert path == d / "Cal-B.2.json"
+    assert _files(d) == ["Cal-B.2.json", "latest-Lab_Robot-A.json"]
+    assert calib.find_latest(tmp_path / "new" / "results", "Lab_Robot-A") == cal
+    # readable by hand: one field per line
+    lines = path.read_text().splitlines()
+    assert lines[0] == "{" and lines[1].strip() == '"calibration_id": "Cal-B.2",'
+    assert (d / "latest-Lab_Robot-A.json").read_text().splitlines()[1].strip() == (
+        '"calibration_id": "Cal-B.2",')
+
+
+def test_save_when_the_calibrations_folder_is_a_file(tmp_path):
+    (tmp_path / "calibrations").write_text("")
+    with pytest.raises(CalibrationError, match=r"^cannot store the calibration in .*calibrations"
+                                               r": '.*calibrations' is a file, not a folder$"):
+        calib.save(_record(), tmp_path)
 
 
 def test_save_writes_the_record_and_the_pointer(tmp_path):

@@ -7,6 +7,7 @@ boundaries (``<`` against ``<=``) are compared exactly.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -60,8 +61,16 @@ def test_debounce_fills_a_short_interior_stance():
 
 
 def test_debounce_keeps_short_runs_touching_either_end():
-    for g in (_g((F, 1), (T, 6)), _g((T, 6), (F, 1)), _g((T, 1), (F, 6)), _g((F, 6), (T, 1))):
+    for g in (_g((F, 1), (T, 6)), _g((T, 6), (F, 1)), _g((T, 1), (F, 6)), _g((F, 6), (T, 1)),
+              _g((F, 2), (T, 6)), _g((T, 2), (F, 6)), _g((T, 6), (F, 2))):
         np.testing.assert_array_equal(_debounce(g, _t(len(g)), 0.5, 0.5), g)
+
+
+def test_debounce_a_run_starting_at_the_second_sample_is_bounded():
+    g = _g((T, 1), (F, 1), (T, 6))
+    np.testing.assert_array_equal(_debounce(g, _t(len(g)), 0.5, 0.0), np.ones(len(g), bool))
+    g = _g((F, 1), (T, 1), (F, 6))
+    np.testing.assert_array_equal(_debounce(g, _t(len(g)), 0.0, 0.5), np.zeros(len(g), bool))
 
 
 def test_debounce_fills_flights_before_stances():
@@ -109,9 +118,10 @@ def test_ground_signal_from_detector_phase():
 
 
 def test_ground_signal_errors_name_the_problem():
-    with pytest.raises(ValueError, match="no foot_contact column"):
+    with pytest.raises(ValueError, match=r"^no foot_contact column \(only simulated trials log "
+                                         r"contact truth\)$"):
         ground_signal(pd.DataFrame({"phase": ["stance"]}), "contact")
-    with pytest.raises(ValueError, match="no phase column"):
+    with pytest.raises(ValueError, match=r"^no phase column$"):
         ground_signal(pd.DataFrame({"foot_contact": [True]}), "detector")
     with pytest.raises(ValueError, match=r"unknown event source 'truth'; valid: contact, detector"):
         ground_signal(pd.DataFrame({"foot_contact": [True], "phase": ["x"]}), "truth")  # type: ignore[arg-type]
@@ -249,6 +259,14 @@ def test_detect_hops_unknown_cog_counts_every_flight():
     assert math.isnan(ev["apex_cog_height_m"].iloc[1])
 
 
+def test_detect_hops_unknown_cog_gives_no_numpy_warnings():
+    c = _g((T, 10), (F, 10), (T, 10))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # e.g. "All-NaN slice encountered"
+        ev = detect_hops(_series(c, np.full(30, np.nan)))
+    assert len(ev) == 1 and math.isnan(ev["apex_cog_height_m"].iloc[0])
+
+
 def test_detect_hops_apex_ignores_nan_samples():
     ts = _one_hop()
     ts.loc[13, "cog_z"] = np.nan
@@ -300,6 +318,12 @@ def test_hop_summary_counts_hops_without_heights_but_ignores_them_for_the_best()
     s = hop_summary(_events([np.nan, np.nan]))
     assert s == {"hop_count": 2, "takeoff_cog_height_m": None, "apex_cog_height_m": None,
                  "cog_jump_height_m": None}
+
+
+def test_hop_summary_best_hop_may_have_no_touchdown():
+    ev = _events([0.25, 0.5])
+    ev.loc[1, "touchdown_t"] = np.nan  # the log ended in the air after the best hop
+    assert hop_summary(ev)["cog_jump_height_m"] == 0.5
 
 
 def test_hop_summary_of_no_events():
@@ -364,7 +388,10 @@ def test_compare_events_touchdown_lag_skips_unknown_touchdowns():
 
 def test_compare_events_with_nothing_on_one_side():
     truth = _ev([1.0, 2.0], [1.5, 2.5])
-    r = compare_events(truth, _ev([], []))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "Mean of empty slice"
+        r = compare_events(truth, _ev([], []))
+        compare_events(truth, _ev([5.0], [np.nan]))
     assert (r["matched"], r["missed"], r["spurious"]) == (0, 2, 0)
     assert math.isnan(r["liftoff_lag_ms"]) and math.isnan(r["touchdown_lag_ms"])
     r = compare_events(_ev([], []), truth)

@@ -692,3 +692,184 @@ def test_a_consolidation_that_died_before_removing_the_parts(tmp_path):
     assert not readers.read_parts_view(run2).final_is_current
     assert recover(run2).timeseries_written
     assert pq.read_table(run2 / "timeseries.parquet").num_rows == 12
+
+
+# ---------------------------------------------------------------------------- edge cases
+
+
+def test_events_frame_empty_frames_keep_their_columns_and_are_checked():
+    e = tables.events_frame(pd.DataFrame(columns=[*EVENT_COLUMNS, "note"]))
+    assert e.columns.tolist() == [*EVENT_COLUMNS, "note"] and len(e) == 0
+    with pytest.raises(ValueError, match=r"missing column\(s\)"):
+        tables.events_frame(pd.DataFrame(columns=["hop", "liftoff_t"]))
+
+
+def test_events_frame_whole_number_times_are_floats():
+    rows = [dict(hop=1, liftoff_t=1, touchdown_t=2, takeoff_cog_height_m=0,
+                 apex_cog_height_m=1, cog_jump_height_m=1)]
+    df = tables.events_frame(rows)
+    assert all(df[c].dtype == np.float64 for c in EVENT_COLUMNS[1:])
+
+
+def test_events_round_trip_through_the_readers_keeps_the_types(tmp_path):
+    run = _killed(tmp_path / "run")
+    pq.write_table(tables.events_table(_ev_rows(), {}), run / "events.parquet")
+    back = readers.read_events(run)
+    pd.testing.assert_frame_equal(back, tables.events_frame(_ev_rows()))
+    assert str(back["hop"].dtype) == "Int64"
+
+
+def _folder(run: Path, *, config: str | None = "seed: 7\n", parts_config: bool = True,
+            ts: list[list[float | None]] | None = None, t_column: bool = True) -> Path:
+    """A killed folder with parts of the given ``t`` values (hand-made)."""
+    run.mkdir()
+    (run / "provenance.json").write_text(json.dumps(PROV))
+    if config is not None:
+        (run / "config.yaml").write_text(config)
+    parts = run / "timeseries.parts"
+    parts.mkdir()
+    first = 0
+    for i, t in enumerate(ts or []):
+        md = {b"ramiel_lab.part_first_row": str(first).encode(),
+              b"ramiel_lab.part_wall_elapsed_s": b"0.5"}
+        if parts_config:
+            md[b"ramiel_lab.config"] = b"from: parts\n"
+        cols = {"t": pa.array(t, pa.float64())} if t_column else {}
+        cols["x"] = pa.array([1.0] * len(t))
+        pq.write_table(pa.table(cols).replace_schema_metadata(md),
+                       parts / contract.part_name(i + 1))
+        first += len(t)
+    return run
+
+
+def test_the_summary_config_comes_from_config_yaml_else_from_the_parts(tmp_path):
+    run = _folder(tmp_path / "a", config="from: yaml\n", parts_config=False, ts=[[0.0, 0.5]])
+    recover(run)
+    assert pq.read_schema(run / "summary.parquet").metadata[b"ramiel_lab.config"] == \
+        b"from: yaml\n"
+    run = _folder(tmp_path / "b", config=None, ts=[[0.0, 0.5]])
+    recover(run)
+    assert pq.read_schema(run / "summary.parquet").metadata[b"ramiel_lab.config"] == \
+        b"from: parts\n"
+
+
+def test_duration_of_odd_timeseries(tmp_path):
+    one = _folder(tmp_path / "one", ts=[[0.75]])
+    assert readers.read_summary(one)["duration_s"].tolist() == [0.75]
+    no_t = _folder(tmp_path / "no_t", ts=[[0.0, 0.5]], t_column=False)
+    assert readers.read_summary(no_t)["duration_s"].isna().all()
+    null_last = _folder(tmp_path / "null", ts=[[0.0, None]])
+    assert readers.read_summary(null_last)["duration_s"].isna().all()
+
+
+def test_a_killed_folder_without_parts(tmp_path):
+    run = _folder(tmp_path / "run")  # the trial died before its first flush
+    assert readers.read_timeseries(run).empty
+    s = readers.read_summary(run).iloc[0]
+    assert s["status"] == "fault" and math.isnan(s["duration_s"]) and math.isnan(s["wall_time_s"])
+    rep = recover(run)
+    assert rep.rows == 0 and rep.timeseries_written and rep.parts_merged == 0
+    t = pq.read_table(run / "timeseries.parquet")
+    assert t.num_rows == 0 and t.column_names == ["t"]
+    md = t.schema.metadata
+    assert md[b"ramiel_lab.config"] == b"seed: 7\n" and md[b"ramiel_lab.kind"] == b"timeseries"
+    assert json.loads(md[b"ramiel_lab.provenance"]) == PROV
+
+
+def test_hole_lengths_when_the_step_is_unknown(tmp_path):
+    # one row per part: no step to measure, so a missing middle part's length is unknown
+    v = PartsView(good=[_part(1, [0.0], 0, 0.0), _part(3, [0.75], 2, 0.0)])
+    (g,) = readers.find_gaps(v)
+    assert g.rows == 1 and math.isnan(g.seconds)
+    assert g.describe().endswith("1 rows, length unknown, between t=0.000 s and t=0.750 s")
+    v = PartsView(good=[_part(1, [0.0]), _part(3, [0.75])])  # and no row numbers either
+    (g,) = readers.find_gaps(v)
+    assert g.rows is None and math.isnan(g.seconds)
+    # a leading hole: the time since the trial's first t, whatever the step
+    v = PartsView(good=[_part(2, _t(4, 8), 4, -0.5)])
+    assert readers.find_gaps(v)[0].seconds == 1.5
+
+
+def test_summary_flags_of_an_unreadable_file(tmp_path):
+    p = tmp_path / "summary.parquet"
+    p.write_bytes(b"junk")
+    assert readers.summary_flags(p) == (False, False)
+    assert readers.summary_flags(tmp_path / "missing.parquet") == (False, False)
+
+
+def test_readers_refuse_a_folder_that_is_not_a_trial(tmp_path):
+    for read in (readers.read_timeseries, readers.read_events, readers.read_summary):
+        with pytest.raises(NotATrialFolderError, match="is not a trial folder"):
+            read(tmp_path)
+    f = tmp_path / "file"
+    f.write_text("")
+    with pytest.raises(NotATrialFolderError):
+        readers.read_events(f)
+
+
+def test_read_timeseries_columns_of_a_finished_folder(tmp_path):
+    run = _killed(tmp_path / "run")
+    recover(run)
+    assert readers.read_timeseries(run, columns=["x"]).columns.tolist() == ["x"]
+    assert readers.read_timeseries(run).columns.tolist() == ["t", "x"]
+
+
+def test_readers_with_summarize_after_a_recovery_without_it(tmp_path):
+    run = _killed(tmp_path / "run")
+    recover(run)
+
+    def summarize(df, prov):
+        return {"hop_count": 2}, pd.DataFrame(_ev_rows(2))
+
+    assert readers.read_summary(run)["hop_count"].isna().all()  # as written
+    assert readers.read_summary(run, summarize)["hop_count"].tolist() == [2]  # as redone
+    assert readers.read_events(run, summarize)["hop"].tolist() == [1, 2]
+    assert readers.read_events(run).empty  # none on disk
+    assert not (run / "events.parquet").exists()
+
+
+def test_summarize_without_a_reason_and_a_hole(tmp_path):
+    run = _killed(tmp_path / "run")
+    (run / "timeseries.parts" / "part-000002.parquet").unlink()
+    s = readers.read_summary(run, lambda df, prov: {"status": "fell", "status_reason": None})
+    reason = s["status_reason"].iloc[0]
+    assert reason.startswith("data missing: 1 unreadable or missing part file(s) "
+                             "(part-000002.parquet): 4 rows")
+
+
+def test_report_of_a_crash_between_summary_and_consolidation(tmp_path):
+    run = _killed(tmp_path / "run")
+    pq.write_table(tables.summary_table({"status": "completed"}, PROV, {}),
+                   run / "summary.parquet")
+    rep = recover(run)
+    assert rep.was_incomplete and not rep.summary_written and rep.status == "completed"
+    assert str(rep) == "recovered 12 timeseries rows from 3 part(s)"
+
+
+def test_every_warning_is_on_its_own_line(tmp_path):
+    run = _killed(tmp_path / "run")
+    (run / "timeseries.parts" / "part-000001.parquet").write_bytes(b"x")
+
+    def broken(df, prov):
+        raise RuntimeError("no")
+
+    lines = str(recover(run, broken)).split("\n")
+    assert lines[1:] == ["  warning: summarize() failed: RuntimeError: no",
+                         "  warning: 1 unreadable part file(s) moved to timeseries.corrupt/"]
+
+
+def test_recover_a_complete_folder_with_an_unreadable_summary(tmp_path):
+    run = _killed(tmp_path / "run")
+    recover(run)
+    (run / "summary.parquet").write_bytes(b"junk")
+    rep = recover(run)
+    assert not rep.was_incomplete and rep.status is None and rep.data_missing == ""
+    assert rep.rows == 12
+
+
+def test_a_summary_recovered_with_summarize_is_not_redone_by_the_readers(tmp_path):
+    run = _killed(tmp_path / "run")
+    recover(run, lambda df, prov: ({"hop_count": 1}, pd.DataFrame(_ev_rows(1))))
+    later = lambda df, prov: ({"hop_count": 5}, pd.DataFrame(_ev_rows(5)))  # noqa: E731
+    assert readers.read_summary(run, later)["hop_count"].tolist() == [1]
+    assert readers.read_events(run, later)["hop"].tolist() == [1]

@@ -1,0 +1,399 @@
+"""The trial recorder piece by piece (no simulator, no subprocess): arguments, the files
+it writes at start, column typing, part files and their metadata read back with plain
+pyarrow, finish / close / exceptions, atomic writes and consolidation.
+Inline flushing (``background=False``) unless the writer thread is what is tested."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from ramiel_lab.results import TrialInProgressError, TrialRecorder, recorder
+from ramiel_lab.results.readers import read_parts_view
+
+PROV = {"trial_id": "t-1", "trial": "continuous_hop", "backend": "mujoco", "seed": 7,
+        "series_id": None, "calibration_id": "cal-1"}
+CFG = "seed: 7\n"
+
+
+def _rec(run: Path, **kw) -> TrialRecorder:
+    kw.setdefault("background", False)
+    kw.setdefault("fsync", False)
+    kw.setdefault("flush_rows", 10_000)
+    kw.setdefault("flush_interval_s", 1.0)
+    return TrialRecorder(run, PROV, CFG, **kw)
+
+
+def _parts(run: Path) -> list[Path]:
+    return sorted((run / "timeseries.parts").glob("part-*.parquet"))
+
+
+# ---------------------------------------------------------------------------- arguments
+
+
+@pytest.mark.parametrize("iv", [0.0, -0.5, 1.0001, float("nan")])
+def test_flush_interval_must_be_within_one_second(tmp_path, iv):
+    with pytest.raises(ValueError, match=r"flush_interval_s must be in \(0, 1\] s"):
+        _rec(tmp_path / "r", flush_interval_s=iv)
+    assert not (tmp_path / "r").exists()
+
+
+def test_argument_edges_are_accepted(tmp_path):
+    _rec(tmp_path / "a", flush_interval_s=1.0).close()
+    _rec(tmp_path / "b", flush_interval_s=1e-3).close()
+    _rec(tmp_path / "c", flush_rows=1).close()
+    with pytest.raises(ValueError, match=r"^flush_rows must be >= 1, got 0$"):
+        _rec(tmp_path / "d", flush_rows=0)
+
+
+def test_start_writes_config_and_provenance_and_holds_the_lock(tmp_path):
+    run = tmp_path / "deep" / "run"
+    prov = dict(PROV, seed=np.int64(7), path=Path("/x"))
+    rec = TrialRecorder(run, prov, CFG, background=False)
+    assert (run / "config.yaml").read_text() == CFG
+    text = (run / "provenance.json").read_text()
+    assert json.loads(text) == dict(PROV, path="/x")
+    assert text.endswith("}\n") and text.index('"backend"') < text.index('"trial_id"')
+    assert (run / ".ramiel_lab.lock").read_text() == f"pid={os.getpid()}\n"
+    assert rec.provenance["seed"] == 7 and type(rec.provenance["seed"]) is int
+    with pytest.raises(TrialInProgressError, match="already being recorded by another process"):
+        # the folder holds no trial files yet other than these two ... a second recorder
+        # on the same folder is refused by the lock (files checked first: remove them)
+        (run / "provenance.json").unlink()
+        TrialRecorder(run, PROV, CFG)
+    rec.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["deep"]
+
+
+@pytest.mark.parametrize("existing", ["summary.parquet", "timeseries.parquet",
+                                      "timeseries.parts", "provenance.json"])
+def test_refuses_a_folder_that_holds_a_trial(tmp_path, existing):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / existing).mkdir() if existing == "timeseries.parts" else (run / existing).write_text("")
+    with pytest.raises(FileExistsError, match=rf"already holds a trial \({existing}\); "
+                                              "refusing to overwrite"):
+        _rec(run)
+    assert not (run / ".ramiel_lab.lock").exists()
+
+
+def test_a_folder_with_only_a_config_can_be_recorded(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("old")
+    _rec(run).close()
+    assert (run / "config.yaml").read_text() == CFG
+
+
+# ---------------------------------------------------------------------------- columns
+
+
+def test_first_row_fixes_columns_and_types(tmp_path):
+    run = tmp_path / "run"
+    with _rec(run) as rec:
+        rec.log({"t": 0, "phase": "stance", "ok": True, "n": None, "f": np.float32(0.5),
+                 "i": np.int64(3), "b": np.bool_(False)})
+        rec.log({"t": 0.25, "phase": "flight", "ok": False, "n": 1, "f": 1.5, "i": 4,
+                 "b": True})
+        rec.finish({"status": "completed"})
+    ts = pq.read_table(run / "timeseries.parquet")
+    assert ts.column_names == ["t", "phase", "ok", "n", "f", "i", "b"]
+    types = {f.name: f.type for f in ts.schema}
+    assert types == {"t": pa.float64(), "phase": pa.string(), "ok": pa.bool_(),
+                     "n": pa.float64(), "f": pa.float64(), "i": pa.float64(), "b": pa.bool_()}
+    rows = ts.to_pylist()
+    assert math.isnan(rows[0].pop("n"))  # None in a float column is NaN (not a null)
+    rows[0]["n"] = None
+    assert rows == [
+        {"t": 0.0, "phase": "stance", "ok": True, "n": None, "f": 0.5, "i": 3.0, "b": False},
+        {"t": 0.25, "phase": "flight", "ok": False, "n": 1.0, "f": 1.5, "i": 4.0, "b": True}]
+
+
+def test_single_column_rows(tmp_path):
+    run = tmp_path / "run"
+    with _rec(run) as rec:
+        rec.log({"t": 0.0})
+        rec.log({"t": 0.5})
+        with pytest.raises(ValueError, match=r"unexpected \['x'\]"):
+            rec.log({"t": 1.0, "x": 1.0})
+        with pytest.raises(ValueError, match=r"missing \['t'\]; unexpected \['u'\]"):
+            rec.log({"u": 1.0})
+        rec.finish({"status": "completed"})
+    assert pq.read_table(run / "timeseries.parquet").column("t").to_pylist() == [0.0, 0.5]
+    assert pq.read_table(run / "summary.parquet").column("duration_s").to_pylist() == [0.5]
+
+
+def test_bad_first_rows(tmp_path):
+    with _rec(tmp_path / "a") as rec:
+        with pytest.raises(ValueError, match="the first timeseries row has no columns"):
+            rec.log({})
+        with pytest.raises(TypeError, match=r"timeseries column 'q': value \[1, 2\] of type list "
+                                            "is not a float, int, bool or str"):
+            rec.log({"t": 0.0, "q": [1, 2]})
+        assert rec.rows_logged == 0
+
+
+def test_a_value_that_does_not_fit_its_column_drops_its_batch(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run)
+    rec.log({"t": 0.0, "x": 1.0, "s": "a", "ok": True})
+    rec.flush()
+    rec.log({"t": 0.25, "x": "oops", "s": "b", "ok": True})
+    with pytest.raises(ValueError, match=r"timeseries column 'x' \(double\): bad value"):
+        rec.flush()
+    rec.log({"t": 0.5, "x": 2.0, "s": 3, "ok": True})
+    with pytest.raises(ValueError, match=r"column 's' \(string\)"):
+        rec.flush()
+    rec.log({"t": 0.75, "x": 3.0, "s": "d", "ok": True})
+    rec.flush()
+    rec.close()
+    parts = [pq.read_table(p) for p in _parts(run)]
+    assert [p.column("t").to_pylist() for p in parts] == [[0.0], [0.75]]
+    # the second part says where it starts: rows 1 and 2 are the hole
+    assert [p.schema.metadata[b"ramiel_lab.part_first_row"] for p in parts] == [b"0", b"3"]
+    assert rec.rows_logged == 4 and rec.rows_flushed == 2
+
+
+# ---------------------------------------------------------------------------- parts
+
+
+def test_parts_and_their_metadata(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run, flush_rows=3)
+    for k in range(7):
+        rec.log({"t": 0.5 + k * 0.25, "x": float(k)})
+    # a part at every 3 rows; the 7th row is still buffered
+    assert rec.parts_written == 2 and rec.rows_flushed == 6 and rec.rows_logged == 7
+    rec.flush()
+    assert rec.parts_written == 3 and rec.rows_flushed == 7
+    parts = _parts(run)
+    assert [p.name for p in parts] == ["part-000001.parquet", "part-000002.parquet",
+                                       "part-000003.parquet"]
+    tabs = [pq.read_table(p) for p in parts]
+    assert [t.column("x").to_pylist() for t in tabs] == [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0], [6.0]]
+    md = [t.schema.metadata for t in tabs]
+    assert [m[b"ramiel_lab.part_index"] for m in md] == [b"1", b"2", b"3"]
+    assert [m[b"ramiel_lab.part_first_row"] for m in md] == [b"0", b"3", b"6"]
+    assert all(m[b"ramiel_lab.first_t"] == b"0.5" for m in md)
+    walls = [float(m[b"ramiel_lab.part_wall_elapsed_s"]) for m in md]
+    assert walls == sorted(walls) and 0 <= walls[0] < 60
+    assert all(m[b"ramiel_lab.kind"] == b"timeseries" for m in md)
+    assert all(m[b"ramiel_lab.trial_id"] == b"t-1" and m[b"ramiel_lab.config"] == CFG.encode()
+               for m in md)
+    assert json.loads(md[0][b"ramiel_lab.provenance"]) == PROV
+    rec.flush()  # nothing buffered: no empty part
+    assert rec.parts_written == 3 and len(_parts(run)) == 3
+    rec.close()
+    assert not any(p.name.endswith(".tmp") for p in (run / "timeseries.parts").iterdir())
+
+
+def test_no_first_t_without_a_time_column(tmp_path):
+    run = tmp_path / "run"
+    with _rec(run) as rec:
+        rec.log({"x": 1.0})
+        rec.flush()
+        md = pq.read_table(_parts(run)[0]).schema.metadata
+        assert b"ramiel_lab.first_t" not in md
+        rec.finish({"status": "completed"})
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert s["duration_s"] is None  # no t: no default duration
+
+
+def test_inline_flush_after_half_the_interval(tmp_path, monkeypatch):
+    clock = [1000.0]
+    monkeypatch.setattr(recorder.time, "monotonic", lambda: clock[0])
+    run = tmp_path / "run"
+    rec = _rec(run, flush_interval_s=1.0)
+    rec.log({"t": 0.0})
+    assert rec.parts_written == 0  # not yet: 0.5 s after the start
+    clock[0] += 0.49
+    rec.log({"t": 0.25})
+    assert rec.parts_written == 0
+    clock[0] += 0.01
+    rec.log({"t": 0.5})
+    assert rec.parts_written == 1 and rec.rows_flushed == 3
+    rec.close()
+
+
+def test_flush_rows_one_writes_the_first_row_at_once(tmp_path):
+    rec = _rec(tmp_path / "run", flush_rows=1)
+    rec.log({"t": 0.0})
+    assert rec.rows_flushed == 1 and rec.parts_written == 1
+    rec.close()
+
+
+def test_background_writer_writes_the_first_row_and_reports_errors(tmp_path):
+    run = tmp_path / "run"
+    rec = TrialRecorder(run, PROV, CFG, flush_interval_s=0.05, fsync=False)
+    rec.log({"t": 0.0, "x": 1.0})
+    rec.log({"t": 0.25, "x": "bad"})
+    # the writer converts the batch and fails; the error reaches the caller later
+    with pytest.raises(ValueError, match="'x'"):
+        for _ in range(500):
+            rec.log({"t": 0.5, "x": 1.0})
+            time.sleep(0.01)
+    rec.close()
+    assert rec.rows_flushed >= 1
+
+
+# ---------------------------------------------------------------------------- finish
+
+
+def test_finish_writes_summary_and_timeseries_and_lets_go(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run, flush_rows=2)
+    for k in range(5):
+        rec.log({"t": k * 0.25, "x": float(k)})
+    rec.write_events([dict(hop=1, liftoff_t=0.25, touchdown_t=0.75, takeoff_cog_height_m=0.5,
+                           apex_cog_height_m=0.75, cog_jump_height_m=0.25)])
+    assert not rec.finished
+    assert rec.finish({"status": "completed", "hop_count": 1}) == run
+    assert rec.finished
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "events.parquet",
+                                                      "provenance.json", "summary.parquet",
+                                                      "timeseries.parquet"]
+    ts = pq.read_table(run / "timeseries.parquet")
+    assert ts.column("x").to_pylist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    md = ts.schema.metadata
+    assert md[b"ramiel_lab.kind"] == b"timeseries" and b"ramiel_lab.part_index" not in md
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert s["duration_s"] == 1.0 and s["hop_count"] == 1 and s["trial_id"] == "t-1"
+    assert 0 < s["wall_time_s"] < 60
+    ev = pq.read_table(run / "events.parquet")
+    assert ev.column("hop").to_pylist() == [1]
+    assert ev.schema.metadata[b"ramiel_lab.kind"] == b"events"
+    with pytest.raises(RuntimeError, match="TrialRecorder is closed"):
+        rec.log({"t": 2.0, "x": 0.0})
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.write_events([])
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.finish({"status": "completed"})
+    rec.close()  # harmless
+    # a new recorder may not reuse it
+    with pytest.raises(FileExistsError):
+        _rec(run)
+
+
+def test_an_invalid_summary_writes_nothing_and_keeps_the_recorder(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run)
+    rec.log({"t": 0.0})
+    with pytest.raises(ValueError, match="summary status"):
+        rec.finish({"status": "great"})
+    assert not (run / "summary.parquet").exists() and not rec.finished
+    rec.log({"t": 0.25})
+    rec.finish({"status": "fell", "duration_s": 9.0, "wall_time_s": 8.0})
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert (s["status"], s["duration_s"], s["wall_time_s"]) == ("fell", 9.0, 8.0)
+    assert pq.read_table(run / "timeseries.parquet").num_rows == 2
+
+
+def test_close_and_exit_leave_the_parts_for_recovery(tmp_path):
+    run = tmp_path / "run"
+    with _rec(run) as rec:
+        rec.log({"t": 0.0})
+        rec.log({"t": 0.25})
+    assert rec.rows_flushed == 2 and len(_parts(run)) == 1
+    assert not (run / "summary.parquet").exists() and not (run / "timeseries.parquet").exists()
+    assert (run / ".ramiel_lab.lock").exists()  # what a killed recorder leaves, too
+    run2 = tmp_path / "run2"
+    with pytest.raises(KeyError), _rec(run2) as rec2:
+        rec2.log({"t": 0.0})
+        raise KeyError("boom")
+    assert rec2.rows_flushed == 1 and len(_parts(run2)) == 1
+    with pytest.raises(RuntimeError, match="closed"):
+        rec2.log({"t": 0.0})
+
+
+def test_a_failing_final_flush_warns_and_keeps_the_original_error(tmp_path):
+    run = tmp_path / "run"
+    with pytest.warns(UserWarning, match=r"final flush failed while handling KeyError"), \
+            pytest.raises(KeyError, match="original"), _rec(run) as rec:
+        rec.log({"t": 0.0, "x": 1.0})
+        rec.log({"t": 0.25, "x": "bad"})
+        raise KeyError("original")
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.log({"t": 0.0, "x": 1.0})
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def test_atomic_write_table_leaves_no_temp_file(tmp_path, monkeypatch):
+    p = tmp_path / "f.parquet"
+    recorder.atomic_write_table(pa.table({"a": [1]}), p)
+    assert pq.read_table(p).column("a").to_pylist() == [1]
+    recorder.atomic_write_table(pa.table({"a": [2]}), p, fsync=False)
+    assert pq.read_table(p).column("a").to_pylist() == [2]
+
+    def boom(a, b):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(recorder.os, "replace", boom)
+    for write in (lambda: recorder.atomic_write_table(pa.table({"a": [3]}), p),
+                  lambda: recorder.write_visible(pa.table({"a": [3]}), p),
+                  lambda: recorder.atomic_write_text("x", tmp_path / "t.txt")):
+        with pytest.raises(OSError, match="disk full"):
+            write()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["f.parquet"]  # old file kept
+    assert pq.read_table(p).column("a").to_pylist() == [2]
+
+
+def test_tmp_name_is_hidden_and_marked(tmp_path):
+    n = recorder.tmp_name(tmp_path / "summary.parquet")
+    assert n == tmp_path / f".summary.parquet.{os.getpid()}.tmp"
+
+
+def test_file_lock(tmp_path):
+    a, b = recorder.FileLock(tmp_path / "l"), recorder.FileLock(tmp_path / "l")
+    assert a.acquire(blocking=False) and not b.acquire(blocking=False)
+    a.write_info("one\n")
+    a.write_info("two\n")
+    assert (tmp_path / "l").read_text() == "two\n"
+    a.release()
+    a.release()  # twice is harmless
+    assert b.acquire(blocking=True)
+    b.release()
+
+
+def test_consolidate_sets_bad_parts_aside(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run, flush_rows=2)
+    for k in range(6):
+        rec.log({"t": k * 0.25})
+    rec.close()
+    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"junk")
+    n_parts, n_rows, bad, wrote = recorder.consolidate_timeseries(run, None, fsync=False)
+    assert (n_parts, n_rows, [p.name for p in bad], wrote) == (2, 4, ["part-000002.parquet"],
+                                                               True)
+    assert (run / "timeseries.corrupt" / "part-000002.parquet").read_bytes() == b"junk"
+    assert not (run / "timeseries.parts").exists()
+    t = pq.read_table(run / "timeseries.parquet")
+    assert t.column("t").to_pylist() == [0.0, 0.25, 1.0, 1.25]
+    assert t.schema.metadata[b"ramiel_lab.trial_id"] == b"t-1"
+    # again: the final file is current; nothing is rewritten
+    assert recorder.consolidate_timeseries(run, None) == (0, 4, [], False)
+    assert read_parts_view(run).final_is_current
+
+
+def test_consolidate_without_parts_writes_an_empty_timeseries(tmp_path):
+    run = tmp_path / "run"
+    _rec(run).close()  # no row logged
+    schema = pa.schema([pa.field("t", pa.float64()), pa.field("x", pa.float64())])
+    # metadata from the folder (provenance.json, config.yaml)
+    assert recorder.consolidate_timeseries(run, None, schema=schema) == (0, 0, [], True)
+    t = pq.read_table(run / "timeseries.parquet")
+    assert t.column_names == ["t", "x"] and t.num_rows == 0
+    assert t.schema.metadata[b"ramiel_lab.config"] == CFG.encode()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recorder.fsync_dir(run)
