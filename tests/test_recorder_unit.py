@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -80,7 +81,7 @@ def test_refuses_a_folder_that_holds_a_trial(tmp_path, existing):
     run = tmp_path / "run"
     run.mkdir()
     (run / existing).mkdir() if existing == "timeseries.parts" else (run / existing).write_text("")
-    with pytest.raises(FileExistsError, match=rf"already holds a trial \({existing}\); "
+    with pytest.raises(FileExistsError, match=rf" already holds a trial \({existing}\); "
                                               "refusing to overwrite"):
         _rec(run)
     assert not (run / ".ramiel_lab.lock").exists()
@@ -134,8 +135,11 @@ def test_single_column_rows(tmp_path):
 
 def test_bad_first_rows(tmp_path):
     with _rec(tmp_path / "a") as rec:
-        with pytest.raises(ValueError, match="the first timeseries row has no columns"):
+        with pytest.raises(ValueError, match=r"^the first timeseries row has no columns$"):
             rec.log({})
+        with pytest.raises(ValueError, match=r"^duplicate column names in the first timeseries "
+                                             "row$"):
+            rec.log({1: 0.0, "1": 1.0})  # both are column "1"
         with pytest.raises(TypeError, match=r"timeseries column 'q': value \[1, 2\] of type list "
                                             "is not a float, int, bool or str"):
             rec.log({"t": 0.0, "q": [1, 2]})
@@ -255,7 +259,7 @@ def test_finish_writes_summary_and_timeseries_and_lets_go(tmp_path):
         rec.log({"t": k * 0.25, "x": float(k)})
     rec.write_events([dict(hop=1, liftoff_t=0.25, touchdown_t=0.75, takeoff_cog_height_m=0.5,
                            apex_cog_height_m=0.75, cog_jump_height_m=0.25)])
-    assert not rec.finished
+    assert rec.finished is False and rec.overdue_flushes == 0
     assert rec.finish({"status": "completed", "hop_count": 1}) == run
     assert rec.finished
     assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "events.parquet",
@@ -271,11 +275,11 @@ def test_finish_writes_summary_and_timeseries_and_lets_go(tmp_path):
     ev = pq.read_table(run / "events.parquet")
     assert ev.column("hop").to_pylist() == [1]
     assert ev.schema.metadata[b"ramiel_lab.kind"] == b"events"
-    with pytest.raises(RuntimeError, match="TrialRecorder is closed"):
+    with pytest.raises(RuntimeError, match=r"^TrialRecorder is closed$"):
         rec.log({"t": 2.0, "x": 0.0})
-    with pytest.raises(RuntimeError, match="closed"):
+    with pytest.raises(RuntimeError, match=r"^TrialRecorder is closed$"):
         rec.write_events([])
-    with pytest.raises(RuntimeError, match="closed"):
+    with pytest.raises(RuntimeError, match=r"^TrialRecorder is closed$"):
         rec.finish({"status": "completed"})
     rec.close()  # harmless
     # a new recorder may not reuse it
@@ -316,11 +320,12 @@ def test_close_and_exit_leave_the_parts_for_recovery(tmp_path):
 
 def test_a_failing_final_flush_warns_and_keeps_the_original_error(tmp_path):
     run = tmp_path / "run"
-    with pytest.warns(UserWarning, match=r"final flush failed while handling KeyError"), \
+    with pytest.warns(UserWarning, match=r"final flush failed while handling KeyError") as w, \
             pytest.raises(KeyError, match="original"), _rec(run) as rec:
         rec.log({"t": 0.0, "x": 1.0})
         rec.log({"t": 0.25, "x": "bad"})
         raise KeyError("original")
+    assert w[0].filename == __file__  # attributed to the caller's with statement
     with pytest.raises(RuntimeError, match="closed"):
         rec.log({"t": 0.0, "x": 1.0})
 
@@ -397,3 +402,189 @@ def test_consolidate_without_parts_writes_an_empty_timeseries(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         recorder.fsync_dir(run)
+
+
+def test_a_closed_recorder_refuses_rows_of_the_old_columns_too(tmp_path):
+    rec = _rec(tmp_path / "run")
+    rec.log({"t": 0.0, "x": 1.0})
+    rec.close()
+    for row in ({"t": 0.25, "x": 1.0}, {"t": 0.25}):
+        with pytest.raises(RuntimeError, match=r"^TrialRecorder is closed$"):
+            rec.log(row)
+
+
+def test_row_mismatch_message(tmp_path):
+    with _rec(tmp_path / "run") as rec:
+        rec.log({"t": 0.0, "a": 1.0})
+        with pytest.raises(ValueError, match=r"^timeseries row does not match the columns fixed "
+                                             r"by the first row: missing \['a'\]$"):
+            rec.log({"t": 0.25})
+        with pytest.raises(ValueError, match=r"^timeseries row does not match the columns fixed "
+                                             r"by the first row: unexpected \['b'\]$"):
+            rec.log({"t": 0.25, "a": 1.0, "b": 2.0})
+
+
+class _Clock:
+    def __init__(self, now: float = 0.0):
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_log_writes_the_part_itself_once_the_oldest_row_is_overdue(tmp_path, monkeypatch):
+    """The writer thread never runs here (a stand-in that returns at once): past
+    0.6 x flush_interval_s since the last part, log() writes the next one itself."""
+    clock = _Clock(0.0)
+    monkeypatch.setattr(recorder.time, "monotonic", clock)
+    monkeypatch.setattr(TrialRecorder, "_writer_loop", lambda self: None)
+    rec = TrialRecorder(tmp_path / "run", PROV, CFG, flush_interval_s=0.5, fsync=False)
+    rec.log({"t": 0.0})  # the first row; the (absent) writer would write it
+    assert rec.parts_written == 0
+    clock.now = 0.3  # exactly 0.6 x 0.5 s: not yet overdue
+    rec.log({"t": 0.25})
+    assert rec.parts_written == 0 and rec.overdue_flushes == 0
+    clock.now = 0.3125
+    rec.log({"t": 0.5})
+    assert rec.parts_written == 1 and rec.rows_flushed == 3 and rec.overdue_flushes == 1
+    clock.now = 0.5
+    rec.log({"t": 0.75})  # 0.1875 s after that part: not overdue
+    assert rec.parts_written == 1
+    clock.now = 0.625
+    rec.log({"t": 1.0})
+    assert rec.parts_written == 2 and rec.rows_flushed == 5 and rec.overdue_flushes == 2
+    rec.close()
+
+
+def test_writer_period_follows_recent_write_times(tmp_path, monkeypatch):
+    """Every 0.2-0.4 x flush_interval_s: the overdue mark (0.6 x) less twice the slowest
+    recent part write."""
+    clock = _Clock(100.0)
+    monkeypatch.setattr(recorder.time, "monotonic", clock)
+    rec = _rec(tmp_path / "run", flush_interval_s=0.5)
+    assert rec._period() == pytest.approx(0.2)  # min(0.4 x, 0.6 x - 0)
+    rec.log({"t": 0.0})
+    rec.flush()  # the clock stands still: a write of 0 s
+    assert list(rec._write_s) == [0.0]
+    assert rec._period() == pytest.approx(0.2)
+    rec._write_s.append(0.075)
+    assert rec._period() == pytest.approx(0.15)  # 0.3 - 2 x 0.075
+    rec._write_s.append(0.2)
+    assert rec._period() == pytest.approx(0.1)  # at least 0.2 x
+    rec.close()
+
+
+def test_default_flush_rows_is_2000(tmp_path, monkeypatch):
+    monkeypatch.setattr(recorder.time, "monotonic", _Clock(0.0))  # no time-based flush
+    rec = TrialRecorder(tmp_path / "run", PROV, CFG, background=False, fsync=False)
+    for k in range(1999):
+        rec.log({"t": float(k)})
+    assert rec.parts_written == 0
+    rec.log({"t": 1999.0})
+    assert rec.parts_written == 1 and rec.rows_flushed == 2000
+    rec.close()
+
+
+def test_first_row_at_half_the_interval_is_written_at_once(tmp_path, monkeypatch):
+    clock = _Clock(10.0)
+    monkeypatch.setattr(recorder.time, "monotonic", clock)
+    rec = _rec(tmp_path / "run", flush_interval_s=0.5)
+    clock.now = 10.25  # exactly flush_interval_s / 2 after the start
+    rec.log({"t": 0.0})
+    assert rec.parts_written == 1
+    rec.close()
+
+
+def test_provenance_json_is_one_field_per_line(tmp_path):
+    run = tmp_path / "run"
+    _rec(run).close()
+    lines = (run / "provenance.json").read_text().splitlines()
+    assert lines[0] == "{" and lines[-1] == "}" and len(lines) == len(PROV) + 2
+
+
+def test_refusal_names_every_trial_file(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.parquet").write_text("")
+    (run / "provenance.json").write_text("")
+    with pytest.raises(FileExistsError, match=r" already holds a trial \(summary.parquet, "
+                                              r"provenance.json\); refusing to overwrite$"):
+        _rec(run)
+
+
+def test_odd_time_columns(tmp_path):
+    run = tmp_path / "run"
+    with _rec(run) as rec:  # t unknown in the first and the last row
+        rec.log({"t": None, "x": 1.0})
+        rec.log({"t": 0.5, "x": 1.0})
+        rec.log({"t": None, "x": 1.0})
+        rec.flush()
+        assert b"ramiel_lab.first_t" not in pq.read_table(_parts(run)[0]).schema.metadata
+        rec.finish({"status": "completed"})
+    run2 = tmp_path / "run2"
+    with _rec(run2) as rec:  # t as text
+        rec.log({"t": "start"})
+        rec.log({"t": "end"})
+        rec.finish({"status": "completed"})
+    assert pq.read_table(run2 / "timeseries.parquet").column("t").to_pylist() == ["start", "end"]
+
+
+def test_writer_thread_is_named_and_a_daemon(tmp_path):
+    rec = TrialRecorder(tmp_path / "run", PROV, CFG, fsync=False)
+    rec.log({"t": 0.0})
+    (th,) = [t for t in threading.enumerate()
+             if t.name == "ramiel-lab-writer:run"]
+    assert th.daemon
+    rec.close()
+    assert not th.is_alive()
+
+
+def test_writer_keeps_flushing_a_quiet_caller(tmp_path):
+    """Rows logged after the writer has found the buffer empty reach the disk on its
+    timer, without another log() call."""
+    run = tmp_path / "run"
+    rec = TrialRecorder(run, PROV, CFG, flush_interval_s=0.1, fsync=False)
+    rec.log({"t": 0.0})
+    time.sleep(0.3)  # the writer has written row 0 and then found nothing to write
+    rec.log({"t": 0.25})  # must not fail on the writer's bookkeeping
+    deadline = time.monotonic() + 0.6
+    while rec.rows_flushed < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert rec.rows_flushed == 2
+    rec.close()
+
+
+def test_finish_after_every_row_was_dropped_keeps_the_columns(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run)
+    rec.log({"t": 0.0, "x": 1.0})
+    rec.log({"t": 0.25, "x": "bad"})
+    with pytest.raises(ValueError):
+        rec.flush()
+    rec.finish({"status": "fault"})
+    t = pq.read_table(run / "timeseries.parquet")
+    assert t.num_rows == 0 and t.column_names == ["t", "x"]
+
+
+def test_consolidate_one_part(tmp_path):
+    run = tmp_path / "run"
+    rec = _rec(run)
+    rec.log({"t": 0.0})
+    rec.close()
+    assert recorder.consolidate_timeseries(run, None, fsync=False) == (1, 1, [], True)
+    assert pq.read_schema(run / "timeseries.parquet").metadata[b"ramiel_lab.trial_id"] == b"t-1"
+
+
+def test_writer_flushes_on_its_own_timer(tmp_path):
+    run = tmp_path / "run"
+    rec = TrialRecorder(run, PROV, CFG, flush_interval_s=0.2, fsync=False)
+    rec.log({"t": 0.0})  # written at once by the writer
+    deadline = time.monotonic() + 2.0
+    while rec.rows_flushed < 1 and time.monotonic() < deadline:
+        time.sleep(0.001)
+    rec.log({"t": 0.25})  # not overdue yet: the writer's job; then the caller goes quiet
+    deadline = time.monotonic() + 0.6  # promised 0.2 s; generous for a loaded machine
+    while rec.rows_flushed < 2 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert rec.rows_flushed == 2 and rec.overdue_flushes == 0
+    rec.close()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -873,3 +874,151 @@ def test_a_summary_recovered_with_summarize_is_not_redone_by_the_readers(tmp_pat
     later = lambda df, prov: ({"hop_count": 5}, pd.DataFrame(_ev_rows(5)))  # noqa: E731
     assert readers.read_summary(run, later)["hop_count"].tolist() == [1]
     assert readers.read_events(run, later)["hop"].tolist() == [1]
+
+
+def test_report_of_a_crash_between_summary_and_consolidation_with_a_hole(tmp_path):
+    run = _killed(tmp_path / "run")
+    pq.write_table(tables.summary_table({"status": "completed", "hop_count": 2}, PROV, {}),
+                   run / "summary.parquet")
+    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"x")
+    # the trial's own summary is kept even when summarize is given
+    rep = recover(run, lambda df, prov: {"hop_count": 9})
+    assert not rep.summary_written and rep.status == "completed"
+    assert pq.read_table(run / "summary.parquet").column("hop_count").to_pylist() == [2]
+    assert [g.parts for g in rep.gaps] == [("part-000002.parquet",)]
+    assert rep.data_missing.startswith("1 unreadable or missing part file(s) "
+                                       "(part-000002.parquet): 4 rows")
+    assert "; DATA MISSING: 1 unreadable" in str(rep)
+    assert rep.warnings == ["1 unreadable part file(s) moved to timeseries.corrupt/"]
+
+
+def test_recover_report_names_the_folder(tmp_path):
+    run = _killed(tmp_path / "run")
+    rep = recover(run)
+    assert rep.run_dir == run and rep.was_incomplete is True
+    again = recover(run)
+    assert again.run_dir == run and again.was_incomplete is False
+
+
+def test_concurrent_recoveries_take_turns(tmp_path):
+    import threading
+    import time
+
+    run = _killed(tmp_path / "run")
+    lock = FileLock(run / ".ramiel_lab.recover.lock")
+    assert lock.acquire(blocking=False)  # another recovery is at work
+    done = threading.Event()
+    th = threading.Thread(target=lambda: (recover(run), done.set()))
+    th.start()
+    time.sleep(0.2)
+    assert not done.is_set() and not (run / "summary.parquet").exists()
+    lock.release()
+    th.join(10)
+    assert done.is_set() and (run / "summary.parquet").exists()
+
+
+def test_a_folder_killed_before_its_first_part(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "provenance.json").write_text(json.dumps(PROV))  # no config.yaml, no parts
+    assert readers.read_timeseries(run).empty
+    rep = recover(run)
+    assert rep.timeseries_written and rep.rows == 0
+    assert pq.read_schema(run / "timeseries.parquet").metadata[b"ramiel_lab.config"] == b""
+    assert pq.read_schema(run / "summary.parquet").metadata[b"ramiel_lab.config"] == b""
+
+
+def test_recovered_summary_without_any_config(tmp_path):
+    run = _folder(tmp_path / "run", config=None, parts_config=False, ts=[[0.0, 0.5]])
+    recover(run)
+    assert pq.read_schema(run / "summary.parquet").metadata[b"ramiel_lab.config"] == b""
+
+
+def test_provenance_of_a_finished_folder_without_provenance_json(tmp_path):
+    run = _killed(tmp_path / "run")
+    recover(run)
+    (run / "provenance.json").unlink()
+    assert readers.read_provenance(run) == PROV  # from timeseries.parquet's metadata
+
+
+def test_recovered_view_of_a_non_trial_says_so(tmp_path):
+    with pytest.raises(NotATrialFolderError, match=r"is not a trial folder \(no provenance.json"):
+        readers.recovered_view(tmp_path)
+
+
+def test_typical_step_ignores_zero_and_negative_steps():
+    parts = [_part(1, [0.0, 0.0, 0.0, 0.0, 0.25]), _part(2, [4.0, 4.25]),
+             _part(3, [3.0, 2.0, 1.0, 0.0])]
+    assert readers._typical_dt(parts) == 0.25
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "Mean of empty slice" from the median
+        assert math.isnan(readers._typical_dt([_part(1, [1.0]), _part(2, [2.0, 2.0])]))
+
+
+def test_more_holes():
+    # one dropped row is a hole too
+    v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(2, _t(5, 8), 5, 0.0)])
+    (g,) = readers.find_gaps(v)
+    assert g.rows == 1 and g.seconds == 0.25
+    # rows dropped before the first part, without the trial's first t: rows x step
+    v = PartsView(good=[_part(1, _t(2, 6), 2, None)])
+    (g,) = readers.find_gaps(v)
+    assert g == DataGap((), 2, None, 0.5, 0.5)
+    # the part after a missing one is checked too
+    v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(3, _t(8, 10), 8, 0.0),
+                        _part(4, _t(12, 14), 12, 0.0)])
+    gaps = readers.find_gaps(v)
+    assert [(g.parts, g.rows) for g in gaps] == [(("part-000002.parquet",), 4), ((), 2)]
+    # a lost file keeps its own name
+    v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(3, _t(8, 10), 8, 0.0)],
+                  bad=[Path("part-0000002.parquet")])
+    assert readers.find_gaps(v)[0].parts == ("part-0000002.parquet",)
+
+
+def test_hole_after_a_part_whose_last_time_is_null():
+    prev = Part(1, Path("p1"), pa.table({"t": pa.array([0.0, 0.25, 0.5, None], pa.float64())}),
+                0, 0.0, 0.5)
+    nxt = _part(3, [2.5, 2.75], 10, 0.0)
+    (g,) = readers.find_gaps(PartsView(good=[prev, nxt]))
+    assert g.rows == 6 and g.t_before is None and g.seconds == 1.5  # 6 rows x 0.25 s
+
+
+def test_summary_types_do_not_depend_on_the_values(tmp_path):
+    """Nulls keep the contract's types: a summary of Nones reads back as one of values."""
+    t = tables.summary_table({"status": "fault", "hop_count": None, "data_gap_rows": None,
+                              "data_gap_s": None, "data_gap_parts": 0},
+                             {"trial_id": "a", "trial": "b", "backend": "c"}, {},
+                             extra_schema=contract.GAP_SCHEMA)
+    p = tmp_path / "s.parquet"
+    pq.write_table(t, p)
+    schema = pq.read_schema(p)
+    assert [schema.field(c).type for c in SUMMARY_COLUMNS] == [
+        contract.SUMMARY_SCHEMA.field(c).type for c in SUMMARY_COLUMNS]
+    assert schema.field("data_gap_rows").type == pa.int64()
+    df = pd.read_parquet(p)
+    assert str(df["hop_count"].dtype) == "Int64" and str(df["seed"].dtype) == "Int64"
+    assert str(df["data_gap_rows"].dtype) == "Int64"
+    assert df["duration_s"].dtype == np.float64
+
+
+def test_summary_extra_values_of_numpy_and_datetime_types(tmp_path):
+    when = dt.datetime(2026, 12, 16, 9, 30)
+    t = tables.summary_table({"status": "fault", "f32": np.float32(1.5), "when": when},
+                             PROV, {})
+    assert t.schema.field("f32").type == pa.float64()  # numpy scalars become Python values
+    assert pa.types.is_timestamp(t.schema.field("when").type)  # the type pandas infers
+    assert t.column("when").to_pylist() == [when]
+
+
+def test_summary_messages_in_full():
+    with pytest.raises(ValueError, match=r"^summary is missing required column\(s\) \['trial'\] "
+                                         r"\(not in the summary nor in the provenance\)$"):
+        tables.summary_table({"status": "fault", "trial_id": "a", "backend": "c"}, {}, {})
+    with pytest.raises(ValueError, match=r"^summary column 'data_gap_rows' must be an integer or "
+                                         r"None, got 1.5$"):
+        tables.summary_table({"status": "fault", "data_gap_rows": 1.5}, PROV, {},
+                             extra_schema=contract.GAP_SCHEMA)
+    with pytest.raises(ValueError, match=r"^summary column 'data_gap_s' must be a number or "
+                                         r"None, got 'x'$"):
+        tables.summary_table({"status": "fault", "data_gap_s": "x"}, PROV, {},
+                             extra_schema=contract.GAP_SCHEMA)

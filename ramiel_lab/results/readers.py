@@ -264,7 +264,7 @@ def _typical_dt(good: list[Part]) -> float:
     ]
     if not ts:
         return math.nan
-    d = np.concatenate([np.diff(t) for t in ts]) if ts else np.array([])
+    d = np.concatenate([np.diff(t) for t in ts])
     d = d[np.isfinite(d) & (d > 0)]
     return float(np.median(d)) if len(d) else math.nan
 

@@ -428,8 +428,8 @@ class TrialRecorder:
             self.flush()
 
     def _raise_mismatch(self, row: Mapping[str, Any]) -> None:
-        if self._closed:
-            raise RuntimeError("TrialRecorder is closed")
+        # only reached with the columns fixed and the recorder open: closing clears the
+        # getter, so log() on a closed recorder goes to _first_row, which says so
         cols = set(self._columns or ())
         keys = set(row.keys())
         missing = sorted(cols - keys)
