@@ -53,9 +53,16 @@ CONT_DRIFT_MAX_M = 0.30
 # detector (controller phase) minus truth, per hop; ramiel_lab/events.py documents
 # lift-off ~8 ms early, touchdown ~9-10 ms late. Measured: high jumps -5..-7 / +6..+9 ms,
 # continuous hops -7..-8 / +9..+10 ms over 16 seeds.
-SENSED_HEIGHT_TOL_M = 0.01  # T265 (1 mm noise) + joint estimate vs truth, per hop
 DETECTOR_LIFTOFF_LAG_MS = (-12.0, -3.0)
 DETECTOR_TOUCHDOWN_LAG_MS = (4.0, 14.0)
+
+
+def _sensed_height_tol_m(jump_true_m: np.ndarray) -> np.ndarray:
+    """How far a hop's measured height may be from the truth: the T265 pose is held for
+    up to one 200 Hz period, while at take-off the CoG rises at sqrt(2 g h); plus 5 mm
+    for the T265's 1 mm noise and the joint estimate (measured: 0-14 mm at 0.4 m hops)."""
+    return 0.005 + np.sqrt(2 * G * np.asarray(jump_true_m, float)) / 200.0
+
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +141,7 @@ def _check_events_against_truth(ts: pd.DataFrame, events: pd.DataFrame, s: dict)
     truth columns. The instant the foot leaves (lands) lies between the last row on the
     ground and the first in the air (the last in the air and the first on the ground).
     The ``…_true_m`` heights are the truth's; the plain ones are measured by the robot
-    (T265 + joint estimate) and agree with them within :data:`SENSED_HEIGHT_TOL_M`."""
+    (T265 + joint estimate) and agree with them within :func:`_sensed_height_tol_m`."""
     fl = _truth_flights(ts)
     assert len(events) == len(fl) == s["hop_count"], (events, fl)
     eps = 1e-9
@@ -151,9 +158,10 @@ def _check_events_against_truth(ts: pd.DataFrame, events: pd.DataFrame, s: dict)
         events["cog_jump_height_true_m"], jump, atol=float((z_hi - z_lo).max()) + eps
     )
     # the robot's own measurement of the same hops: close to the truth, not a copy of it
+    tol = _sensed_height_tol_m(events["cog_jump_height_true_m"].to_numpy())
     for c in ("takeoff_cog_height_m", "apex_cog_height_m", "cog_jump_height_m"):
-        err = (events[c] - events[ev.true_name(c)]).abs()
-        assert err.max() < SENSED_HEIGHT_TOL_M and err.max() > 0, (c, err.tolist())
+        err = (events[c] - events[ev.true_name(c)]).abs().to_numpy()
+        assert np.all(err < tol) and err.max() > 0, (c, err.tolist(), tol.tolist())
     best = int(np.argmax(events["cog_jump_height_m"].to_numpy()))
     for c in ("cog_jump_height_m", "apex_cog_height_m", "takeoff_cog_height_m"):
         assert s[c] == pytest.approx(events[c].iloc[best])

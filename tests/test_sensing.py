@@ -118,8 +118,10 @@ def test_sensed_cog_tracks_the_truth(hop_run):
                  - ctrl[["cog_true_x", "cog_true_y", "cog_true_z"]].to_numpy())
     assert err.max() < 0.02, err.max(axis=0)  # 1 mm T265 noise + the joint estimate
     assert err.max() > 1e-4  # a measurement, not the truth
+    # per hop: the T265 pose is held up to 5 ms (200 Hz) and the CoG rises at ~2.8 m/s at
+    # take-off, so the measured take-off is up to 14 mm low, the jump height as much high
     s = _summary(hop_run)
-    assert abs(s["cog_jump_height_m"] - s["cog_jump_height_true_m"]) < 0.01
+    assert abs(s["cog_jump_height_m"] - s["cog_jump_height_true_m"]) < 0.02
     assert s["cog_jump_height_m"] != s["cog_jump_height_true_m"]
     ev = pd.read_parquet(hop_run / "events.parquet")
     assert {"cog_jump_height_true_m", "takeoff_cog_height_true_m"} <= set(ev.columns)

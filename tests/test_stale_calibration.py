@@ -61,15 +61,16 @@ def test_a_record_that_fits_no_pose_is_refused_in_simulation(tmp_path, good_reco
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "aborted" and "fit no pose" in s["status_reason"]
     ts = pq.read_table(d / "timeseries.parquet").to_pandas()
-    # nothing but the pretension that measured the misfit, then the zero-current stop
-    assert set(ts["phase"]) == {"pretension", "stopped"}, set(ts["phase"])
+    # nothing but the limp gyro-bias second, the pretension that measured the misfit, then
+    # the zero-current stop
+    assert set(ts["phase"]) == {"gyro_bias", "pretension", "stopped"}, set(ts["phase"])
     assert (ts[[f"tension_cmd_{i}" for i in range(6)]].to_numpy() <= 5.0 + 1e-9).all()
     assert (ts[[f"current_cmd_{i}" for i in range(6)]].iloc[-1] == 0).all()
 
 
 def test_a_mildly_stale_record_runs_in_simulation_with_one_warning(tmp_path, good_record):
     p = _write(tmp_path, good_record, shift_m=0.02)  # ~5 mm RMS misfit (threshold 3 mm)
-    r = _cli(tmp_path, "trial=continuous_hop", f"calibration={p}", "trial.max_duration_s=1.0")
+    r = _cli(tmp_path, "trial=continuous_hop", f"calibration={p}", "trial.max_duration_s=2.0")
     assert r.returncode == 0, (r.stdout, r.stderr)
     said = [ln for ln in (r.stdout + r.stderr).splitlines() if "residual" in ln]
     assert len(said) == 1, said  # once, not from both the logger and the echo
@@ -94,4 +95,4 @@ def test_a_mildly_stale_record_is_refused_on_hardware(tmp_path, good_record, mon
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "aborted"
     ts = pq.read_table(d / "timeseries.parquet").to_pandas()
-    assert set(ts["phase"]) == {"pretension", "stopped"}
+    assert set(ts["phase"]) == {"gyro_bias", "pretension", "stopped"}

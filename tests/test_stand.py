@@ -63,8 +63,8 @@ def test_stand_completes_and_holds_level(stand_run):
     assert summary["calibration_id"] == record.stem
     ts = pd.read_parquet(run / "timeseries.parquet")
     assert set(TS_COLUMNS) <= set(ts.columns)
-    assert list(pd.unique(ts["phase"])) == ["pretension", "align", "rise", "hold", "sit",
-                                            "release", "limp"]
+    assert list(pd.unique(ts["phase"])) == ["gyro_bias", "pretension", "align", "rise", "hold",
+                                            "sit", "release", "limp"]
     hold = ts[ts["phase"] == "hold"]
     x0 = float(summary["slide_target_m"])
     assert len(hold) == 2000
