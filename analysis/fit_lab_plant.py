@@ -2,8 +2,16 @@
 
 Every evaluation is real simulated trials through :func:`ramiel_lab.runner.run_trial`:
 
-- ``high_jump`` commanded 1 m -> CoG jump 0.73 m +- 0.07 (take-off CoG ~0.90 m);
-- ``high_jump`` commanded 2 m -> 1.59 m +- 0.10;
+- ``high_jump`` commanded 1 m -> CoG jump 0.73 m +- 0.07 (take-off CoG ~0.90 m), measured
+  by the paper with motion capture: compared with the simulator's TRUTH columns
+  (``cog_jump_height_true_m``, ``takeoff_cog_height_true_m``);
+- ``high_jump`` commanded 2 m -> 1.59 m +- 0.10 (take-off CoG 0.57 m), measured by the paper
+  with the robot's own T265 ("because RAMIEL exceed the view of the motion capture
+  system"): compared with the SENSED columns (``cog_jump_height_m``,
+  ``takeoff_cog_height_m``: T265 pose + joint estimate, with the plant's T265 latency and
+  no latency compensation, ``estimator.t265_latency_s=0``). A lagging T265 reads the
+  take-off low (the CoG rises at ~5 m/s then) but the apex right (zero vertical speed), so
+  it reads the jump high: the paper's 0.57 m take-off against 0.90 m for the 1 m jump;
 - ``continuous_hop trial.hops=8 trial.until_failure=true`` over N seeds (16): median
   2-3 hops, 3-8 of 16 with >= 5 hops (the paper: 2,2,2,3,8,5,2,2,2,2,6,2,0,7,2,6).
 
@@ -35,7 +43,22 @@ from typing import Any
 
 # ---- the paper's measurements (DESIGN.md §3, issue 9) ----
 JUMP_TARGETS_M = {1.0: (0.73, 0.07), 2.0: (1.59, 0.10)}  # commanded -> (CoG jump, tolerance)
-JUMP_TAKEOFF_M = {1.0: 0.90, 2.0: 0.57}  # the paper's take-off CoG heights (reported only)
+JUMP_TAKEOFF_M = {1.0: 0.90, 2.0: 0.57}  # the paper's take-off CoG heights
+TAKEOFF_TOL_M = 0.05  # weight of the take-off heights in the loss (not a paper number)
+#: which columns each jump is compared with: "true" (motion capture ~ simulator truth) or
+#: "sensed" (the robot's T265); --measure overrides
+JUMP_MEASURE = {1.0: "true", 2.0: "sensed"}
+#: the summary columns each trial's result keeps
+KEEP = ("status", "status_reason", "end_reason", "end_state", "hop_count",
+        "hop_count_detector", "hop_count_contact", "takeoff_cog_height_m",
+        "apex_cog_height_m", "cog_jump_height_m", "takeoff_cog_height_true_m",
+        "apex_cog_height_true_m", "cog_jump_height_true_m", "drift_m", "drift_true_m",
+        "duration_s")
+
+
+def _col(name: str, measure: str) -> str:
+    """``cog_jump_height_m`` or its truth twin ``cog_jump_height_true_m``."""
+    return name[:-2] + "_true_m" if measure == "true" else name
 HOP_MEDIAN_RANGE = (2.0, 3.0)
 HOP_GE5_RANGE = (3, 8)  # of 16 trials with >= 5 hops
 PAPER_HOPS = (2, 2, 2, 3, 8, 5, 2, 2, 2, 2, 6, 2, 0, 7, 2, 6)
@@ -71,9 +94,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         cfg = compose_config([f"results_dir={job.results_dir}", *job.overrides])
         res = run_trial(cfg, echo=lambda *a: None)
         row = pq.read_table(res.run_dir / "summary.parquet").to_pylist()[0]
-        out = {k: row.get(k) for k in ("status", "status_reason", "hop_count",
-                                       "takeoff_cog_height_m", "apex_cog_height_m",
-                                       "cog_jump_height_m", "duration_s")}
+        out = {k: row.get(k) for k in KEEP}
     except Exception as e:  # noqa: BLE001 - a failed evaluation is a result, not a crash
         out = {"status": "error", "status_reason": f"{type(e).__name__}: {e}"}
     out.update(point=job.point, kind=job.kind, seed=job.seed,
@@ -97,11 +118,15 @@ def _jobs(point: int, params: dict[str, Any], base: Sequence[str], targets: str,
     return jobs
 
 
-def score(trials: list[dict[str, Any]], hop_seeds: int) -> tuple[dict[str, Any], float]:
+def score(trials: list[dict[str, Any]], hop_seeds: int,
+          measure: dict[float, str] | None = None) -> tuple[dict[str, Any], float]:
     """Each target's achieved value and the loss: the sum of squared misfits in units of
-    the tolerance (jumps), and of the distance outside the paper's ranges (hops)."""
+    the tolerance (jump heights; take-off heights with TAKEOFF_TOL_M), and of the
+    distance outside the paper's ranges (hops). ``measure``: which columns each jump is
+    compared with (JUMP_MEASURE)."""
     import numpy as np
 
+    measure = measure or JUMP_MEASURE
     ach: dict[str, Any] = {}
     loss = 0.0
     for kind, h in (("jump1", 1.0), ("jump2", 2.0)):
@@ -109,13 +134,23 @@ def score(trials: list[dict[str, Any]], hop_seeds: int) -> tuple[dict[str, Any],
         if not rows:
             continue
         r = rows[0]
-        jump = r.get("cog_jump_height_m")
-        ach[kind] = {"cog_jump_height_m": jump, "takeoff_cog_height_m":
-                     r.get("takeoff_cog_height_m"), "status": r.get("status"),
-                     "status_reason": r.get("status_reason")}
+        m = measure[h]
+        jump = r.get(_col("cog_jump_height_m", m))
+        take = r.get(_col("takeoff_cog_height_m", m))
+        ach[kind] = {"measure": m, "cog_jump_height_m": jump, "takeoff_cog_height_m": take,
+                     "sensed": {k: r.get(k) for k in ("takeoff_cog_height_m",
+                                                      "apex_cog_height_m",
+                                                      "cog_jump_height_m")},
+                     "true": {k: r.get(_col(k, "true")) for k in ("takeoff_cog_height_m",
+                                                                  "apex_cog_height_m",
+                                                                  "cog_jump_height_m")},
+                     "status": r.get("status"), "status_reason": r.get("status_reason"),
+                     "end_reason": r.get("end_reason")}
         target, tol = JUMP_TARGETS_M[h]
         miss = (float(jump) - target) / tol if jump is not None else 10.0
         loss += miss * miss
+        if take is not None:
+            loss += ((float(take) - JUMP_TAKEOFF_M[h]) / TAKEOFF_TOL_M) ** 2
     hops = [t for t in trials if t["kind"] == "hop"]
     if hops:
         counts = np.array([int(t.get("hop_count") or 0) for t in hops])
@@ -128,12 +163,23 @@ def score(trials: list[dict[str, Any]], hop_seeds: int) -> tuple[dict[str, Any],
         lo5, hi5 = HOP_GE5_RANGE
         loss += (max(lo5 - ge5_16, 0.0, ge5_16 - hi5) / 2.0) ** 2
         reasons: dict[str, int] = {}
+        end_reasons: dict[str, int] = {}
         for t in hops:
             key = str(t.get("status_reason") or t.get("status")).split(" at t=")[0][:60]
             reasons[key] = reasons.get(key, 0) + 1
+            er = str(t.get("end_reason"))
+            end_reasons[er] = end_reasons.get(er, 0) + 1
         ach["hops"] = {"counts": counts.tolist(), "median": med, "ge5": ge5,
                        "all_equal": bool(len(set(counts.tolist())) == 1),
-                       "statuses": [t.get("status") for t in hops], "reasons": reasons}
+                       "statuses": [t.get("status") for t in hops],
+                       "end_reasons": end_reasons, "reasons": reasons,
+                       "per_seed": [{"seed": t["seed"], "hop_count": t.get("hop_count"),
+                                     "hop_count_detector": t.get("hop_count_detector"),
+                                     "status": t.get("status"),
+                                     "end_reason": t.get("end_reason"),
+                                     "end_state": t.get("end_state"),
+                                     "status_reason": t.get("status_reason")}
+                                    for t in hops]}
         if len(set(counts.tolist())) == 1 and len(hops) > 1:
             loss += 1.0  # the paper's trials differ
     return ach, float(loss)
@@ -148,7 +194,7 @@ def _evaluate(points: list[dict[str, Any]], args: argparse.Namespace, root: Path
     for i, p in enumerate(points):
         ev = Evaluation(params=p, trials=sorted((r for r in results if r["point"] == first + i),
                                                 key=lambda r: (r["kind"], r["seed"])))
-        ev.achieved, ev.loss = score(ev.trials, args.hop_seeds)
+        ev.achieved, ev.loss = score(ev.trials, args.hop_seeds, args.measure_map)
         evals.append(ev)
         _echo(f"point {first + i}: {p} -> loss {ev.loss:.3f} {_brief(ev.achieved)}")
     return evals
@@ -163,11 +209,13 @@ def _brief(ach: dict[str, Any]) -> str:
     for kind in ("jump1", "jump2"):
         if kind in ach:
             a = ach[kind]
-            j = a["cog_jump_height_m"]
-            parts.append(f"{kind} {j if j is None else round(j, 3)} ({a['status']})")
+            j, to = a["cog_jump_height_m"], a["takeoff_cog_height_m"]
+            parts.append(f"{kind} {a['measure']} {j if j is None else round(j, 3)} "
+                         f"(take-off {to if to is None else round(to, 3)}, {a['status']})")
     if "hops" in ach:
         h = ach["hops"]
-        parts.append(f"hops median {h['median']}, >=5: {h['ge5']}/{len(h['counts'])}")
+        parts.append(f"hops median {h['median']}, >=5: {h['ge5']}/{len(h['counts'])} "
+                     f"{h['counts']} {h['end_reasons']}")
     return "; ".join(parts)
 
 
@@ -197,24 +245,49 @@ def markdown(result: dict[str, Any]) -> str:
     if best:
         lines += ["## Best point", "", "| parameter | value |", "|---|---|"]
         lines += [f"| `{k}` | {v} |" for k, v in best["params"].items()]
-        lines += ["", "| target | paper | achieved |", "|---|---|---|"]
+        lines += ["", "Jumps: the 1 m one against the truth (the paper's motion capture), the "
+                  "2 m one against the robot's T265 (sensed), as the paper measured them; "
+                  "both columns shown.", "",
+                  "| target | paper | achieved (compared) | sensed (T265) | truth |",
+                  "|---|---|---|---|---|"]
         a = best["achieved"]
+
+        def f3(x: Any) -> str:
+            return "-" if x is None else f"{float(x):.3f}"
+
         for kind, h in (("jump1", 1.0), ("jump2", 2.0)):
             if kind in a:
                 t, tol = JUMP_TARGETS_M[h]
-                j = a[kind]["cog_jump_height_m"]
+                ak = a[kind]
                 lines.append(f"| high_jump {h:g} m: CoG jump | {t} ± {tol} m | "
-                             f"{'-' if j is None else f'{j:.3f}'} m ({a[kind]['status']}) |")
-                to = a[kind]["takeoff_cog_height_m"]
+                             f"{f3(ak['cog_jump_height_m'])} m ({ak['measure']}; "
+                             f"{ak['status']}, {ak.get('end_reason')}) | "
+                             f"{f3(ak['sensed']['cog_jump_height_m'])} | "
+                             f"{f3(ak['true']['cog_jump_height_m'])} |")
                 lines.append(f"| high_jump {h:g} m: take-off CoG | {JUMP_TAKEOFF_M[h]} m | "
-                             f"{'-' if to is None else f'{to:.3f}'} m |")
+                             f"{f3(ak['takeoff_cog_height_m'])} m | "
+                             f"{f3(ak['sensed']['takeoff_cog_height_m'])} | "
+                             f"{f3(ak['true']['takeoff_cog_height_m'])} |")
+                lines.append(f"| high_jump {h:g} m: apex CoG | "
+                             f"{ {1.0: 1.63, 2.0: 2.16}[h]} m | - | "
+                             f"{f3(ak['sensed']['apex_cog_height_m'])} | "
+                             f"{f3(ak['true']['apex_cog_height_m'])} |")
         if "hops" in a:
             hp = a["hops"]
-            lines.append(f"| continuous_hop: median hops | 2-3 | {hp['median']:g} |")
+            lines.append(f"| continuous_hop: median hops | 2-3 | {hp['median']:g} | | |")
             lines.append(f"| continuous_hop: trials with >= 5 hops | 3-8 of 16 | "
-                         f"{hp['ge5']} of {len(hp['counts'])} |")
+                         f"{hp['ge5']} of {len(hp['counts'])} | | |")
             lines.append(f"| hop counts | {', '.join(map(str, PAPER_HOPS))} | "
-                         f"{', '.join(map(str, hp['counts']))} |")
+                         f"{', '.join(map(str, hp['counts']))} | | |")
+            lines.append(f"| end reasons | mostly horizontal speed → joint range | "
+                         f"{', '.join(f'{k}: {v}' for k, v in sorted(hp['end_reasons'].items()))}"
+                         " | | |")
+            lines += ["", "| seed | hops | detector | status | end_reason | end_state | reason |",
+                      "|---|---|---|---|---|---|---|"]
+            for r in hp["per_seed"]:
+                lines.append(f"| {r['seed']} | {r['hop_count']} | {r['hop_count_detector']} | "
+                             f"{r['status']} | {r['end_reason']} | {r['end_state']} | "
+                             f"{str(r['status_reason'] or '')[:120]} |")
         lines.append("")
     lines += ["## Every point", "", "| point | parameters | loss | achieved |", "|---|---|---|---|"]
     for i, ev in enumerate(result["evaluations"]):
@@ -235,6 +308,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="extra config overrides for every trial (default: plant=lab)")
     ap.add_argument("--targets", choices=("jumps", "hops", "all"), default="all",
                     help="which of the paper's targets to fit (default all)")
+    ap.add_argument("--measure", choices=("paper", "sensed", "true"), default="paper",
+                    help="columns the jumps are compared with: paper = the 1 m jump against "
+                         "the truth (motion capture), the 2 m one against the T265 (sensed), "
+                         "as the paper measured them (default); sensed/true = both alike")
     ap.add_argument("--hop-seeds", type=int, default=16, help="continuous_hop seeds (16)")
     ap.add_argument("--workers", type=int, default=2, help="parallel trial processes (2)")
     ap.add_argument("--refine", type=int, default=0, metavar="N",
@@ -244,6 +321,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--runs", type=Path, default=None,
                     help="results root for the trials (default: a temporary folder)")
     args = ap.parse_args(argv)
+    args.measure_map = (dict(JUMP_MEASURE) if args.measure == "paper"
+                        else dict.fromkeys(JUMP_MEASURE, args.measure))
     grid = parse_grid(args.grid)
     keys = list(grid)
     points = [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*grid.values())]
@@ -271,7 +350,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             pool.join()
     best = min(evals, key=lambda e: e.loss)
     result = {
-        "targets": args.targets, "hop_seeds": args.hop_seeds, "base_overrides": args.set,
+        "targets": args.targets, "measure": {str(k): v for k, v in args.measure_map.items()},
+        "hop_seeds": args.hop_seeds, "base_overrides": args.set,
         "grid": grid, "wall_time_s": round(time.monotonic() - t0, 1),
         "paper": {"jump_targets_m": {str(k): v for k, v in JUMP_TARGETS_M.items()},
                   "hop_counts": PAPER_HOPS},
