@@ -204,6 +204,14 @@ class TetherConfig:
     # mode with a horizontal force of this amplitude (std per axis, random phase)
     anchor_offset_std_m: float = 0.0
     swing_force_std_n: float = 0.0
+    # the cable contacting the robot (the paper, Sec. V-B: "the power cable contacts RAMIEL
+    # and generates a disturbance force"): at every landing (foot touching down after a
+    # flight, body falling) a horizontal half-sine push of amplitude A for
+    # contact_duration_s, away from the hanging point; A per trial = |N(0, this)|
+    contact_force_std_n: float = 0.0
+    contact_duration_s: float = 0.1
+    contact_min_air_s: float = 0.1  # a landing: the foot was off the ground this long …
+    contact_min_sink_mps: float = 0.5  # … and the body comes down faster than this
 
 
 @dataclass

@@ -454,6 +454,10 @@ def validate_plant(cfg: Any) -> None:
     numbers(cfg, f"{t}.attach_body_m", 3)
     number(cfg, f"{t}.anchor_offset_std_m", ge=0, lt=2)
     number(cfg, f"{t}.swing_force_std_n", ge=0, lt=100, unit="N")
+    number(cfg, f"{t}.contact_force_std_n", ge=0, lt=500, unit="N")
+    number(cfg, f"{t}.contact_duration_s", gt=0, le=1.0)
+    number(cfg, f"{t}.contact_min_air_s", ge=0)
+    number(cfg, f"{t}.contact_min_sink_mps", ge=0)
 
 
 # --------------------------------------------------------------------------- all of it

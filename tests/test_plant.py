@@ -21,6 +21,8 @@ import pytest
 from conftest import compose_config
 from ramiel_lab_plugins.mujoco import MujocoBackend
 from ramiel_lab_plugins.mujoco.plant import (
+    LandingDetector,
+    cable_contact_force_n,
     capstan_ratio,
     plant_robot,
     rope_stiffness_n_per_m,
@@ -232,6 +234,39 @@ def test_tether_force_hand_values():
     np.testing.assert_allclose(tether_force_n(a, 10.0 * u, hang, t), slack_part, atol=1e-9)
     np.testing.assert_array_equal(
         tether_force_n(a, [0, 0, 0], hang, TetherConfig(enabled=False)), np.zeros(3))
+
+
+def test_cable_contact_force_hand_values():
+    """The cable's push after a landing: a half-sine A sin(pi t / T) along the (normalised)
+    direction, zero before, after and with the tether off."""
+    t = TetherConfig(enabled=True, contact_force_std_n=10.0, contact_duration_s=0.1)
+    d = [3.0, -4.0]  # normalised to (0.6, -0.8)
+    np.testing.assert_allclose(cable_contact_force_n(0.05, 20.0, d, t), [12.0, -16.0, 0.0],
+                               atol=1e-12)  # the peak, at T/2
+    s = math.sin(math.pi * 0.025 / 0.1)  # 0.707107
+    np.testing.assert_allclose(cable_contact_force_n(0.025, 20.0, d, t),
+                               [12.0 * s, -16.0 * s, 0.0], atol=1e-12)
+    for tt in (-0.01, 0.1, 0.5, math.inf):
+        np.testing.assert_array_equal(cable_contact_force_n(tt, 20.0, d, t), np.zeros(3))
+    np.testing.assert_array_equal(
+        cable_contact_force_n(0.05, 20.0, d, TetherConfig(enabled=False)), np.zeros(3))
+    np.testing.assert_array_equal(cable_contact_force_n(0.05, 0.0, d, t), np.zeros(3))
+
+
+def test_landing_detector():
+    """A landing: the foot touches down after >= min_air_s off the floor with the body
+    coming down; the seated push-off (foot meets the floor, body rising) and contact
+    chatter are none."""
+    det = LandingDetector(min_air_s=0.1, min_sink_mps=0.5)
+    assert not det.step(0.0, True, 0.0)  # starts on the ground
+    assert not det.step(0.001, False, 0.0)
+    assert not det.step(0.5, True, 0.3)  # the foot meets the floor while the body rises
+    assert not det.step(0.599, True, 1.5)  # pushing off
+    assert not det.step(0.6, False, 2.0)  # lift-off
+    assert not det.step(0.65, True, -2.0)  # chatter: only 0.05 s in the air
+    assert not det.step(0.651, False, 2.0)
+    assert det.step(1.0, True, -2.5)  # a landing
+    assert not det.step(1.001, True, -2.4)  # still on the ground: no second one
 
 
 def test_tether_in_simulation():

@@ -16,11 +16,13 @@ no backend state beyond an ``MjModel``/``MjData`` pair (and the ids of
   tension (the motor force) is NOT the tension at the leg.
 - Rope compliance (:func:`rope_solref`): Table I's ~1 % elongation at 230 N, as an axial
   stiffness EA/L of the rope's current free length L (transit point → leg anchor).
-- The power cable hung from 2 m (Sec. V-B, blamed for the falls): :func:`tether_force_n`.
+- The power cable hung from 2 m (Sec. V-B, blamed for the falls): :func:`tether_force_n`,
+  and its contact with the robot at every landing: :func:`cable_contact_force_n`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -195,6 +197,51 @@ def tether_force_n(attach_m: Any, attach_vel_mps: Any, hang_point_m: Any,
     return f
 
 
+def cable_contact_force_n(t_since_landing_s: float, amplitude_n: float,
+                          direction_xy: Any, cfg: TetherConfig) -> np.ndarray:
+    """Force (world, N) of the power cable pressing on the robot after a landing.
+
+    The paper (Sec. V-B) blames the falls on "the power cable contacts RAMIEL and generates
+    a disturbance force". Model (an assumption: the contact is not measured): while the
+    robot flies towards the hanging point the cable's slack grows and its loop drops
+    against the robot; at the landing the robot sinks and the loop is pulled taut across
+    it. A horizontal half-sine push, ``amplitude_n`` · sin(π t / T) for
+    0 <= t < T = ``cfg.contact_duration_s`` after the landing, along ``direction_xy`` (a
+    unit vector, away from the hanging point); zero otherwise or with the tether off."""
+    t = float(t_since_landing_s)
+    if not cfg.enabled or t < 0.0 or t >= cfg.contact_duration_s or amplitude_n == 0.0:
+        return np.zeros(3)
+    d = np.asarray(direction_xy, float)[:2]
+    n = float(np.linalg.norm(d))
+    if n < 1e-12:
+        return np.zeros(3)
+    a = float(amplitude_n) * math.sin(math.pi * t / cfg.contact_duration_s)
+    return np.array([a * d[0] / n, a * d[1] / n, 0.0])
+
+
+class LandingDetector:
+    """A landing, as the plant's physics sees it (the simulator's foot contact, not the
+    robot's estimate): the foot touches the floor after ``min_air_s`` off it, while the
+    body comes down faster than ``min_sink_mps`` (so the seated robot's push-off, where
+    the foot meets the floor while the body rises, is none)."""
+
+    def __init__(self, min_air_s: float, min_sink_mps: float) -> None:
+        self.min_air_s = float(min_air_s)
+        self.min_sink_mps = float(min_sink_mps)
+        self.last_contact_t = -math.inf
+        self.in_contact = True
+
+    def step(self, t_s: float, foot_contact: bool, body_vz_mps: float) -> bool:
+        landed = False
+        if foot_contact and not self.in_contact:
+            landed = (t_s - self.last_contact_t >= self.min_air_s
+                      and body_vz_mps < -self.min_sink_mps)
+        if foot_contact:
+            self.last_contact_t = t_s
+        self.in_contact = foot_contact
+        return landed
+
+
 def tether_swing_frequency_hz(cfg: TetherConfig) -> float:
     """First pendulum mode of the cable hanging from its point (a uniform chain)."""
     return _CHAIN_MODE * float(np.sqrt(G_MPS2 / cfg.length_m)) / (2.0 * np.pi)
@@ -210,12 +257,16 @@ class PlantDraws:
     hang_point_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     swing_amplitude_n: np.ndarray = field(default_factory=lambda: np.zeros(2))  # x, y
     swing_phase_rad: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    contact_amplitude_n: float = 0.0  # the cable's push at every landing
+    contact_direction: np.ndarray = field(default_factory=lambda: np.zeros(2))  # unit x, y
 
     def describe(self) -> dict[str, Any]:
         return {
             "tether_hang_point_m": [float(x) for x in self.hang_point_m],
             "tether_swing_amplitude_n": [float(x) for x in self.swing_amplitude_n],
             "tether_swing_phase_rad": [float(x) for x in self.swing_phase_rad],
+            "tether_contact_amplitude_n": float(self.contact_amplitude_n),
+            "tether_contact_direction": [float(x) for x in self.contact_direction],
         }
 
 
@@ -253,6 +304,21 @@ class Plant:
             self.draws.hang_point_m[:2] += off
             self.draws.swing_amplitude_n = np.abs(rng.normal(0.0, t.swing_force_std_n, 2))
             self.draws.swing_phase_rad = rng.uniform(0.0, 2.0 * np.pi, 2)
+            if t.contact_force_std_n > 0.0:  # drawn only when on: other presets unchanged
+                self.draws.contact_amplitude_n = float(abs(rng.normal(0.0,
+                                                                      t.contact_force_std_n)))
+                # away from the hanging point (the loop hangs on its side); if the hanging
+                # point is right above, a direction of its own
+                if float(np.linalg.norm(off)) > 1e-6:
+                    away = -off
+                else:
+                    a = rng.uniform(0.0, 2.0 * np.pi)
+                    away = np.array([math.cos(a), math.sin(a)])
+                self.draws.contact_direction = away / float(np.linalg.norm(away))
+        self.landing = LandingDetector(self.tether.contact_min_air_s,
+                                       self.tether.contact_min_sink_mps)
+        self.landing_t = -math.inf
+        self.landings = 0
         self.swing_omega = 2.0 * np.pi * tether_swing_frequency_hz(self.tether)
         self._qfrc = np.zeros(model.nv)
         self.tether_force_n = np.zeros(3)
@@ -267,6 +333,9 @@ class Plant:
         self.model.dof_damping[self.idx.spool_dof] = self.base_damping
         self.tether_force_n = np.zeros(3)
         self.motor_side_tension_n = np.zeros(N_WIRES)
+        self.landing = LandingDetector(self.tether.contact_min_air_s,
+                                       self.tether.contact_min_sink_mps)
+        self.landing_t = -math.inf
         if self.rope.compliance_enabled:
             d = ROPE_IMPEDANCE
             self.model.tendon_solimp_lim[self.idx.tendon, :3] = [d, d, 0.001]
@@ -314,10 +383,26 @@ class Plant:
             ft = tether_force_n(point, vel, self.draws.hang_point_m, self.tether)
             ph = self.swing_omega * float(data.time) + self.draws.swing_phase_rad
             ft[:2] += self.draws.swing_amplitude_n * np.sin(ph)
+            if self.draws.contact_amplitude_n > 0.0:
+                if self.landing.step(float(data.time), self._foot_contact(data),
+                                     float(vel[2])):
+                    self.landing_t = float(data.time)
+                    self.landings += 1
+                ft += cable_contact_force_n(float(data.time) - self.landing_t,
+                                            self.draws.contact_amplitude_n,
+                                            self.draws.contact_direction, self.tether)
             self.tether_force_n = ft
             mujoco.mj_applyFT(m, data, ft, np.zeros(3), point, ix.body, new)
         data.qfrc_applied[:] += new - self._qfrc
         self._qfrc = new
+
+    def _foot_contact(self, data: mujoco.MjData) -> bool:
+        """The foot touches the floor (the physics' contact list)."""
+        if data.ncon == 0:
+            return False
+        g = data.contact.geom[: data.ncon]
+        f, ft = self.idx.floor_geom, self.idx.foot_geom
+        return bool((((g[:, 0] == f) & (g[:, 1] == ft)) | ((g[:, 1] == f) & (g[:, 0] == ft))).any())
 
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {
