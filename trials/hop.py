@@ -289,6 +289,33 @@ class _HopTrial(ClosedLoopTrial):
         return summarize_hops(timeseries)
 
 
+#: controller phases in which a foot leaving the ground is a hop (the controller pushed
+#: off); in ``land``/``sit`` (after the last touchdown, the body sinking onto or sitting on
+#: its landing legs) it is not: a robot tipping over on its landing legs lifts its foot
+HOPPING_PHASES = ("push", "stance", "flight")
+
+
+def hopping_liftoffs(ts: pd.DataFrame, events: pd.DataFrame) -> pd.DataFrame:
+    """``events`` without the foot lift-offs that happen while the controller is not
+    hopping (phase at the lift-off sample not in :data:`HOPPING_PHASES`), renumbered.
+
+    Without it a trial with ``trial.hops=8`` reported ``hop_count`` 9: after the last
+    landing (``land``) a robot that tips over on its landing legs lifts the foot for
+    > ``min_flight_s`` and its true CoG rises > ``min_jump_m`` (2 cm measured) as it
+    rolls over a landing leg, which the contact-truth event detection counted as a hop."""
+    if "phase" not in ts or len(events) == 0:
+        return events
+    t = ts["t"].to_numpy(float)
+    phase = ts["phase"].astype(str).to_numpy()
+    idx = np.clip(np.searchsorted(t, events["liftoff_t"].to_numpy(float)), 0, len(t) - 1)
+    keep = np.isin(phase[idx], HOPPING_PHASES)
+    if keep.all():
+        return events
+    out = events[keep].reset_index(drop=True)
+    out["hop"] = np.arange(1, len(out) + 1, dtype="int64")
+    return out
+
+
 def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     """Summary fields and the events table from a (possibly partial) time series.
 
@@ -301,10 +328,10 @@ def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     if has_truth and "cog_true_z" in ts:
         # the hops the truth sees (its CoG also drops the pretension's millimetre lift of
         # the foot), measured with the robot's sensors and with the truth
-        true_ev = ev.detect_hops(ts, "contact", cog="cog_true")
+        true_ev = hopping_liftoffs(ts, ev.detect_hops(ts, "contact", cog="cog_true"))
         events = ev.with_true_heights(ev.heights_from(ts, true_ev, "cog"), true_ev)
     else:
-        events = ev.detect_hops(ts, "contact") if has_truth else det
+        events = hopping_liftoffs(ts, ev.detect_hops(ts, "contact")) if has_truth else det
     out = ev.hop_summary(events)
     out["event_source"] = "contact" if has_truth else "detector"
     out["hop_count_detector"] = len(det)
