@@ -103,14 +103,15 @@ def _run_job(job: Job) -> dict[str, Any]:
 
 
 def _jobs(point: int, params: dict[str, Any], base: Sequence[str], targets: str,
-          hop_seeds: int, root: Path) -> list[Job]:
+          hop_seeds: int, root: Path, jump_seed: int = 0) -> list[Job]:
     ov = [*base, *(f"{k}={v}" for k, v in params.items())]
     rd = str(root / f"point{point:03d}")
     jobs: list[Job] = []
     if targets in ("jumps", "all"):
         for h, kind in ((1.0, "jump1"), (2.0, "jump2")):
-            jobs.append(Job(point, kind, 0, (*ov, "trial=high_jump",
-                                             f"trial.commanded_height={h}", "seed=0"), rd))
+            jobs.append(Job(point, kind, jump_seed, (*ov, "trial=high_jump",
+                                                     f"trial.commanded_height={h}",
+                                                     f"seed={jump_seed}"), rd))
     if targets in ("hops", "all"):
         for s in range(hop_seeds):
             jobs.append(Job(point, "hop", s, (*ov, "trial=continuous_hop", "trial.hops=8",
@@ -188,7 +189,8 @@ def score(trials: list[dict[str, Any]], hop_seeds: int,
 def _evaluate(points: list[dict[str, Any]], args: argparse.Namespace, root: Path,
               first: int, pool: Any) -> list[Evaluation]:
     jobs = [j for i, p in enumerate(points)
-            for j in _jobs(first + i, p, args.set, args.targets, args.hop_seeds, root)]
+            for j in _jobs(first + i, p, args.set, args.targets, args.hop_seeds, root,
+                           args.jump_seed)]
     results = list(pool.imap_unordered(_run_job, jobs)) if pool else [_run_job(j) for j in jobs]
     evals = []
     for i, p in enumerate(points):
@@ -240,7 +242,8 @@ def parse_grid(specs: Sequence[str]) -> dict[str, list[Any]]:
 def markdown(result: dict[str, Any]) -> str:
     lines = ["# plant=lab fit", "",
              f"Base overrides: `{' '.join(result['base_overrides']) or '(none)'}`; "
-             f"targets: {result['targets']}; hop seeds: {result['hop_seeds']}.", ""]
+             f"targets: {result['targets']}; jump seed: {result.get('jump_seed', 0)}; "
+             f"hop seeds: {result['hop_seeds']}; wall time {result['wall_time_s']} s.", ""]
     best = result.get("best")
     if best:
         lines += ["## Best point", "", "| parameter | value |", "|---|---|"]
@@ -312,6 +315,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="columns the jumps are compared with: paper = the 1 m jump against "
                          "the truth (motion capture), the 2 m one against the T265 (sensed), "
                          "as the paper measured them (default); sensed/true = both alike")
+    ap.add_argument("--jump-seed", type=int, default=0,
+                    help="seed of the two high_jump trials (0); the heights do not depend "
+                         "on it beyond sensor noise, the landing does (the cable's push)")
     ap.add_argument("--hop-seeds", type=int, default=16, help="continuous_hop seeds (16)")
     ap.add_argument("--workers", type=int, default=2, help="parallel trial processes (2)")
     ap.add_argument("--refine", type=int, default=0, metavar="N",
@@ -350,7 +356,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             pool.join()
     best = min(evals, key=lambda e: e.loss)
     result = {
-        "targets": args.targets, "measure": {str(k): v for k, v in args.measure_map.items()},
+        "targets": args.targets, "jump_seed": args.jump_seed,
+        "measure": {str(k): v for k, v in args.measure_map.items()},
         "hop_seeds": args.hop_seeds, "base_overrides": args.set,
         "grid": grid, "wall_time_s": round(time.monotonic() - t0, 1),
         "paper": {"jump_targets_m": {str(k): v for k, v in JUMP_TARGETS_M.items()},

@@ -50,7 +50,7 @@ def _log(phases: list[tuple[str, bool, float, float]]) -> pd.DataFrame:
     rows = []
     t = 0.0
     for phase, contact, z, dur in phases:
-        for _ in range(int(round(dur * 1000))):
+        for _ in range(round(dur * 1000)):
             rows.append({"t": t, "phase": phase, "foot_contact": contact,
                          "cog_x": 0.0, "cog_y": 0.0, "cog_z": z, "cog_true_x": 0.0,
                          "cog_true_y": 0.0, "cog_true_z": z})

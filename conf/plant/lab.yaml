@@ -1,7 +1,7 @@
 # The lab's RAMIEL as the paper reports it: transit-point friction, a compliant rope,
-# the power cable hung from 2 m, sensor biases, latency and drift. The loss and
-# disturbance parameters are a FIT (analysis/fit_lab_plant.py, result in docs/plant.md),
-# not guesses; the sensor parameters are data-sheet values (sources in docs/plant.md).
+# the power cable hung from 2 m, sensor biases, latency and drift. Each value below is
+# marked FITTED (analysis/fit_lab_plant.py against the paper's Sec. V; result and rerun
+# command in docs/plant.md "Fit", output in docs/fit/), DATA SHEET or ASSUMED.
 defaults:
   - base_plant
   - _self_
@@ -18,35 +18,45 @@ sensors:
   imu_acc_bias_std_mps2: 0.05
   imu_gyro_bias_std_radps: 0.005
   t265_rate_hz: 200.0
-  t265_latency_s: 0.01
+  # FITTED (2 m jump's sensed take-off 0.57 m and CoG jump 1.59 m, measured by the paper
+  # with the T265): an effective lag of the T265 pose in a 6 g push-off (the estimator
+  # does not compensate it: estimator.t265_latency_s=0, as the paper's robot did not)
+  t265_latency_s: 0.075
   t265_pos_noise_std_m: 0.002
   t265_vel_noise_std_mps: 0.02
   t265_vel_bias_std_mps: 0.01
   t265_pos_drift_mps_per_sqrt_s: 0.002
 # ---- losses and disturbances (plugins/mujoco/plant.py; sources in docs/plant.md) ----
 # Transit-point friction, capstan + viscous: the paper (Sec. V-A) blames it for jumping
-# 0.3-0.4 m short of the command. mu is a FIT parameter (analysis/fit_lab_plant.py).
+# 0.3-0.4 m short of the command.
 transit_friction:
   enabled: true
-  mu: 0.15
+  mu: 0.24                       # FITTED: 1 m jump (truth, the paper's motion capture) 0.73 m
   wrap_angle_rad: 1.5708         # a quarter turn around the transit bearing (not published)
-  viscous_ns_per_m: 0.0
-  coulomb_n: 0.0
-  smooth_speed_mps: 0.01
-# Table I: ~1 % elongation at 230 N (stiffness EA/L of the rope's current free length)
+  viscous_ns_per_m: 0.0          # FITTED at 0: not needed once the T265 lag is modelled
+  coulomb_n: 0.0                 # ASSUMED 0 (> 8 N breaks the 0.5 N calibration, plant.md)
+  smooth_speed_mps: 0.01         # ASSUMED (numerical smoothing of the slip direction)
+# DATA SHEET (Table I): ~1 % elongation at 230 N (stiffness EA/L of the current free length)
 rope:
   compliance_enabled: true
   elongation_at_max_tension: 0.01
   damping_ratio: 0.5
 # The power cable hung from 2 m (Sec. V-B: blamed for pushing the robot over). Offset and
-# swing are drawn per trial from the trial rng: trials differ by seed. FIT parameters.
+# swing are drawn per trial from the trial rng: trials differ by seed.
 tether:
   enabled: true
-  anchor_m: [0.0, 0.0, 2.0]
-  length_m: 1.7                  # seated, the cable hangs ~15 cm slack
-  stiffness_n_per_m: 300.0
-  damping_ns_per_m: 10.0
-  mass_kg_per_m: 0.15
-  attach_body_m: [0.0, 0.0, 0.1]
-  anchor_offset_std_m: 0.2
-  swing_force_std_n: 0.1
+  anchor_m: [0.0, 0.0, 2.0]      # DATA (paper Sec. V-B: hung from 2 m)
+  length_m: 1.7                  # ASSUMED: seated, the cable hangs ~15 cm slack
+  stiffness_n_per_m: 300.0       # ASSUMED (only acts taut: never while hopping)
+  damping_ns_per_m: 10.0         # ASSUMED
+  mass_kg_per_m: 0.15            # ASSUMED (a 70 V power pair)
+  attach_body_m: [0.0, 0.0, 0.1] # ASSUMED
+  anchor_offset_std_m: 0.2       # ASSUMED (where the cable hangs varies by trial)
+  swing_force_std_n: 0.1         # ASSUMED (2 N fells stand and both jumps, plant.md)
+  # FITTED (the 16-seed hop distribution): the cable's push at every landing, amplitude
+  # |N(0, this)| per trial, away from the hanging point (see docs/plant.md: a lumped
+  # disturbance, larger than a cable's weight alone explains)
+  contact_force_std_n: 150.0
+  contact_duration_s: 0.1        # ASSUMED (about a stance)
+  contact_min_air_s: 0.1
+  contact_min_sink_mps: 0.5
