@@ -19,7 +19,7 @@ run: $(STAMP)
 	$(BIN)/ramiel-lab run trial=continuous_hop
 
 test: lint $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # the lint gate: ruff (rules in pyproject.toml) on everything, mypy on the core package
 lint: $(STAMP)

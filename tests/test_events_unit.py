@@ -414,3 +414,61 @@ def test_drift_unknown():
     assert math.isnan(drift_m(pd.DataFrame({"cog_x": [], "cog_y": []})))
     assert math.isnan(drift_m(pd.DataFrame({"cog_x": [np.nan, 1.0], "cog_y": [1.0, np.nan]})))
     assert drift_m(pd.DataFrame({"cog_x": [2.0], "cog_y": [3.0]})) == 0.0
+
+
+# ---------------------------------------------------------------------------- measured vs true
+
+
+def test_true_name_keeps_the_unit_last():
+    from ramiel_lab.events import true_name
+
+    assert true_name("apex_cog_height_m") == "apex_cog_height_true_m"
+    assert true_name("drift_m") == "drift_true_m"
+    assert true_name("hop") == "hop_true"
+
+
+def test_heights_from_another_cog_column_on_the_same_hops():
+    """The truth's hops measured with the robot's own CoG column: same lift-offs and
+    touchdowns, take-off = the last sample before lift-off, apex = the highest until
+    touchdown, from ``cog_z`` instead of ``cog_true_z``."""
+    from ramiel_lab.events import heights_from, with_true_heights
+
+    t = _t(12)
+    g = _g((T, 3), (F, 4), (T, 5))  # lift-off at t[3], touchdown at t[7]
+    true_z = np.array([0.5, 0.5, 0.5, 0.75, 1.0, 1.25, 0.75, 0.5, 0.5, 0.5, 0.5, 0.5])
+    meas_z = true_z + np.array([0, 0, -0.125, 0, 0, -0.0625, 0.25, 0, 0, 0, 0, 0])
+    ts = pd.DataFrame({"t": t, "foot_contact": g, "cog_z": meas_z, "cog_true_z": true_z,
+                       "phase": "stance"})
+    true_ev = detect_hops(ts, "contact", min_flight_s=0.5, min_stance_s=0.5, cog="cog_true")
+    assert true_ev["takeoff_cog_height_m"].tolist() == [0.5]
+    assert true_ev["apex_cog_height_m"].tolist() == [1.25]
+    meas = heights_from(ts, true_ev, "cog")
+    assert meas["liftoff_t"].tolist() == true_ev["liftoff_t"].tolist()
+    assert meas["takeoff_cog_height_m"].tolist() == [0.375]  # the sample at t[2]
+    assert meas["apex_cog_height_m"].tolist() == [1.1875]  # max of t[3..6]: 1.25 - 1/16
+    assert meas["cog_jump_height_m"].tolist() == [1.1875 - 0.375]
+    both = with_true_heights(meas, true_ev)
+    assert both["apex_cog_height_true_m"].tolist() == [1.25]
+    assert both["cog_jump_height_true_m"].tolist() == [0.75]
+    s = hop_summary(both)
+    assert s["cog_jump_height_m"] == 0.8125 and s["cog_jump_height_true_m"] == 0.75
+
+
+def test_heights_from_a_hop_still_in_the_air_and_a_missing_column():
+    from ramiel_lab.events import heights_from
+
+    t = _t(6)
+    ts = pd.DataFrame({"t": t, "foot_contact": _g((T, 2), (F, 4)),
+                       "cog_z": [0.5, 0.5, 0.75, 1.0, 1.5, 1.25]})
+    ev = detect_hops(ts, "contact", min_flight_s=0.5, min_stance_s=0.5)
+    assert math.isnan(ev["touchdown_t"].iloc[0])
+    assert heights_from(ts, ev, "cog")["apex_cog_height_m"].tolist() == [1.5]  # to the end
+    assert heights_from(ts, ev, "cog_true")["apex_cog_height_m"].isna().all()
+
+
+def test_drift_from_the_named_cog_columns():
+    ts = pd.DataFrame({"cog_x": [0.0, 3.0], "cog_y": [0.0, 4.0],
+                       "cog_true_x": [0.0, 0.0], "cog_true_y": [0.0, 1.0]})
+    assert drift_m(ts) == 5.0
+    assert drift_m(ts, cog="cog_true") == 1.0
+    assert math.isnan(drift_m(ts, cog="nope"))
