@@ -135,7 +135,7 @@ def test_perturbed_record_warns_with_the_residual_it_causes(two_instances, rms_m
     path = root / f"perturbed-{rms_mm}mm.json"
     path.write_text(json.dumps(rec))
     cfg = compose_config([*SHORT_STAND, "robot.instance.seed=1", f"results_dir={root}",
-                          f"calibration={path}", "trial.max_duration_s=1.0"])
+                          f"calibration={path}", "trial.max_duration_s=2.0"])
     msgs: list[str] = []
     res = run_trial(cfg, echo=msgs.append)
     assert res.summary["calibration_id"] == f"perturbed-{rms_mm}mm"

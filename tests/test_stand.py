@@ -87,10 +87,13 @@ def test_stand_completes_and_holds_level(stand_run):
     assert end["phase"] == "limp" and end["body_contact"]
     # limp really applied zero current (tension_cmd_* is logged as zeros there regardless):
     # the applied current per tick and the measured current
+    # (the first limp tick still applies the previous command: the one-tick transport
+    # delay; from the next one on the drives apply zero)
     limp = ts[ts["phase"] == "limp"]
-    assert len(limp) > 0
-    assert (limp[[f"current_cmd_{i}" for i in range(6)]] == 0).all().all()
-    assert (limp[[f"current_{i}" for i in range(6)]].abs() < 1e-9).all().all(), \
+    assert 2 <= len(limp) <= 3
+    assert (limp[[f"current_cmd_{i}" for i in range(6)]].iloc[1:] == 0).all().all()
+    # the measured current: zero within the current sensor's noise (0.05 A, 5 sigma)
+    assert (limp[[f"current_{i}" for i in range(6)]].iloc[1:].abs() < 0.25).all().all(), \
         limp[[f"current_{i}" for i in range(6)]]
     # provenance in the Parquet key-value metadata
     md = pq.read_schema(run / "timeseries.parquet").metadata
