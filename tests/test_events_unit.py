@@ -472,3 +472,45 @@ def test_drift_from_the_named_cog_columns():
     assert drift_m(ts) == 5.0
     assert drift_m(ts, cog="cog_true") == 1.0
     assert math.isnan(drift_m(ts, cog="nope"))
+
+
+def test_heights_from_stops_at_each_touchdown_and_knows_no_take_off_before_the_log():
+    """The apex of a hop is searched up to its own touchdown only (a later, higher hop is
+    not its apex); a lift-off at the log's first sample has no take-off sample."""
+    from ramiel_lab.events import heights_from
+
+    t = _t(8)
+    ts = pd.DataFrame({"t": t, "cog_z": [0.5, 0.75, 1.0, 0.5, 0.5, 2.0, 3.0, 0.5]})
+    hops = pd.DataFrame({"hop": [1, 2], "liftoff_t": [t[1], t[5]], "touchdown_t": [t[3], t[7]],
+                         "takeoff_cog_height_m": np.nan, "apex_cog_height_m": np.nan,
+                         "cog_jump_height_m": np.nan})
+    out = heights_from(ts, hops, "cog")
+    assert out["apex_cog_height_m"].tolist() == [1.0, 3.0]
+    assert out["takeoff_cog_height_m"].tolist() == [0.5, 0.5]
+    first = hops.iloc[:1].assign(liftoff_t=t[0])
+    assert math.isnan(heights_from(ts, first, "cog")["takeoff_cog_height_m"].iloc[0])
+
+
+def test_heights_from_an_unknown_column_warns_nothing():
+    from ramiel_lab.events import heights_from
+
+    t = _t(6)
+    ts = pd.DataFrame({"t": t, "foot_contact": _g((T, 2), (F, 2), (T, 2)), "cog_z": 0.5})
+    ev = detect_hops(ts, "contact", min_flight_s=0.25, min_stance_s=0.25)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "All-NaN slice" RuntimeWarning
+        out = heights_from(ts, ev, "cog_true")
+    assert out["apex_cog_height_m"].isna().all()
+
+
+def test_hop_summary_with_true_columns_but_no_known_height():
+    from ramiel_lab.events import true_name
+
+    ev = pd.DataFrame({"hop": [1], "liftoff_t": [1.0], "touchdown_t": [1.5],
+                       "takeoff_cog_height_m": [np.nan], "apex_cog_height_m": [np.nan],
+                       "cog_jump_height_m": [np.nan]})
+    for c in ("takeoff_cog_height_m", "apex_cog_height_m", "cog_jump_height_m"):
+        ev[true_name(c)] = np.nan
+    s = hop_summary(ev)
+    assert s["hop_count"] == 1 and s["cog_jump_height_m"] is None
+    assert s["cog_jump_height_true_m"] is None and s["apex_cog_height_true_m"] is None

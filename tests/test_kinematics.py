@@ -209,3 +209,57 @@ def test_wires_positively_span_joint_forces_everywhere(robot, kin):
     assert worst["null"][0] > 0.0
     for key in names:
         assert worst[key][0] > 5.0
+
+
+# --------------------------------------------------------------------------- CoG
+
+
+def test_cog_body_frame_by_hand():
+    """The whole robot's CoG in the body frame from Table I's masses (body 9.8 kg with its
+    CoM at com_m, leg 0.5 kg with its CoM on the leg axis at com_z − slide), turned by
+    roll about x then pitch about the rolled y — values computed by hand."""
+    from ramiel_lab.kinematics import cog_body_frame_m
+    from ramiel_lab.robot import robot_params
+    from ramiel_lab.runner import compose_config
+
+    rb = robot_params(compose_config(["robot.body.com_m=[0.01,-0.02,0.03]",
+                                      "robot.leg.com_z_m=0.3"]).robot)
+    m_b, m_l = 9.8, 0.5
+    m = m_b + m_l
+    body = np.array([0.01, -0.02, 0.03]) * m_b
+    # upright, slide 0.5: the leg CoM 0.2 m below the gimbal centre
+    np.testing.assert_allclose(cog_body_frame_m(rb, np.array([0.0, 0.0, 0.5])),
+                               (body + m_l * np.array([0.0, 0.0, -0.2])) / m, atol=1e-12)
+    # roll 0.3 only: the leg axis (0, 0, z) turns to (0, -sin r z, cos r z)
+    z = 0.3 - 0.1
+    r = 0.3
+    np.testing.assert_allclose(
+        cog_body_frame_m(rb, np.array([r, 0.0, 0.1])),
+        (body + m_l * np.array([0.0, -np.sin(r) * z, np.cos(r) * z])) / m, atol=1e-12)
+    # pitch -0.4 only: (sin p z, 0, cos p z)
+    p = -0.4
+    np.testing.assert_allclose(
+        cog_body_frame_m(rb, np.array([0.0, p, 0.1])),
+        (body + m_l * np.array([np.sin(p) * z, 0.0, np.cos(p) * z])) / m, atol=1e-12)
+    # both: Rx(r) Ry(p) (0, 0, z) = (sin p z, -sin r cos p z, cos r cos p z)
+    np.testing.assert_allclose(
+        cog_body_frame_m(rb, np.array([r, p, 0.1])),
+        (body + m_l * z * np.array([np.sin(p), -np.sin(r) * np.cos(p),
+                                    np.cos(r) * np.cos(p)])) / m, atol=1e-12)
+
+
+def test_reflected_spool_inertia_from_finite_differences(robot):
+    """a·Σ_i (∂g_i/∂q_j)² with the Jacobian taken by central differences of g (not the
+    analytic J_m), at two poses; a = the rotor inertia reflected to the wire."""
+    from ramiel_lab.kinematics import reflected_spool_inertia
+
+    kin = WireKinematics(robot)
+    a = robot.spool_armature_kg
+    for q in (np.array([0.0, 0.0, 0.3]), np.array([0.4, -0.3, 0.6])):
+        h = 1e-6
+        jac = np.column_stack([(kin.lengths(q + h * e) - kin.lengths(q - h * e)) / (2 * h)
+                               for e in np.eye(3)])
+        np.testing.assert_allclose(reflected_spool_inertia(robot, kin, q),
+                                   a * np.sum(jac**2, axis=0), rtol=1e-7)
+    # the slide drags every spool: at least the three lifting wires' share
+    assert reflected_spool_inertia(robot, kin, np.array([0.0, 0.0, 0.3]))[2] > 2 * a
