@@ -25,8 +25,8 @@ Status: ``completed`` (seated again); ``fell`` (estimated body tilt beyond
 ``trial.tilt_limit_rad`` or a joint at its range — these make the robot go limp — or not
 seated at the end); ``aborted`` (refused, time limit, Ctrl-C); ``fault`` (the backend
 reported one, e.g. an unstable simulation, or the loop's detector found a snapped wire
-from the encoders, :class:`ramiel_lab.sensing.SnapDetector`). Only the estimates decide what the robot does. Where
-the backend has simulator truth, the body on the ground (gimbal below
+from the encoders, :class:`ramiel_lab.sensing.SnapDetector`). Only the estimates decide
+what the robot does. Where the backend has simulator truth, the body on the ground (gimbal below
 ``trial.fall_height_m``) or touching the ground while hopping is only recorded (first
 time and reason) and, after the trial has ended normally, makes the status ``fell`` with
 the reason prefixed ``truth:``.
