@@ -14,6 +14,8 @@ The same anchor arrays build the MuJoCo tendons, so the two agree by constructio
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .robot import RobotParams
@@ -92,11 +94,23 @@ def cog_body_frame_m(robot: RobotParams, q: np.ndarray) -> np.ndarray:
     at joint pose ``q``, from the nominal masses: the body's CoM and the leg's, moved by
     the gimbal and the slide as :class:`WireKinematics` moves the leg anchors. With the
     body's pose (the T265) it is the CoG the robot measures of itself."""
-    c = robot.cfg
-    r, p, s = float(q[0]), float(q[1]), float(q[2])
-    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
-    # Rx(r) Ry(p) (0, 0, z): the leg CoM sits on the leg axis
-    z = float(c.leg.com_z_m) - s
-    leg = np.array([sp * z, -sr * cp * z, cr * cp * z])
-    m_b, m_l = float(c.body.mass_kg), float(c.leg.mass_kg)
-    return (m_b * np.asarray(c.body.com_m, float) + m_l * leg) / (m_b + m_l)
+    return CogModel(robot).body_frame_m(q)
+
+
+class CogModel:
+    """:func:`cog_body_frame_m` with the masses read once (it runs every control tick;
+    reading them from the config node each time cost ~0.5 ms)."""
+
+    def __init__(self, robot: RobotParams) -> None:
+        c = robot.cfg
+        m_b, m_l = float(c.body.mass_kg), float(c.leg.mass_kg)
+        self._body = m_b * np.array([float(x) for x in c.body.com_m]) / (m_b + m_l)
+        self._leg = m_l / (m_b + m_l)
+        self._com_z = float(c.leg.com_z_m)
+
+    def body_frame_m(self, q: np.ndarray) -> np.ndarray:
+        r, p, s = float(q[0]), float(q[1]), float(q[2])
+        cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+        # Rx(r) Ry(p) (0, 0, z): the leg CoM sits on the leg axis
+        z = (self._com_z - s) * self._leg
+        return self._body + np.array([sp * z, -sr * cp * z, cr * cp * z])

@@ -37,11 +37,16 @@ def rope_force_estimate_n(current_a: np.ndarray, winding_speed_mps: np.ndarray,
     """The rope force (6,) [N] a wire module can estimate: motor force minus the spool's
     inertial force and its modelled friction (module docstring)."""
     m = robot.cfg.motor
-    v = np.asarray(winding_speed_mps, float)
-    friction = (float(m.spool_friction_n) * np.tanh(v / FRICTION_SMOOTH_SPEED_MPS)
-                + float(m.spool_damping_ns_per_m) * v)
-    return (robot.wire_force_per_amp_n * np.asarray(current_a, float)
-            - robot.spool_armature_kg * np.asarray(winding_acc_mps2, float) - friction)
+    return _estimate(np.asarray(current_a, float), np.asarray(winding_speed_mps, float),
+                     np.asarray(winding_acc_mps2, float), robot.wire_force_per_amp_n,
+                     robot.spool_armature_kg, float(m.spool_friction_n),
+                     float(m.spool_damping_ns_per_m))
+
+
+def _estimate(current_a: np.ndarray, v: np.ndarray, acc: np.ndarray, k_f: float,
+              armature_kg: float, coulomb_n: float, damping_ns_per_m: float) -> np.ndarray:
+    friction = coulomb_n * np.tanh(v / FRICTION_SMOOTH_SPEED_MPS) + damping_ns_per_m * v
+    return k_f * current_a - armature_kg * acc - friction
 
 
 class RopeForceEstimator:
@@ -57,6 +62,9 @@ class RopeForceEstimator:
         self.dt_s = float(dt_s)
         self.n_avg = max(1, int(n_avg))
         self._speeds: list[np.ndarray] = []
+        m = robot.cfg.motor  # read once: a config node costs microseconds per access
+        self._consts = (robot.wire_force_per_amp_n, robot.spool_armature_kg,
+                        float(m.spool_friction_n), float(m.spool_damping_ns_per_m))
 
     def reset(self) -> None:
         self._speeds = []
@@ -68,7 +76,7 @@ class RopeForceEstimator:
             del self._speeds[0]
         k = len(self._speeds) - 1
         acc = (v - self._speeds[0]) / (k * self.dt_s) if k else np.zeros(N_WIRES)
-        return rope_force_estimate_n(current_a, v, acc, self.robot)
+        return _estimate(np.asarray(current_a, float), v, acc, *self._consts)
 
 
 class SnapDetector:

@@ -16,7 +16,7 @@ estimate run away (it down-weights the wires that disagree with a wrong estimate
 The CoG the robot measures of itself: the T265's body pose (as it comes, or brought
 forward by ``estimator.t265_latency_s`` with its velocity) and the body-frame CoG at the
 estimated joints
-(:func:`ramiel_lab.kinematics.cog_body_frame_m`). The gyro bias is estimated while the robot
+(:class:`ramiel_lab.kinematics.CogModel`). The gyro bias is estimated while the robot
 sits still (:meth:`StateEstimator.set_gyro_bias`) and removed before the attitude filter.
 A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDetector`).
 """
@@ -30,7 +30,7 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..estimation import AttitudeEstimator, JointEKF
-from ..kinematics import WireKinematics, cog_body_frame_m
+from ..kinematics import CogModel, WireKinematics
 from ..robot import RobotParams
 from ..sensing import SnapDetector
 from .tension import TensionSolution, make_tension_solver
@@ -77,6 +77,7 @@ class StateEstimator:
         self.gyro_bias_radps = np.zeros(3)
         self.snap = SnapDetector(dt_s)
         self.t265_latency_s = float(getattr(est_cfg, "t265_latency_s", 0.0))
+        self.cog_model = CogModel(robot)
 
     def set_gyro_bias(self, bias_radps: np.ndarray) -> None:
         """The gyro's offset, measured while the robot sits still (subtracted from now on)."""
@@ -96,11 +97,11 @@ class StateEstimator:
         snapped = self.snap.check(lengths, self.kin.lengths(q))
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, gyro,
                           reading.body_vel_mps, lengths, speeds, slack,
-                          measured_cog_m(self.robot, reading, q, self.t265_latency_s),
+                          measured_cog_m(self.cog_model, reading, q, self.t265_latency_s),
                           snapped, jac)
 
 
-def measured_cog_m(robot: RobotParams, reading: Any, q: np.ndarray,
+def measured_cog_m(cog: CogModel, reading: Any, q: np.ndarray,
                    t265_latency_s: float = 0.0) -> np.ndarray:
     """The world CoG from the robot's own sensors: the T265 pose (brought forward by its
     velocity × ``t265_latency_s``, the lag the lab assumes; 0 = as it comes) and the
@@ -112,7 +113,7 @@ def measured_cog_m(robot: RobotParams, reading: Any, q: np.ndarray,
     rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return pos + rot @ cog_body_frame_m(robot, q)
+    return pos + rot @ cog.body_frame_m(q)
 
 
 class TensionAllocator:
