@@ -384,7 +384,13 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                 crash, partial = e, True
                 outcome = TrialOutcome("fault", f"internal error: {type(e).__name__}: {e}")
             finally:  # from here a stop waits: limp, stop tick and record come first
-                late = stops.enter_context(stops_deferred())
+                try:
+                    late = stops.enter_context(stops_deferred())
+                except KeyboardInterrupt:  # a stop in the instant between the trial's end
+                    # and the deferral: it waits like one that came a moment later (it used
+                    # to escape here and leave the folder without its summary)
+                    late = stops.enter_context(stops_deferred())
+                    late.append(int(signal.SIGINT))
                 if partial and be.enabled and trial is not None:
                     ctx.stopping = True  # the stop tick is applied and logged, not re-raised
                     try:
