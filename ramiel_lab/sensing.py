@@ -58,7 +58,6 @@ class RopeForceEstimator:
     a tick at a hard landing)."""
 
     def __init__(self, robot: RobotParams, dt_s: float, n_avg: int = 1) -> None:
-        self.robot = robot
         self.dt_s = float(dt_s)
         self.n_avg = max(1, int(n_avg))
         self._speeds: list[np.ndarray] = []
