@@ -40,6 +40,9 @@ MILD_STALE_FACTOR = 3.0
 #: g(jig_pose) recomputed from the robot's wire geometry must match the record's
 #: ``wire_path_at_jig_m`` within this, or the record was made for another geometry
 GEOMETRY_TOL_M = 1e-4
+#: a record is ~1.5 kB of JSON; reading stops past this many bytes, so that a wrong path
+#: (``/dev/zero``, a dataset, a FIFO) is refused instead of read until memory runs out
+MAX_RECORD_BYTES = 1_000_000
 
 
 @dataclass
@@ -128,9 +131,11 @@ class Calibration:
         if path.is_dir():
             path = path / "calibration.json"
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(_read_record(path))
         except FileNotFoundError:
             raise CalibrationError(f"calibration file not found: {path}") from None
+        except CalibrationError:
+            raise
         except (OSError, ValueError) as e:
             raise CalibrationError(f"malformed calibration file {path}: {e}") from None
         if not isinstance(data, dict):
@@ -144,6 +149,25 @@ class Calibration:
         except ValueError as e:
             raise CalibrationError(f"malformed calibration file {path}: {e}") from None
         return cal
+
+
+def _read_record(path: Path) -> str:
+    """The text of a calibration record: a regular file of at most
+    :data:`MAX_RECORD_BYTES` (a device, FIFO or socket is refused before it is opened:
+    opening a FIFO would block, reading ``/dev/zero`` never ends)."""
+    import stat
+
+    mode = os.stat(path).st_mode  # FileNotFoundError: reported by the caller
+    if not stat.S_ISREG(mode):
+        raise CalibrationError(f"calibration file {path} is not a regular file (a device, "
+                               "FIFO or socket): give the path of a calibration .json record")
+    with open(path, "rb") as f:
+        data = f.read(MAX_RECORD_BYTES + 1)  # never more, whatever the file claims
+    if len(data) > MAX_RECORD_BYTES:
+        raise CalibrationError(f"calibration file {path} is larger than "
+                               f"{MAX_RECORD_BYTES} bytes: not a calibration record "
+                               "(~1.5 kB of JSON)")
+    return data.decode("utf-8")
 
 
 def _safe(key: str) -> str:
@@ -187,7 +211,7 @@ def find_latest(results_dir: Path, instance_key: str) -> Calibration | None:
     if not pointer.exists():
         return None
     try:
-        target = json.loads(pointer.read_text())["path"]
+        target = json.loads(_read_record(pointer))["path"]
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise CalibrationError(f"malformed calibration pointer {pointer}: {e}") from None
     return Calibration.from_file(pointer.parent / target)

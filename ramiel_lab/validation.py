@@ -22,8 +22,9 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["Bound", "choice", "get", "interval", "joint_range", "number", "numbers",
-           "pose_in_range", "slide_range", "text", "unit_of", "validate_config",
+__all__ = ["MAX_CONTROL_RATE_HZ", "MAX_SEED", "MIN_CONTROL_RATE_HZ",
+           "Bound", "choice", "get", "interval", "joint_range", "number", "numbers",
+           "pose_in_range", "seed_number", "slide_range", "text", "unit_of", "validate_config",
            "validate_controller", "validate_estimator", "validate_robot"]
 
 #: a bound: a number, or (number, what it is), e.g. (230.0, "robot.wire.max_tension_n")
@@ -201,6 +202,35 @@ def interval(cfg: Any, key: str, *, within: tuple[Bound, Bound] | None = None,
     return lo, hi
 
 
+#: ``control_rate_hz`` range: below 100 Hz a 0.1 s stance phase is a handful of ticks and
+#: the jig routine cannot recover its check pose (at 1 Hz it failed "check pose not
+#: recovered", blaming the calibration); above 10 kHz no wire-module bus keeps up
+MIN_CONTROL_RATE_HZ = 100.0
+MAX_CONTROL_RATE_HZ = 10_000.0
+#: seeds are stored as int64 (summary ``seed``, DESIGN.md §4): a larger one would run the
+#: whole trial and then fail to be recorded
+MAX_SEED = 2**63 - 1
+
+
+def seed_number(cfg: Any, key: str) -> int:
+    """``cfg.<key>``, an integer seed in [0, 2**63 - 1], checked exactly (a float would
+    round 2**63 down into range)."""
+    v = get(cfg, key)
+    rng = f"an integer in [0, {MAX_SEED}] (2**63 - 1)"
+    if isinstance(v, bool) or v is None:
+        raise ConfigError(f"{key}={_fmt(v)} must be {rng}")
+    if isinstance(v, int):
+        x = v
+    else:
+        f = _as_float(key, v, rng)
+        if not math.isfinite(f) or f != int(f):
+            raise ConfigError(f"{key}={_fmt(v)} must be {rng}")
+        x = int(f)
+    if not 0 <= x <= MAX_SEED:
+        raise ConfigError(f"{key}={_fmt(v)} must be {rng}")
+    return x
+
+
 def choice(cfg: Any, key: str, choices: Iterable[str]) -> str:
     """``cfg.<key>``, one of ``choices``."""
     v = get(cfg, key)
@@ -296,7 +326,7 @@ def validate_robot(cfg: Any) -> None:
         number(cfg, f"{m}.{k}", ge=0)
     number(cfg, f"{m}.encoder_counts_per_rev", ge=1, integer=True)
 
-    number(cfg, f"{p}.instance.seed", ge=0, integer=True)
+    seed_number(cfg, f"{p}.instance.seed")
     interval(cfg, f"{p}.instance.encoder_offset_range_m", allow_empty=True)
     interval(cfg, f"{p}.instance.initial_slack_range_m", within=(0.0, (math.inf, "")),
              allow_empty=True)
@@ -435,8 +465,10 @@ def validate_plant(cfg: Any) -> None:
               "t265_vel_noise_std_mps", "t265_vel_bias_std_mps",
               "t265_pos_drift_mps_per_sqrt_s", "t265_att_noise_std_rad"):
         number(cfg, f"{s}.{k}", ge=0)
-    number(cfg, f"{s}.imu_rate_hz", gt=0, unit="Hz")
-    number(cfg, f"{s}.t265_rate_hz", gt=0, unit="Hz")
+    # the simulated sensors are read on control ticks, so a rate above the fastest
+    # control loop buys nothing (and 1e12 Hz made the T265 model queue samples without end)
+    number(cfg, f"{s}.imu_rate_hz", gt=0, le=MAX_CONTROL_RATE_HZ, unit="Hz")
+    number(cfg, f"{s}.t265_rate_hz", gt=0, le=MAX_CONTROL_RATE_HZ, unit="Hz")
     f = f"{p}.transit_friction"
     number(cfg, f"{f}.mu", ge=0, lt=2, unit="")
     number(cfg, f"{f}.wrap_angle_rad", ge=0, le=2 * math.pi)
@@ -470,8 +502,8 @@ def validate_config(cfg: Any, *, trial_cls: type | None = None,
     looked up from ``cfg`` unless given, and their ``check_config`` runs too."""
     from .registry import load_backend, load_trial
 
-    number(cfg, "control_rate_hz", gt=0, unit="Hz")
-    number(cfg, "seed", ge=0, integer=True, unit="")
+    number(cfg, "control_rate_hz", ge=MIN_CONTROL_RATE_HZ, le=MAX_CONTROL_RATE_HZ, unit="Hz")
+    seed_number(cfg, "seed")
     text(cfg, "results_dir")
     text(cfg, "calibration")
     validate_robot(cfg)

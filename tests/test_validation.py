@@ -241,3 +241,58 @@ def test_run_trial_refuses_a_bad_record_before_writing(tmp_path):
     with pytest.raises(CalibrationError, match="wire_path_at_jig_m"):
         run_trial(cfg, echo=lambda s: None)
     assert not runs.exists() or not any(runs.iterdir())
+
+
+# --------------------------------------------------------------------------- unbounded inputs
+# (issue 16 item 3) values that passed validation and then ran away or failed late
+
+
+@pytest.mark.parametrize("override, needle", [
+    # 2**63 passed (a float rounds it to 2**63 - 1), ran the trial, then the int64
+    # summary column overflowed
+    ("seed=9223372036854775808", "seed=9223372036854775808 must be an integer in [0, "),
+    ("seed=-1", "seed=-1 must be an integer in [0, "),
+    ("robot.instance.seed=9223372036854775808", "robot.instance.seed=9223372036854775808"),
+    # 1 Hz ran the jig routine and was blamed on the calibration ("check pose not
+    # recovered"); the rate is named instead
+    ("control_rate_hz=1", "control_rate_hz=1.0 must be in [100, 10000] Hz"),
+    ("control_rate_hz=1e9", "control_rate_hz=1000000000.0 must be in [100, 10000] Hz"),
+    # a huge sensor rate made the simulated T265 queue samples without end (a hang)
+    ("plant.sensors.t265_rate_hz=1e12", "plant.sensors.t265_rate_hz=1000000000000.0 must be "
+     "in (0, 10000] Hz"),
+    ("plant.sensors.imu_rate_hz=20000", "plant.sensors.imu_rate_hz=20000.0 must be in "
+     "(0, 10000] Hz"),
+])
+def test_unbounded_values_are_refused_naming_the_key(override, needle):
+    with pytest.raises(ConfigError) as e:
+        validate_config(compose_config(["trial=continuous_hop", override]))
+    assert needle in str(e.value), str(e.value)
+
+
+def test_the_largest_int64_seed_is_accepted():
+    validate_config(compose_config(["trial=continuous_hop", "seed=9223372036854775807"]))
+    validate_config(compose_config(["trial=continuous_hop", "control_rate_hz=500"]))
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo", "dir-of-fifo"])
+def test_a_calibration_path_that_is_not_a_regular_file_is_refused(tmp_path, special):
+    """``calibration=/dev/zero`` read until the OOM killer ended it (~20 GB); a FIFO would
+    block forever in open()."""
+    import os
+
+    if special == "/dev/zero":
+        path = Path("/dev/zero")
+    else:
+        fifo = tmp_path / ("calibration.json" if special == "dir-of-fifo" else "cal.json")
+        os.mkfifo(fifo)
+        path = tmp_path if special == "dir-of-fifo" else fifo
+    with pytest.raises(CalibrationError, match="is not a regular file"):
+        calib.Calibration.from_file(path)
+
+
+def test_a_huge_calibration_file_is_refused_without_reading_it_all(tmp_path):
+    p = tmp_path / "big.json"
+    with open(p, "wb") as f:  # sparse: 4 GB claimed, nothing on disk
+        f.truncate(4 * 2**30)
+    with pytest.raises(CalibrationError, match=r"larger than 1000000 bytes"):
+        calib.Calibration.from_file(p)
