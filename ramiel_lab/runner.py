@@ -5,6 +5,7 @@ This is the library entry point; the CLI (and Hydra's multirun) is a thin layer 
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import logging
 import signal
@@ -295,7 +296,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
     the recorder starts, after the backend is up: a stop before that raises
     :class:`Interrupted` and leaves no folder for this trial."""
     from .provenance import base_provenance
-    from .results import TrialRecorder
+    from .results import DiskFullError, TrialRecorder
 
     trial_cls = load_trial(cfg.trial.name)
     backend_cls = load_backend(cfg.backend.name)
@@ -377,6 +378,10 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
             except BackendFault as e:
                 partial = True
                 outcome = TrialOutcome("fault", str(e))
+            except DiskFullError as e:  # stop: nothing more can be recorded; the
+                # recorder keeps the rows that did not fit and counts them at finish
+                crash, partial = e, True
+                outcome = TrialOutcome("fault", "recording stopped: the disk is full")
             except ConfigError as e:  # the user's setting, found mid-trial: stop, say it
                 crash, partial = e, True
                 outcome = TrialOutcome("aborted", f"configuration: {e}")
@@ -465,11 +470,12 @@ def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,
                        prov: dict[str, Any]) -> tuple[dict[str, Any], Any]:
     """The trial's metrics and events (or None) from what was logged (a stopped trial
     keeps its hops so far); both from one detection, so they agree."""
-    from .results import read_timeseries
+    from .results import DiskFullError, read_timeseries
     from .results.readers import call_summarizer
 
     try:
-        rec.flush()
+        with contextlib.suppress(DiskFullError):  # the rows on disk are summarised
+            rec.flush()
         ts = read_timeseries(run_dir)  # our own live folder: the flushed rows, read-only
         if not len(ts):
             return {}, None

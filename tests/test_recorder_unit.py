@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from ramiel_lab.results import TrialInProgressError, TrialRecorder, recorder
+from ramiel_lab.results import TrialInProgressError, TrialRecorder, recorder, recover
 from ramiel_lab.results.readers import read_parts_view
 
 PROV = {"trial_id": "t-1", "trial": "continuous_hop", "backend": "mujoco", "seed": 7,
@@ -590,3 +590,184 @@ def test_writer_flushes_on_its_own_timer(tmp_path):
         time.sleep(0.005)
     assert rec.rows_flushed == 2 and rec.overdue_flushes == 0
     rec.close()
+
+
+# ---------------------------------------------------------------------------- a full disk
+# (issue 16 item 2) On a 3 MB tmpfs a trial stopped with a raw ENOSPC traceback, wrote no
+# summary and dropped the rows of the part that did not fit. ``SmallDisk`` is the
+# fault-injecting file layer (the one place the store writes bytes); the tmpfs test below
+# runs the same on a real full filesystem where the machine allows mounting one.
+
+
+class SmallDisk:
+    """``recorder.write_file`` on a disk of ``capacity`` bytes (the files under ``root``):
+    a write that does not fit writes what fits, then raises ENOSPC, as a real disk does."""
+
+    def __init__(self, root: Path, capacity: int):
+        self.root, self.capacity, self.refused = root, capacity, 0
+        self._write = recorder.write_file
+
+    def used(self) -> int:
+        return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
+
+    def __call__(self, path: Path, data, *, fsync: bool) -> None:
+        room = self.capacity - self.used()
+        if len(data) > room:
+            self.refused += 1
+            with open(path, "wb") as f:
+                f.write(memoryview(data)[:max(room, 0)])
+            raise OSError(28, "No space left on device", str(path))
+        self._write(path, data, fsync=fsync)
+
+
+def _wide_row(k: int, rng: np.random.Generator) -> dict:
+    # random floats do not compress: the bytes on disk grow with the rows
+    return {"t": k * 1e-3, "phase": "stance", **{f"c{i}": float(x)
+                                                 for i, x in enumerate(rng.random(40))}}
+
+
+def _fill(rec: TrialRecorder, rng: np.random.Generator, *, after_full: int) -> tuple[int, int]:
+    """Log rows (a part every 50) until the disk is full, then ``after_full`` more (the
+    trial's stop). Returns (rows logged, rows logged when DiskFullError came)."""
+    k, hit = 0, None
+    while hit is None or k < hit + after_full:
+        try:
+            rec.log(_wide_row(k, rng))
+            k += 1
+            if k % 50 == 0 and hit is None:
+                rec.flush()
+        except recorder.DiskFullError as e:
+            assert hit is None, "said twice"  # once: the caller is stopping
+            assert "disk full: no space left on" in str(e) and str(rec.run_dir) in str(e)
+            hit = k
+        assert k < 100_000, "the disk never filled"
+    return k, hit
+
+
+def _rows_in_parts(run: Path) -> int:
+    return sum(pq.read_metadata(p).num_rows for p in _parts(run))
+
+
+def _rows_on_disk(run: Path) -> int:
+    final = run / "timeseries.parquet"
+    return pq.read_metadata(final).num_rows if final.exists() else _rows_in_parts(run)
+
+
+def test_a_full_disk_keeps_the_summary_and_counts_the_rows_it_lost(tmp_path, monkeypatch):
+    disk = SmallDisk(tmp_path, capacity=400_000)
+    monkeypatch.setattr(recorder, "write_file", disk)
+    run = tmp_path / "run"
+    rec = _rec(run)
+    assert (run / ".ramiel_lab.reserve").stat().st_size == recorder.RESERVE_BYTES
+    # 2000 rows after the disk filled: more than the freed reserve holds
+    logged, hit = _fill(rec, np.random.default_rng(1), after_full=2000)
+    rec.write_events([])  # fits in the freed reserve, after the summary
+    with pytest.raises(recorder.DiskFullError) as e:
+        rec.finish({"status": "fault", "status_reason": "recording stopped: the disk is full"})
+    msg = str(e.value)
+    assert "\n" not in msg and f"while recording {run}" in msg
+    assert f"no space left on {recorder.disk_of(run)} " in msg
+    assert "summary written (status fault, " in msg and "rows not recorded counted in it" in msg
+    # the reserve freed after the summary gave the consolidated timeseries room
+    assert "recover" not in msg and not (run / "timeseries.parts").exists()
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    on_disk = _rows_on_disk(run)
+    assert 0 < on_disk < hit <= logged
+    assert s["data_gap_rows"] == logged - on_disk > 2000 and s["data_gap_parts"] == 0
+    assert s["data_gap_s"] == pytest.approx((logged - on_disk) * 1e-3, rel=1e-6)
+    assert s["status"] == "fault" and "not recorded (no space left on " in s["status_reason"]
+    assert s["status_reason"].startswith("recording stopped: the disk is full; ")
+    assert s["duration_s"] == pytest.approx((on_disk - 1) * 1e-3)  # the last t on disk
+    assert not (run / ".ramiel_lab.reserve").exists() and not (run / ".ramiel_lab.lock").exists()
+    info = json.loads((run / ".ramiel_lab.disk_full.json").read_text())
+    assert info["rows_logged"] == logged and info["rows_lost"] == logged - on_disk
+    assert info["summary_written"] is True
+    # recover finds it complete and names how it ended
+    report = recover(run)
+    assert str(report).startswith("complete, nothing to recover (status fault")
+    assert "the recording had stopped on a full disk" in str(report)
+    assert f"DATA MISSING: {logged - on_disk} rows" in str(report)
+
+
+def test_rows_held_back_by_a_full_disk_are_written_when_the_reserve_is_freed(tmp_path,
+                                                                             monkeypatch):
+    monkeypatch.setattr(recorder, "write_file", SmallDisk(tmp_path, capacity=400_000))
+    run = tmp_path / "run"
+    rec = _rec(run)
+    logged, _ = _fill(rec, np.random.default_rng(2), after_full=30)
+    with pytest.raises(recorder.DiskFullError, match=r"summary written \(status fault\)"):
+        rec.finish({"status": "completed"})
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert _rows_on_disk(run) == logged  # the part that failed was kept, not dropped
+    assert s["data_gap_rows"] == 0 and "every row recorded" in s["status_reason"]
+    assert s["status"] == "completed"  # nothing is missing
+
+
+def test_a_summary_that_does_not_fit_leaves_the_count_for_recover(tmp_path, monkeypatch):
+    disk = SmallDisk(tmp_path, capacity=400_000)
+    monkeypatch.setattr(recorder, "write_file", disk)
+    run = tmp_path / "run"
+    rec = _rec(run)
+    logged, _ = _fill(rec, np.random.default_rng(3), after_full=2000)
+    on_disk = _rows_in_parts(run)
+    disk.capacity = disk.used() - recorder.RESERVE_BYTES + 1000  # others took the room
+    with pytest.raises(recorder.DiskFullError) as e:
+        rec.finish({"status": "fault"})
+    assert "the summary could not be written" in str(e.value)
+    assert f"free some space, then run `ramiel-lab recover {run}`" in str(e.value)
+    assert not (run / "summary.parquet").exists() and not list(run.glob(".*.tmp"))
+    assert (run / ".ramiel_lab.disk_full.json").exists()  # the few bytes still fit
+    disk.capacity = 10**9
+    report = recover(run)
+    assert "the recording had stopped on a full disk" in str(report)
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert s["status_reason"].startswith("recovered: the recording stopped because its disk "
+                                         f"was full ({recorder.disk_of(run)})")
+    assert "killed or crashed" not in s["status_reason"]
+    assert f"rows not written (disk full): {logged - on_disk} rows" in s["status_reason"]
+    assert s["data_gap_rows"] == logged - on_disk and s["data_gap_parts"] == 0
+    assert pq.read_table(run / "timeseries.parquet").num_rows == on_disk
+
+
+def test_recover_on_a_full_disk_is_one_line_and_changes_nothing(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    with _rec(run) as rec:  # killed: parts, no summary
+        rec.log({"t": 0.0, "x": 1.0})
+    before = sorted(p.name for p in run.iterdir())
+    monkeypatch.setattr(recorder, "write_file", SmallDisk(tmp_path, capacity=0))
+    with pytest.raises(recorder.DiskFullError, match=r"^no space left on .* to recover "):
+        recover(run)
+    assert sorted(p.name for p in run.iterdir() if p.name != ".ramiel_lab.recover.lock") == \
+        [n for n in before if n != ".ramiel_lab.reserve"]
+    assert _rows_in_parts(run) == 1
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A real 3 MB tmpfs (root only; skipped where mounting is not allowed)."""
+    import subprocess
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_a_real_full_tmpfs_keeps_or_counts_every_row(tiny_tmpfs):
+    run = tiny_tmpfs / "run"
+    rec = _rec(run)
+    logged, _ = _fill(rec, np.random.default_rng(4), after_full=3000)
+    with pytest.raises(recorder.DiskFullError) as e:
+        rec.finish({"status": "fault"})
+    assert f"no space left on {tiny_tmpfs} (tmpfs) while recording {run}" in str(e.value)
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert _rows_on_disk(run) + s["data_gap_rows"] == logged
+    assert s["data_gap_rows"] > 0

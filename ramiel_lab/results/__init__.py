@@ -66,6 +66,7 @@ from .contract import (
     RECOVERED_REASON,
     STATUSES,
     SUMMARY_COLUMNS,
+    DiskFullError,
     NotATrialFolderError,
     TrialInProgressError,
 )
@@ -94,6 +95,7 @@ __all__ = [
     "STATUSES",
     "SUMMARY_COLUMNS",
     "DataGap",
+    "DiskFullError",
     "FolderView",
     "NotATrialFolderError",
     "RamielError",

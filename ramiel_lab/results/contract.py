@@ -30,6 +30,13 @@ CONFIG_FILE = "config.yaml"
 PROVENANCE_FILE = "provenance.json"
 LOCK_FILE = ".ramiel_lab.lock"  # held by the live recorder
 RECOVER_LOCK_FILE = ".ramiel_lab.recover.lock"  # serialises concurrent recoveries
+#: space the live recorder holds back on the trial's disk (a file of RESERVE_BYTES, freed
+#: when the disk fills) so that a full disk still leaves room for the summary
+RESERVE_FILE = ".ramiel_lab.reserve"
+RESERVE_BYTES = 256 * 1024
+#: left by a recorder whose disk filled up (JSON: rows lost, the disk, whether the summary
+#: was written): ``recover`` names the disk-full ending and counts the rows it lost
+DISK_FULL_FILE = ".ramiel_lab.disk_full.json"
 
 PART_RE = re.compile(r"^part-(\d{6,})\.parquet$")
 TMP_SUFFIX = ".tmp"  # half-written files: ``.<name>.<pid>.tmp``, never read
@@ -107,6 +114,11 @@ RECOVERED_REASON = (
     "recovered: trial process ended without finishing (killed or crashed); "
     "data up to the last flush"
 )
+#: ``status_reason`` of a summary recovery writes for a recording its full disk ended
+DISK_FULL_REASON = (
+    "recovered: the recording stopped because its disk was full ({disk}); "
+    "data up to the last part written"
+)
 
 # --------------------------------------------------------------------------- metadata
 
@@ -132,6 +144,11 @@ PART_ONLY_KEYS = (PART_INDEX_KEY, PART_WALL_KEY, PART_FIRST_ROW_KEY, FIRST_T_KEY
 
 class TrialInProgressError(RamielError):
     """The trial folder is still being written by a live recorder."""
+
+
+class DiskFullError(RamielError):
+    """The trial's disk filled up while it was recorded (exit 1: nothing the user typed
+    was wrong). The message names the disk, the folder and what was kept."""
 
 
 class NotATrialFolderError(RamielError, FileNotFoundError):

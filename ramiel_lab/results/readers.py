@@ -28,6 +28,8 @@ from .contract import (
     CONFIG_FILE,
     CONFIG_KEY,
     CORRUPT_DIR,
+    DISK_FULL_FILE,
+    DISK_FULL_REASON,
     EVENTS_FILE,
     FIRST_T_KEY,
     GAP_COLUMNS,
@@ -238,12 +240,13 @@ class DataGap:
     t_before: float | None  # ``t`` of the last row before the hole (None: at the start)
     t_after: float | None  # ``t`` of the first row after it (None: at the end)
     seconds: float  # trial time the lost rows covered; NaN if not knowable
+    cause: str = ""  # why, where the parts cannot tell (e.g. a full disk)
 
     def describe(self) -> str:
         what = (
             f"{len(self.parts)} unreadable or missing part file(s) ({', '.join(self.parts)})"
             if self.parts
-            else "rows dropped by the recorder"
+            else self.cause or "rows dropped by the recorder"
         )
         bits = [f"{self.rows} rows" if self.rows is not None else "rows unknown"]
         bits.append(f"{self.seconds:.3f} s" if math.isfinite(self.seconds) else "length unknown")
@@ -388,6 +391,31 @@ def metadata_from_folder(run_dir: Path) -> dict[str, str]:
     return build_metadata(prov, config_yaml, "timeseries")
 
 
+def disk_full_info(run_dir: Path) -> dict[str, Any] | None:
+    """What the recorder noted when the trial's disk filled up (the rows it lost, the
+    disk), or None if it did not (or the note is unreadable)."""
+    p = Path(run_dir) / DISK_FULL_FILE
+    try:
+        with open(p, "rb") as f:
+            info = json.loads(f.read(65536))  # a few hundred bytes; never more
+    except (OSError, ValueError):
+        return {"disk": "the trial's disk"} if p.is_file() else None
+    return info if isinstance(info, dict) else {"disk": "the trial's disk"}
+
+
+def disk_full_gap(info: Mapping[str, Any]) -> DataGap | None:
+    """The rows a full disk lost at the end of the recording (they never reached a part,
+    so the parts cannot show them), from :func:`disk_full_info`."""
+    rows = info.get("rows_lost")
+    if not isinstance(rows, int) or isinstance(rows, bool) or rows <= 0:
+        return None
+    secs, before = info.get("lost_s"), info.get("t_before")
+    return DataGap(
+        (), rows, float(before) if isinstance(before, (int, float)) else None, None,
+        float(secs) if isinstance(secs, (int, float)) else math.nan,
+        cause="rows not written (disk full)")
+
+
 def summary_flags(path: Path) -> tuple[bool, bool]:
     """(written by recovery, holds the trial's own metrics) of a summary file."""
     try:
@@ -449,11 +477,12 @@ def _fault_summary(
     gaps: Mapping[str, Any],
     gap_description: str,
     warnings: list[str],
+    reason: str = RECOVERED_REASON,
 ) -> tuple[pa.Table, pd.DataFrame | None]:
     summary: dict[str, Any] = {c: prov.get(c) for c in IDENTITY_COLUMNS}
     summary.update(
         status="fault",
-        status_reason=RECOVERED_REASON,
+        status_reason=reason,
         duration_s=_last_t(ts),
         wall_time_s=wall_time_s,
     )
@@ -467,7 +496,7 @@ def _fault_summary(
         except Exception as e:  # noqa: BLE001 - recovery must not fail on an analysis bug
             msg = f"summarize() failed: {type(e).__name__}: {e}"
             warnings.append(msg)
-            summary["status_reason"] = f"{RECOVERED_REASON} ({msg})"
+            summary["status_reason"] = f"{reason} ({msg})"
             events = None
         else:
             summary.update(got)
@@ -508,6 +537,14 @@ def recovered_view(
     parts = read_parts_view(d)
     ts = _timeseries_of(d, parts)
     gaps = find_gaps(parts)
+    full = disk_full_info(d)
+    reason = RECOVERED_REASON
+    if full is not None:  # not killed: the disk filled up; the rows it lost at the end
+        reason = DISK_FULL_REASON.format(disk=full.get("disk") or "the trial's disk")
+        tail = disk_full_gap(full)
+        if tail is not None and not any(g.t_after is None and g.t_before is not None
+                                        for g in gaps):
+            gaps.append(tail)
     warnings: list[str] = []
     summary_path = d / SUMMARY_FILE
     exists = summary_path.is_file()
@@ -528,7 +565,8 @@ def recovered_view(
         if all(c in row for c in GAP_COLUMNS):
             fields = {c: row[c] for c in GAP_COLUMNS}
             description = (old.schema.metadata or {}).get(GAP_KEY.encode(), b"").decode()
-    table, events = _fault_summary(d, ts, prov, summarize, wall, fields, description, warnings)
+    table, events = _fault_summary(d, ts, prov, summarize, wall, fields, description, warnings,
+                                   reason)
     return FolderView(d, parts, ts, table, True, events, gaps, warnings)
 
 

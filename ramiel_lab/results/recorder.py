@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import errno
 import json
 import math
 import operator
@@ -52,17 +53,23 @@ import pyarrow.parquet as pq
 from .contract import (
     CONFIG_FILE,
     CORRUPT_DIR,
+    DISK_FULL_FILE,
     EVENTS_FILE,
     FIRST_T_KEY,
+    GAP_KEY,
+    GAP_SCHEMA,
     LOCK_FILE,
     PART_FIRST_ROW_KEY,
     PART_INDEX_KEY,
     PART_WALL_KEY,
     PARTS_DIR,
     PROVENANCE_FILE,
+    RESERVE_BYTES,
+    RESERVE_FILE,
     SUMMARY_FILE,
     TIMESERIES_FILE,
     TMP_SUFFIX,
+    DiskFullError,
     TrialInProgressError,
     part_name,
 )
@@ -73,6 +80,49 @@ try:  # POSIX advisory locks; released by the kernel when the process dies (even
     import fcntl
 except ImportError:  # pragma: no cover - Windows: no liveness detection
     fcntl = None  # type: ignore[assignment]
+
+
+# --------------------------------------------------------------------------- the file layer
+
+#: what a full disk (or a full quota) raises
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+
+
+def write_file(path: Path, data: bytes | pa.Buffer, *, fsync: bool) -> None:
+    """Create ``path`` holding ``data`` (fsynced if asked): every byte the results store
+    writes goes through here (the tests put a small disk here, see
+    tests/test_recorder_unit.py ``SmallDisk``)."""
+    with open(path, "wb") as f:
+        f.write(data)
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def disk_of(path: Path) -> str:
+    """The filesystem ``path`` is on, in words: its mount point, type and device
+    (``/mnt/data (ext4 on /dev/sdb1)``), from /proc/mounts where there is one."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        dev = os.stat(p).st_dev
+        while p != p.parent and os.stat(p.parent).st_dev == dev:
+            p = p.parent
+    except OSError:  # pragma: no cover - a folder vanished meanwhile
+        return str(p)
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/mounts", encoding="utf-8") as f:
+            for line in f:
+                device, mount, fstype = line.split()[:3]
+                if mount.replace("\\040", " ") == str(p):
+                    return f"{p} ({fstype})" if device in (fstype, "none") else \
+                        f"{p} ({fstype} on {device})"
+    return str(p)
 
 
 # --------------------------------------------------------------------------- atomic writes
@@ -109,11 +159,7 @@ def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True) -> No
     data = _encode(table)
     tmp = tmp_name(path)
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            if fsync:
-                os.fsync(f.fileno())
+        write_file(tmp, data, fsync=fsync)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -130,8 +176,7 @@ def write_visible(table: pa.Table, path: Path) -> None:
     data = _encode(table)
     tmp = tmp_name(path)
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
+        write_file(tmp, data, fsync=False)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -142,10 +187,7 @@ def write_visible(table: pa.Table, path: Path) -> None:
 def atomic_write_text(text: str, path: Path) -> None:
     tmp = tmp_name(path)
     try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        write_file(tmp, text.encode("utf-8"), fsync=True)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -321,13 +363,18 @@ class TrialRecorder:
         self._flush_rows = int(flush_rows)
         self._fsync = fsync
         self._metadata = build_metadata(self.provenance, self.config_yaml, "timeseries")
+        self._reserve = self.run_dir / RESERVE_FILE
         try:
             atomic_write_text(self.config_yaml, self.run_dir / CONFIG_FILE)
             atomic_write_text(
                 json.dumps(self.provenance, indent=2, sort_keys=True) + "\n",
                 self.run_dir / PROVENANCE_FILE,
             )
+            # held back until the disk fills: then it is room for the summary
+            write_file(self._reserve, bytes(RESERVE_BYTES), fsync=fsync)
         except BaseException:
+            with contextlib.suppress(OSError):
+                self._reserve.unlink()
             self._lock.release()
             raise
 
@@ -362,6 +409,10 @@ class TrialRecorder:
         self._stopping = False
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        # the first "no space left" (raised once, as DiskFullError); the rows that did
+        # not fit stay buffered: written if space comes back, else counted as lost
+        self._disk_full: OSError | None = None
+        self._pending_events: pa.Table | None = None  # events that did not fit
 
     # -- hot path -------------------------------------------------------------------
 
@@ -388,7 +439,8 @@ class TrialRecorder:
             elif time.monotonic() - self._taken_at > self._overdue_s:
                 self._flush_overdue()
         elif len(buf) >= self._flush_rows or time.monotonic() >= self._next_flush:
-            self.flush()
+            self._flush_once()  # (not flush(): a full disk is said once, not every row)
+            self._raise_writer_error()
 
     def _first_row(self, row: Mapping[str, Any]) -> None:
         """Fix the columns and their types from the first row, log it, start the writer."""
@@ -494,9 +546,23 @@ class TrialRecorder:
                 md[PART_FIRST_ROW_KEY] = str(first_row)
                 if self._first_t is not None and math.isfinite(self._first_t):
                     md[FIRST_T_KEY] = repr(self._first_t)
-                self._parts_dir.mkdir(exist_ok=True)
                 path = self._parts_dir / part_name(index)
-                write_visible(table.replace_schema_metadata(md), path)
+                try:
+                    self._parts_dir.mkdir(exist_ok=True)
+                    write_visible(table.replace_schema_metadata(md), path)
+                except OSError as e:
+                    if not is_disk_full(e):
+                        raise  # the batch is dropped (the next part's first row shows it)
+                    # the rows go back to the head of the buffer, in order (only writers
+                    # pop, and they hold _io): on disk later, or counted as lost
+                    self._n_taken -= n
+                    buf.extendleft(reversed(rows))
+                    self._taken_at = now  # log() retries after the overdue mark, not every tick
+                    first = self._disk_full is None
+                    self._disk_full = self._disk_full or e
+                    if first:  # said once; the caller is stopping the trial
+                        raise DiskFullError(self._disk_full_text()) from e
+                    return
                 self._parts = index
                 if self._t_index is not None:
                     with contextlib.suppress(TypeError, ValueError):
@@ -571,11 +637,36 @@ class TrialRecorder:
     def flush(self) -> None:
         """Write everything logged so far to disk (synchronous, atomic part files).
 
-        Raises a conversion error of an earlier background batch, if any.
+        Raises a conversion error of an earlier background batch, if any, and
+        :class:`DiskFullError` while rows do not fit on the disk (they stay buffered).
         """
         self._raise_writer_error()
         self._flush_once()  # waits for a part the writer is writing, then writes the rest
         self._raise_writer_error()
+        if self._disk_full is not None and self._buf:
+            raise DiskFullError(self._disk_full_text())
+
+    # -- a full disk ----------------------------------------------------------------
+
+    def _disk_full_text(self) -> str:
+        return (f"disk full: no space left on {disk_of(self.run_dir)} while recording "
+                f"{self.run_dir}")
+
+    def _free_reserve(self) -> None:
+        with contextlib.suppress(OSError):
+            self._reserve.unlink()
+
+    def _lost_rows(self) -> tuple[int, float, float | None]:
+        """(rows still buffered: lost if not written now, the trial time they cover
+        (NaN if unknown), ``t`` of the last row on disk)."""
+        rows = list(self._buf)
+        seconds = math.nan
+        if rows and self._t_index is not None:
+            with contextlib.suppress(TypeError, ValueError):
+                t = [float(r[self._t_index]) for r in rows]
+                dt = (t[-1] - t[0]) / (len(t) - 1) if len(t) > 1 else 0.0
+                seconds = t[-1] - t[0] + dt
+        return len(rows), seconds, self._last_t
 
     # -- other files ----------------------------------------------------------------
 
@@ -587,7 +678,16 @@ class TrialRecorder:
         """
         self._check_open()
         table = events_table(events, build_metadata(self.provenance, self.config_yaml, "events"))
-        atomic_write_table(table, self.run_dir / EVENTS_FILE, fsync=self._fsync)
+        try:
+            atomic_write_table(table, self.run_dir / EVENTS_FILE, fsync=self._fsync)
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            # the summary comes first: finish() writes them after it, if they fit
+            self._disk_full = self._disk_full or e
+            self._pending_events = table
+            return
+        self._pending_events = None
 
     def finish(self, summary: Mapping[str, Any]) -> Path:
         """Write summary.parquet and the consolidated timeseries.parquet; return run_dir.
@@ -605,19 +705,101 @@ class TrialRecorder:
         self._check_open()
         wall = time.monotonic() - self._t0_wall
         md = build_metadata(self.provenance, self.config_yaml, "summary")
-        self.flush()  # after this, _last_t is the last logged t
+        with contextlib.suppress(DiskFullError):  # handled below, rows counted
+            self.flush()  # after this, _last_t is the last logged t
         defaults = {"duration_s": self._last_t, "wall_time_s": wall}
-        table = summary_table(summary, self.provenance, md, defaults=defaults)
-        self._stop_writer()
+        table = summary_table(summary, self.provenance, md, defaults=defaults)  # validates
+        if self._disk_full is not None:
+            self._free_reserve()  # room for the rows held back and the summary
+            with contextlib.suppress(DiskFullError):
+                self.flush()
+        self._stop_writer()  # from here the buffer holds exactly the rows not on disk
+        if self._disk_full is not None:
+            table = self._disk_full_summary(summary, md, defaults)
         # order matters for crash safety: the summary (the real status) first, then the
         # timeseries; a crash in between is repaired by recover() without losing either.
-        atomic_write_table(table, self.run_dir / SUMMARY_FILE, fsync=self._fsync)
-        consolidate_timeseries(self.run_dir, self._metadata, schema=self._schema, fsync=self._fsync)
-        self._finished = True
+        summary_ok = self._write_unless_full(
+            lambda: atomic_write_table(table, self.run_dir / SUMMARY_FILE, fsync=self._fsync))
+        if self._pending_events is not None:
+            events = self._pending_events
+            if self._write_unless_full(lambda: atomic_write_table(
+                    events, self.run_dir / EVENTS_FILE, fsync=self._fsync)):
+                self._pending_events = None
+        self._free_reserve()  # the summary is written: give its room to the timeseries
+        merged = self._write_unless_full(lambda: consolidate_timeseries(
+            self.run_dir, self._metadata, schema=self._schema, fsync=self._fsync))
+        self._finished = summary_ok and merged
         with contextlib.suppress(OSError):  # a finished folder needs no liveness marker
             (self.run_dir / LOCK_FILE).unlink()
+        if self._disk_full is not None:
+            self._write_disk_full_marker(summary_ok)
         self._release()
+        if self._disk_full is not None:
+            raise DiskFullError(self._disk_full_report(summary_ok, merged)) from self._disk_full
         return self.run_dir
+
+    def _write_unless_full(self, write: Callable[[], Any]) -> bool:
+        """Run ``write``; False (and the disk noted full) if the disk is full."""
+        try:
+            write()
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            self._disk_full = self._disk_full or e
+            return False
+        return True
+
+    def _disk_full_summary(self, summary: Mapping[str, Any], md: dict[str, str],
+                           defaults: Mapping[str, Any]) -> pa.Table:
+        """The summary with the rows the full disk lost (GAP_COLUMNS, as a recovered
+        summary counts them) and the disk named in ``status_reason``."""
+        lost, seconds, t_before = self._lost_rows()
+        disk = disk_of(self.run_dir)
+        if lost:
+            where = f" after t={t_before:.3f} s" if t_before is not None else ""
+            span = f", {seconds:.3f} s" if math.isfinite(seconds) else ""
+            text = f"{lost} rows{span}{where} not recorded (no space left on {disk})"
+        else:
+            text = f"no space left on {disk}; every row recorded"
+        out = dict(summary)
+        reason = out.get("status_reason") or ""
+        out["status_reason"] = f"{reason}; {text}" if reason else text
+        if lost and out.get("status") == "completed":  # rows missing: not a clean record
+            out["status"] = "fault"
+        out.update(data_gap_s=seconds if lost else 0.0, data_gap_rows=lost, data_gap_parts=0)
+        if lost:  # what recover and stats show as DATA MISSING
+            md = {**md, GAP_KEY: text}
+        return summary_table(out, self.provenance, md, defaults=defaults,
+                             extra_schema=GAP_SCHEMA)
+
+    def _write_disk_full_marker(self, summary_ok: bool) -> None:
+        """Tell ``recover`` how the recording ended (a few bytes; best effort)."""
+        lost, seconds, t_before = self._lost_rows()
+        info = {"disk": disk_of(self.run_dir), "error": str(self._disk_full),
+                "rows_logged": self._n_logged, "rows_lost": lost,
+                "lost_s": seconds if math.isfinite(seconds) else None,
+                "t_before": t_before, "summary_written": summary_ok}
+        try:
+            atomic_write_text(json.dumps(info) + "\n", self.run_dir / DISK_FULL_FILE)
+        except OSError:  # an empty file needs no data block: the ending is still known
+            with contextlib.suppress(OSError):
+                write_file(self.run_dir / DISK_FULL_FILE, b"", fsync=False)
+
+    def _disk_full_report(self, summary_ok: bool, merged: bool) -> str:
+        lost = len(self._buf)
+        bits = [self._disk_full_text()]
+        if summary_ok:
+            bits.append("summary written (status fault" +
+                        (f", {lost} rows not recorded counted in it)" if lost else ")"))
+        else:
+            bits.append("the summary could not be written" +
+                        (f" ({lost} rows not recorded)" if lost else ""))
+        if self._pending_events is not None:
+            bits.append("events not written")
+        if not (summary_ok and merged):
+            bits.append(f"free some space, then run `ramiel-lab recover {self.run_dir}` to "
+                        "complete the folder")
+        return "; ".join(bits)
 
     # -- lifecycle ------------------------------------------------------------------
 
@@ -655,6 +837,7 @@ class TrialRecorder:
         try:
             self._stop_writer()
         finally:
+            self._free_reserve()
             self._lock.release()
 
     def close(self) -> None:

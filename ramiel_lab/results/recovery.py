@@ -12,7 +12,10 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
+
+from ramiel_lab.errors import RamielError
 
 from .contract import (
     CONFIG_KEY,
@@ -23,14 +26,17 @@ from .contract import (
     PARTS_DIR,
     PROVENANCE_FILE,
     RECOVER_LOCK_FILE,
+    RESERVE_FILE,
     SUMMARY_FILE,
     TIMESERIES_FILE,
+    DiskFullError,
     NotATrialFolderError,
     TrialInProgressError,
 )
 from .readers import (
     DataGap,
     Summarizer,
+    disk_full_info,
     gap_text,
     is_incomplete,
     is_running,
@@ -40,7 +46,7 @@ from .readers import (
     summary_flags,
     temp_files,
 )
-from .recorder import FileLock, atomic_write_table, consolidate_timeseries
+from .recorder import FileLock, atomic_write_table, consolidate_timeseries, disk_of, is_disk_full
 from .tables import build_metadata, events_table
 
 
@@ -62,10 +68,14 @@ class RecoveryReport:
     gaps: list[DataGap] = field(default_factory=list)
     #: the holes as the summary records them (also for a folder recovered earlier)
     data_missing: str = ""
+    #: the disk, if the recording ended because its disk filled up (not killed or crashed)
+    disk_full: str = ""
     warnings: list[str] = field(default_factory=list)
 
     def __str__(self) -> str:  # one line (plus warnings); callers prefix the folder
         missing = f"; DATA MISSING: {self.data_missing}" if self.data_missing else ""
+        if self.disk_full:
+            missing = f"; the recording had stopped on a full disk ({self.disk_full})" + missing
         if not self.was_incomplete and not self.summary_written:
             return f"complete, nothing to recover (status {self.status}, {self.rows} rows){missing}"
         bits = [f"recovered {self.rows} timeseries rows from {self.parts_merged} part(s)"]
@@ -88,13 +98,53 @@ def _recorded_gap(summary_path: Path) -> str:
     return md.get(GAP_KEY.encode(), b"").decode()
 
 
+def _disk(d: Path) -> str:
+    info = disk_full_info(d)
+    return "" if info is None else str(info.get("disk") or "the trial's disk")
+
+
 def _status(summary_path: Path) -> str | None:
     with contextlib.suppress(Exception):
         return pq.read_table(summary_path, columns=["status"]).column(0)[0].as_py()
     return None
 
 
+class UnreadableTrialError(RamielError):
+    """A file recovery needs is unreadable and nothing is left to rebuild it from."""
+
+    exit_code = 2
+
+
+def _rows_of_final(d: Path) -> int:
+    try:
+        return pq.ParquetFile(d / TIMESERIES_FILE).metadata.num_rows
+    except (OSError, pa.ArrowException) as e:
+        raise UnreadableTrialError(
+            f"{TIMESERIES_FILE} is unreadable (truncated or corrupt: {type(e).__name__}: "
+            f"{' '.join(str(e).split())}) and no {PARTS_DIR}/ is left to rebuild it from; "
+            f"its rows cannot be recovered (the summary and events are kept)") from None
+
+
 def recover(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None) -> RecoveryReport:
+    """:func:`recover_folder`, with a full disk or an unreadable file raised as one
+    :class:`~ramiel_lab.errors.RamielError` (a folder is never left worse than found)."""
+    d = Path(run_dir)
+    try:
+        return recover_folder(d, summarize)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        raise DiskFullError(
+            f"no space left on {disk_of(d)} to recover {d}: free some space and run "
+            "`ramiel-lab recover` again (nothing was changed that it needs)") from None
+    except pa.ArrowException as e:
+        raise UnreadableTrialError(
+            f"a Parquet file of the folder is unreadable ({type(e).__name__}: "
+            f"{' '.join(str(e).split())})") from None
+
+
+def recover_folder(run_dir: str | os.PathLike[str],
+                   summarize: Summarizer | None = None) -> RecoveryReport:
     """Repair a folder left by a killed/crashed trial; harmless on a complete one.
 
     - half-written temp files (``.*.tmp``) are removed, never read;
@@ -131,20 +181,23 @@ def recover(run_dir: str | os.PathLike[str], summarize: Summarizer | None = None
         return RecoveryReport(
             run_dir=d,
             was_incomplete=False,
-            rows=pq.ParquetFile(d / TIMESERIES_FILE).metadata.num_rows,
+            rows=_rows_of_final(d),
             status=_status(summary_path),
             data_missing=_recorded_gap(summary_path),
+            disk_full=_disk(d),
         )
     rlock = FileLock(d / RECOVER_LOCK_FILE)
     rlock.acquire(blocking=True)
     try:
         if is_running(d):  # pragma: no cover - raced with a recorder start
             raise TrialInProgressError(f"{d} is still being recorded")
-        report = RecoveryReport(run_dir=d, was_incomplete=is_incomplete(d))
+        report = RecoveryReport(run_dir=d, was_incomplete=is_incomplete(d), disk_full=_disk(d))
         for p in temp_files(d):
             with contextlib.suppress(OSError):
                 p.unlink()
                 report.temp_files_removed.append(p)
+        with contextlib.suppress(OSError):  # the dead recorder's reserve: room to recover in
+            (d / RESERVE_FILE).unlink()
 
         view = recovered_view(d, summarize)  # everything decided in memory, then written
         report.warnings += view.warnings
