@@ -268,10 +268,34 @@ class Backend(ABC):
                 f"backend is {self._state.name}")
 
 
-def instance_key(backend_cls: type[Backend], robot: RobotParams) -> str:
+def instance_key(backend_cls: type[Backend], robot: RobotParams, plant: Any = None) -> str:
     """Which calibration fits this robot: one per power-up of the real robot; in
-    simulation the power-up is drawn from ``robot.instance.seed``."""
+    simulation the power-up is drawn from ``robot.instance.seed`` and the robot as built
+    is the plant (``cfg.plant``: anchors off, sensor biases, ...), so the key also names
+    the plant and a hash of its parameters (``mujoco-ramiel-instance0-lab-1a2b3c4d``):
+    two plants never share a calibration. The default plant (``plant=ideal`` with no
+    ``plant.*`` override) keeps the key without it, so its existing records stay valid.
+    A hardware backend ignores ``plant``: the real robot is the plant."""
     key = f"{backend_cls.name}-{robot.cfg.name}"
     if backend_cls.is_simulation:
         key += f"-instance{robot.cfg.instance.seed}"
+        suffix = plant_key(plant)
+        if suffix:
+            key += f"-{suffix}"
     return key
+
+
+def plant_key(plant: Any = None) -> str:
+    """``<name>-<8 hex of a SHA-256 of its parameters>`` of a simulated plant, '' for the
+    default one (:class:`~ramiel_lab.schemas.PlantConfig` as it is)."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    from .schemas import PlantConfig
+
+    cfg = plant_config(plant)
+    if cfg == PlantConfig():
+        return ""
+    params = json.dumps(asdict(cfg), sort_keys=True, default=str)
+    return f"{cfg.name}-{hashlib.sha256(params.encode()).hexdigest()[:8]}"

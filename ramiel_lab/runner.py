@@ -160,7 +160,7 @@ def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
     calibrates first). Runs nothing. Raises :class:`CalibrationError` for a missing,
     malformed or mismatched record, and on hardware when there is none."""
     results_dir = Path(cfg.results_dir)
-    key = instance_key(backend_cls, robot)
+    key = instance_key(backend_cls, robot, cfg.get("plant"))
     kin = WireKinematics(robot)
     if cfg.calibration != "latest":
         cal = calib.Calibration.from_file(Path(cfg.calibration))
@@ -186,7 +186,7 @@ def resolve_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any,
     cal = find_calibration(cfg, backend_cls, robot, echo=echo)
     if cal is not None:
         return cal
-    key = instance_key(backend_cls, robot)
+    key = instance_key(backend_cls, robot, cfg.get("plant"))
     results_dir = Path(cfg.results_dir)
     # parallel trials of a series: one calibrates, the others wait and use its record
     with calib.instance_lock(results_dir, key, on_wait=lambda: echo(
@@ -218,20 +218,26 @@ def _calibrate(cfg: DictConfig, key: str, *, echo: Callable[[str], None]) -> cal
     return cal
 
 
+#: top-level keys of a trial's config that belong to that run, not to the robot it runs
+#: on: :func:`cfg_with_trial` does not carry them into another trial
+RUN_ONLY_KEYS = ("trial", "series_id", "viewer", "calibration")
+
+
 def cfg_with_trial(cfg: DictConfig, trial: str) -> DictConfig:
-    """The same robot, backend, control rate, seed and results root with another trial's
-    defaults (and the default controller, estimator and settings otherwise).
+    """``cfg`` with another trial: every group and key of the trial's own composed config
+    (robot, plant, backend, controller, estimator, control rate, seed, results root, and
+    any group added later) but :data:`RUN_ONLY_KEYS`, which take the new trial's
+    defaults. The automatic calibration runs through it, so it calibrates the very plant
+    being simulated.
 
     Only the trial *choice* goes through an override; every value is set on the config
     object, so a value that would need quoting in an override (``results_dir`` with
     ``=``, ``,``, quotes or non-ASCII) is carried over unchanged."""
     sub = compose_config([f"trial={trial}"])
     with open_dict(sub):
-        sub.robot = cfg.robot
-        sub.backend = cfg.backend
-        sub.control_rate_hz = cfg.control_rate_hz
-        sub.results_dir = cfg.results_dir
-        sub.seed = cfg.seed
+        for key in cfg:
+            if key not in RUN_ONLY_KEYS:
+                sub[key] = cfg[key]
     return sub
 
 
@@ -317,7 +323,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
             trial_id=trial_id, trial=cfg.trial.name, backend=cfg.backend.name,
             seed=int(cfg.seed), series_id=cfg.series_id,
             calibration_id=cal.calibration_id if cal else None,
-            robot_instance=instance_key(backend_cls, robot))
+            robot_instance=instance_key(backend_cls, robot, cfg.get("plant")))
         base = {"trial_id": trial_id, "trial": cfg.trial.name, "backend": cfg.backend.name,
                 "seed": int(cfg.seed), "series_id": cfg.series_id,
                 "calibration_id": cal.calibration_id if cal else None}

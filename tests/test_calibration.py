@@ -181,3 +181,41 @@ def test_real_robot_without_calibration_refuses_and_says_how(tmp_path):
     with pytest.raises(CalibrationError, match="trial=calibration backend=wire_modules"):
         resolve_calibration(cfg, RealRobot, robot_params(cfg.robot), echo=print)
     assert not (tmp_path / "calibrations").exists()
+
+
+def test_the_automatic_calibration_calibrates_the_plant_being_simulated(tmp_path):
+    """Issue 16 item 4: the automatic calibration of a ``plant=lab`` (or perturbed-plant)
+    trial ran on the ideal plant and was stored under the ideal plant's key. Now it runs
+    on the trial's own plant, under that plant's instance key, and the default plant does
+    not find (or share) the record."""
+    cfg = compose_config(["trial=continuous_hop", "trial.max_duration_s=0.5",
+                          f"results_dir={tmp_path}", "plant=lab"])
+    msgs: list[str] = []
+    res = run_trial(cfg, echo=msgs.append)
+    assert any("running the jig routine first" in m for m in msgs), msgs
+    assert not any("does not fit" in m for m in msgs), msgs
+    (cal_dir,) = [d for d in tmp_path.iterdir() if d.name.endswith("-calibration-s0")]
+    cal_cfg = pq.read_schema(cal_dir / "summary.parquet").metadata[b"ramiel_lab.config"]
+    assert b"name: lab" in cal_cfg  # the calibration trial ran on that plant
+    cal = calib.Calibration.from_file(cal_dir / "calibration.json")
+    assert re.fullmatch(r"mujoco-ramiel-instance0-lab-[0-9a-f]{8}", cal.instance_key)
+    assert res.summary["calibration_id"] == cal.calibration_id
+    prov = json.loads((res.run_dir / "provenance.json").read_text())
+    assert prov["robot_instance"] == cal.instance_key
+    assert calib.find_latest(tmp_path, "mujoco-ramiel-instance0") is None
+
+
+def test_a_plant_too_far_from_the_model_fails_its_own_calibration(tmp_path):
+    """``plant.anchor_error_m=0.015`` (the issue's case): calibrated on the ideal plant,
+    the trial then warned the fresh record "does not fit" (5.3 mm RMS) and ran anyway. On
+    its own plant the jig routine's check finds the misfit itself (~3 mm residual) and
+    stores nothing: the trial refuses, naming the calibration."""
+    cfg = compose_config(["trial=continuous_hop", f"results_dir={tmp_path}",
+                          "plant.anchor_error_m=0.015"])
+    with pytest.raises(CalibrationError, match=r"automatic calibration failed \(check pose "
+                       r"not recovered"):
+        run_trial(cfg, echo=lambda s: None)
+    (cal_dir,) = [d for d in tmp_path.iterdir() if d.name.endswith("-calibration-s0")]
+    cal_cfg = pq.read_schema(cal_dir / "summary.parquet").metadata[b"ramiel_lab.config"]
+    assert b"anchor_error_m: 0.015" in cal_cfg
+    assert not list((tmp_path / "calibrations").glob("latest-*.json"))

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -296,3 +297,58 @@ def test_a_huge_calibration_file_is_refused_without_reading_it_all(tmp_path):
         f.truncate(4 * 2**30)
     with pytest.raises(CalibrationError, match=r"larger than 1000000 bytes"):
         calib.Calibration.from_file(p)
+
+
+def test_the_calibration_config_is_the_trials_own_but_the_trial():
+    """Issue 16 item 4: the automatic calibration copied robot, backend, rate, seed and
+    results root, not ``plant``, so a ``plant=lab`` trial was calibrated on the ideal
+    plant. Every group and key comes from the trial's own config now, except the ones
+    that belong to the run (the trial choice, series id, viewer, calibration path)."""
+    from omegaconf import OmegaConf
+
+    from ramiel_lab.runner import RUN_ONLY_KEYS
+
+    cfg = compose_config(["trial=continuous_hop", "plant=lab", "plant.anchor_error_m=0.015",
+                          "plant.sensors.current_noise_a=0.2", "estimator.madgwick_beta=0.05",
+                          "controller.pretension_n=12", "backend.settle_time_s=0.3",
+                          "control_rate_hz=500", "seed=4", "viewer=true",
+                          "calibration=/somewhere/cal.json"])
+    sub = cfg_with_trial(cfg, "calibration")
+    assert sub.trial.name == "calibration" and cfg.trial.name == "continuous_hop"
+    assert sub.plant.name == "lab" and sub.plant.anchor_error_m == 0.015
+    assert sub.plant.sensors.current_noise_a == 0.2
+    for key in cfg:
+        if key not in RUN_ONLY_KEYS:
+            assert OmegaConf.to_container(sub[key]) == OmegaConf.to_container(cfg[key]) \
+                if OmegaConf.is_config(cfg[key]) else sub[key] == cfg[key], key
+    assert (sub.viewer, sub.calibration) == (False, "latest")
+    sub.plant.anchor_error_m = 0.0  # a copy: the trial's own config is untouched
+    assert cfg.plant.anchor_error_m == 0.015
+    validate_config(sub)
+
+
+def test_the_simulated_instance_key_names_the_plant():
+    from ramiel_lab.backend import instance_key
+    from ramiel_lab.registry import load_backend
+
+    sim = load_backend("mujoco")
+
+    def key(*ov: str) -> str:
+        cfg = compose_config(["trial=continuous_hop", *ov])
+        return instance_key(sim, robot_params(cfg.robot), cfg.plant)
+
+    assert key() == "mujoco-ramiel-instance0"  # the default plant: records made so far fit
+    assert key("plant=ideal") == key()
+    lab, off = key("plant=lab"), key("plant.anchor_error_m=0.015")
+    assert re.fullmatch(r"mujoco-ramiel-instance0-lab-[0-9a-f]{8}", lab)
+    assert re.fullmatch(r"mujoco-ramiel-instance0-ideal-[0-9a-f]{8}", off)
+    keys = {key(), lab, off, key("plant=lab", "plant.anchor_error_m=0.015"),
+            key("plant.sensors.t265_rate_hz=100"), key("robot.instance.seed=3", "plant=lab")}
+    assert len(keys) == 6  # two plants never share a calibration
+    assert key("plant=lab") == lab  # and the same plant always finds its own
+
+    class Robot(sim):  # type: ignore[misc,valid-type]
+        is_simulation = False  # the real robot is the plant: the key ignores cfg.plant
+
+    cfg = compose_config(["plant=lab"])
+    assert instance_key(Robot, robot_params(cfg.robot), cfg.plant) == "mujoco-ramiel"

@@ -110,7 +110,7 @@ class CalibrationTrial(Trial):
             calibration_id=ctx.run_dir.name,
             created_utc=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             backend=be.name, robot=ctx.robot.cfg.name,
-            instance_key=instance_key(type(be), ctx.robot),
+            instance_key=instance_key(type(be), ctx.robot, be.plant_cfg),
             jig_pose=q_jig.tolist(), winding_at_jig_m=initial.tolist(),
             wire_path_at_jig_m=g_jig.tolist(), residual_m=[0.0] * N_WIRES,
             truth_error_m=None if truth_err is None else truth_err.tolist(),
