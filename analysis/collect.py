@@ -119,6 +119,17 @@ class TrialRecord:
         v = self.provenance.get("robot_instance")
         return str(v) if v not in (None, "") else "unknown"
 
+    @cached_property
+    def plant(self) -> str:
+        """The simulated plant the trial ran on, as its calibration key names it
+        (:func:`ramiel_lab.backend.plant_key`): ``ideal`` for the default plant,
+        ``lab-1a2b3c4d`` (name and a hash of every parameter) otherwise; ``unknown`` if
+        the config does not say."""
+        plant = (self.config or {}).get("plant")
+        if not isinstance(plant, Mapping):
+            return "unknown"
+        return plant_label(plant)
+
     @property
     def event_source(self) -> str:
         v = self.summary.get("event_source")
@@ -130,8 +141,27 @@ class TrialRecord:
 
     @property
     def has_hops(self) -> bool:
-        """True for a summarised trial that counted hops (hop trials; not calibration)."""
-        return self.state == "summarised" and _finite(self.summary.get("hop_count"))
+        """True for a summarised trial that counted hops (hop trials; not calibration)
+        with a valid count (see :attr:`hop_count_problem`)."""
+        return (self.state == "summarised" and self.summary.get("hop_count") is not None
+                and self.hop_count_problem is None)
+
+    @property
+    def hop_count_problem(self) -> str | None:
+        """Why the summary's ``hop_count`` is no count (negative, non-integer, non-finite
+        or not a number), or None (a count, or no hop count at all)."""
+        v = self.summary.get("hop_count")
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return f"hop_count={v!r} is not a number"
+        if not math.isfinite(v):
+            return f"hop_count={v!r} is not finite"
+        if v != int(v):
+            return f"hop_count={v!r} is not an integer"
+        if v < 0:
+            return f"hop_count={v!r} is negative"
+        return None
 
     @cached_property
     def flat_config(self) -> dict[str, Any]:
@@ -155,6 +185,10 @@ class Collection:
     unmatched: list[str] = field(default_factory=list)  # patterns that matched nothing
     skipped: list[dict[str, str]] = field(default_factory=list)  # {"path", "reason"}
     warnings: list[str] = field(default_factory=list)
+    #: trials read more than once (same trial_id): {"trial_id", "kept", "dropped"}
+    duplicates: list[dict[str, Any]] = field(default_factory=list)
+    #: summarised trials whose hop_count is no count: {"path", "trial_id", "reason"}
+    bad_hop_counts: list[dict[str, str]] = field(default_factory=list)
 
     @property
     def summarised(self) -> list[TrialRecord]:
@@ -168,8 +202,19 @@ class Collection:
 # --------------------------------------------------------------------------- helpers
 
 
-def _finite(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+def plant_label(plant: Mapping[str, Any]) -> str:
+    """``ideal`` for the default plant, else ``<name>-<hash>`` as in the trial's robot
+    instance key (:func:`ramiel_lab.backend.plant_key`, the one definition); a plant the
+    current schema cannot read is hashed as it is recorded."""
+    from ramiel_lab.backend import plant_key
+
+    try:
+        return plant_key(dict(plant)) or "ideal"
+    except Exception:  # noqa: BLE001 - an older or foreign plant section: still kept apart
+        import hashlib
+
+        raw = json.dumps(plant, sort_keys=True, default=str)
+        return f"{plant.get('name', 'plant')}-{hashlib.sha256(raw.encode()).hexdigest()[:8]}"
 
 
 def _one_line(msg: object) -> str:
@@ -399,15 +444,48 @@ def collect(patterns: Sequence[str]) -> Collection:
             if key not in seen:
                 seen.add(key)
                 dirs.append(d)
+    read: list[TrialRecord] = []
     for d in dirs:
         rec, warns = read_trial(d)
         coll.warnings.extend(warns)
         if rec is None:
             coll.skipped.append({"path": str(d / SUMMARY_FILE), "reason": warns[-1]})
         else:
-            coll.records.append(rec)
+            read.append(rec)
+    coll.records = _once_per_trial(read, coll)
+    for rec in coll.records:
+        problem = rec.hop_count_problem if rec.state == "summarised" else None
+        if problem:
+            coll.bad_hop_counts.append({"path": str(rec.path), "trial_id": rec.trial_id,
+                                        "reason": problem})
+            coll.warnings.append(f"{rec.path / SUMMARY_FILE}: {problem}; the trial is left "
+                                 "out of the statistics")
     coll.records.sort(key=lambda r: (r.start_time, r.trial_id, str(r.path)))
     return coll
+
+
+def _once_per_trial(records: list[TrialRecord], coll: Collection) -> list[TrialRecord]:
+    """One record per ``trial_id``: a backup copy of a folder (``cp -r series
+    series.bak``) is the same trial and would double n and narrow every interval. Kept:
+    a summarised folder before a killed or running one, the trial's own summary before a
+    recovered one, then the first path in order; the others are named in a warning and
+    in :attr:`Collection.duplicates`."""
+    rank = {"summarised": 0, "running": 1, "killed": 2}
+    by_id: dict[str, list[TrialRecord]] = {}
+    for r in records:
+        by_id.setdefault(r.trial_id, []).append(r)
+    kept = []
+    for trial_id, recs in by_id.items():
+        recs.sort(key=lambda r: (rank[r.state], r.recovered, r.path.parts))
+        kept.append(recs[0])
+        if len(recs) > 1:
+            dropped = [str(r.path) for r in recs[1:]]
+            coll.duplicates.append({"trial_id": trial_id, "kept": str(recs[0].path),
+                                    "dropped": dropped})
+            coll.warnings.append(f"trial {trial_id} was read {len(recs)} times (copies of "
+                                 f"one trial folder): counted once, from {recs[0].path}; "
+                                 f"ignored {', '.join(dropped)}")
+    return kept
 
 
 def read_events(rec: TrialRecord) -> tuple[pa.Table | None, str | None]:

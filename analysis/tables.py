@@ -52,12 +52,13 @@ __all__ = [
 
 REPORT_FORMAT = "ramiel-lab stats 1"
 #: Dimensions that are never pooled (besides --by keys and the comparison side).
-GROUP_DIMENSIONS = ("trial", "backend", "robot_instance", "event_source")
+GROUP_DIMENSIONS = ("trial", "backend", "robot_instance", "plant", "event_source")
 SOURCE_LABELS = {"contact": "hop count from contact truth (simulator)",
                  "detector": "hop count from the controller's detector",
                  "unknown": "hop-count source not recorded"}
 DIMENSION_NAMES = {"trial": "trial type", "backend": "backend",
-                   "robot_instance": "robot instance", "event_source": "hop-count source"}
+                   "robot_instance": "robot instance", "plant": "plant",
+                   "event_source": "hop-count source"}
 FORMATS = ("markdown", "latex", "csv", "json")
 RECOVER_HINT = "ramiel-lab recover"
 
@@ -94,7 +95,7 @@ def _group_key(rec: TrialRecord, by: Sequence[str], side: str | None) -> tuple[A
     for key in by:
         found, v = rec.config_value(key)
         vals.append((key, _jsonable(v) if found else None, found))
-    return (side, rec.trial, rec.backend, rec.robot_instance, rec.event_source,
+    return (side, rec.trial, rec.backend, rec.robot_instance, rec.plant, rec.event_source,
             tuple((k, json.dumps(v, sort_keys=True), f) for k, v, f in vals))
 
 
@@ -109,7 +110,7 @@ def _fmt_value(v: Any) -> str:
 def group_label(key: Mapping[str, Any]) -> str:
     """``A · continuous_hop · mujoco · robot mujoco-ramiel-instance0 · hop count from …``"""
     bits = [f"{key['side']}" if key.get("side") else None, key["trial"], key["backend"],
-            f"robot {key['robot_instance']}",
+            f"robot {key['robot_instance']}", f"plant {key.get('plant', 'unknown')}",
             SOURCE_LABELS.get(key["event_source"], f"hop count from {key['event_source']}")]
     found = key.get("by_found") or {}
     for k, v in (key.get("by") or {}).items():
@@ -168,12 +169,12 @@ def _groups(sides: Mapping[str | None, Collection], by: Sequence[str]) -> list[_
                 continue
             k = _group_key(rec, by, side)
             if k not in groups:
-                by_vals = {key: json.loads(v) for key, v, _f in k[5]}
+                by_vals = {key: json.loads(v) for key, v, _f in k[-1]}
                 groups[k] = _Group(key={
                     "side": side, "trial": rec.trial, "backend": rec.backend,
-                    "robot_instance": rec.robot_instance, "event_source": rec.event_source,
-                    "by": by_vals,
-                    "by_found": {key: f for key, _v, f in k[5]}})
+                    "robot_instance": rec.robot_instance, "plant": rec.plant,
+                    "event_source": rec.event_source, "by": by_vals,
+                    "by_found": {key: f for key, _v, f in k[-1]}})
             groups[k].records.append(rec)
     # order: side, then first appearance (records are sorted by start time)
     return list(groups.values())
@@ -233,7 +234,8 @@ def _not_summarised(sides: Mapping[str | None, Collection]) -> list[dict[str, An
 def _other_trials(sides: Mapping[str | None, Collection]) -> list[dict[str, Any]]:
     return [{"side": side, "path": str(r.path), "trial_id": r.trial_id, "trial": r.trial,
              "status": r.summary.get("status")}
-            for side, coll in sides.items() for r in coll.summarised if not r.has_hops]
+            for side, coll in sides.items() for r in coll.summarised
+            if not r.has_hops and r.hop_count_problem is None]
 
 
 def _comparison(a: Mapping[str, Any], b: Mapping[str, Any], settings: BootstrapSettings,
@@ -320,8 +322,12 @@ def build_report(coll: Collection, *, by: Sequence[str] = (), threshold: float =
             "with_hop_count": sum(len(g["trials"]) for g in groups),
             "not_summarised": sum(len(c.not_summarised) for c in sides.values()),
             "skipped_files": sum(len(c.skipped) for c in sides.values()),
+            "duplicates": sum(len(d["dropped"]) for c in sides.values() for d in c.duplicates),
+            "bad_hop_counts": sum(len(c.bad_hop_counts) for c in sides.values()),
             "groups": len(groups),
         },
+        "duplicates": [d for c in sides.values() for d in c.duplicates],
+        "bad_hop_counts": [b for c in sides.values() for b in c.bad_hop_counts],
         "groups": groups,
         "separation": _separation(groups, by),
         "other_trials": _other_trials(sides),
@@ -329,8 +335,9 @@ def build_report(coll: Collection, *, by: Sequence[str] = (), threshold: float =
         "skipped": [s for c in sides.values() for s in c.skipped],
     }
     if compare_with is not None:
-        ids_a = {r.path.resolve() for r in coll.records}
-        both = [str(r.path) for r in compare_with.records if r.path.resolve() in ids_a]
+        # the same trial on both sides (the same folder, or a copy: same trial_id)
+        ids_a = {r.trial_id for r in coll.records}
+        both = [str(r.path) for r in compare_with.records if r.trial_id in ids_a]
         pairs, notes = _pair_groups(groups)
         if both:
             notes.append(f"{len(both)} trial folder(s) are in both A and B: the samples "
@@ -501,11 +508,19 @@ def _notes(report: Mapping[str, Any]) -> list[str]:
     bits = [f"{c['with_hop_count']} with a hop count in {c['groups']} group(s)"]
     if report["other_trials"]:
         bits.append(f"{len(report['other_trials'])} without one (not hop trials)")
+    if c.get("bad_hop_counts"):
+        bits.append(f"{c['bad_hop_counts']} whose hop count is no count (negative, "
+                    "non-integer or non-finite; named in the warnings, left out)")
     if c["not_summarised"]:
         bits.append(f"{c['not_summarised']} without a summary (killed or running)")
     notes = [f"Read {c['trial_folders']} trial folder(s): {', '.join(bits)}."
              + (f" Skipped {c['skipped_files']} unreadable or foreign file(s)/path(s) "
                 "(named in the warnings)." if c["skipped_files"] else "")]
+    if c.get("duplicates"):
+        ids = sorted({d["trial_id"] for d in report["duplicates"]})
+        notes.append(f"Each trial counted once: {c['duplicates']} more folder(s) held a trial "
+                     f"already read (same trial_id, e.g. a backup copy: "
+                     f"{', '.join(ids[:3])}{' …' if len(ids) > 3 else ''}); ignored.")
     if "A" in report["inputs"]:
         notes.append(f"Compared: A = {', '.join(report['inputs']['A'])}; "
                      f"B = {', '.join(report['inputs']['B'])}.")
