@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
+from ramiel_lab.errors import describe_os_error, writable_dir_problem
+
 from .collect import Collection, collect
 from .statistics import BootstrapSettings
 from .tables import StatsInputError, build_report, render
@@ -69,13 +71,20 @@ def stats_command(paths: Sequence[str], *, by: Sequence[str] = (), threshold: in
         if target is not None and (inside := _inside(target, read_dirs)) is not None:
             raise StatsInputError(f"{what} {target} is inside the trial folder {inside}: "
                                   "stats never writes to the folders it reads")
+    # before any statistic is computed: a folder that cannot be written is one line
+    if plots_dir is not None and (problem := writable_dir_problem(plots_dir)):
+        raise StatsInputError(f"--plots {plots_dir} cannot be written: {problem}")
+    if out_file is not None:
+        if out_file.is_dir():
+            raise StatsInputError(f"--out {out_file} is a folder, not a file")
+        if problem := writable_dir_problem(out_file.parent):
+            raise StatsInputError(f"--out {out_file} cannot be written: {problem}")
     empty = [(name, c) for name, c in sides if not c.summarised]
     if empty:
         if any(c.records for _, c in sides):  # show the killed folders, then fail
             report = build_report(sides[0][1], by=by, threshold=threshold, settings=settings,
                                   compare_with=sides[1][1] if compare else None)
-            stdout.write(render(report, fmt))
-            stdout.flush()
+            _write_report(render(report, fmt), out_file, stdout, echo_err)
         problems = []
         for name, c in empty:
             where = f"--compare {name} ({', '.join(c.patterns)})" if name else \
@@ -89,27 +98,37 @@ def stats_command(paths: Sequence[str], *, by: Sequence[str] = (), threshold: in
 
     report = build_report(sides[0][1], by=by, threshold=threshold, settings=settings,
                           compare_with=sides[1][1] if compare else None)
-    text = render(report, fmt)
-    if out_file is not None:
-        try:
-            out_file.parent.mkdir(parents=True, exist_ok=True)
-            out_file.write_text(text, encoding="utf-8")
-        except OSError as e:
-            raise StatsInputError(f"cannot write --out {out_file}: {e.strerror or e}") from e
-        echo_err(f"wrote {out_file}")
-    else:
-        stdout.write(text)
-        stdout.flush()
+    _write_report(render(report, fmt), out_file, stdout, echo_err)
     if plots_dir is not None:
         from .plots import plot_series
 
         records = [r for _, c in sides for r in c.summarised]
-        written, warns = plot_series(records, report, plots_dir)
+        try:
+            written, warns = plot_series(records, report, plots_dir)
+        except OSError as e:  # e.g. the disk filled up meanwhile
+            raise StatsInputError(f"cannot write --plots {plots_dir}: "
+                                  f"{describe_os_error(plots_dir, e)}") from None
         for w in warns:
             echo_err(WARN + w)
         for p in written:
             echo_err(f"wrote {p}")
     return 0
+
+
+def _write_report(text: str, out_file: Path | None, stdout: TextIO,
+                  echo_err: Callable[[str], None]) -> None:
+    """The report to ``out_file`` (``--out``) or to stdout."""
+    if out_file is None:
+        stdout.write(text)
+        stdout.flush()
+        return
+    try:
+        out_file.parent.mkdir(parents=True, exist_ok=True)
+        out_file.write_text(text, encoding="utf-8")
+    except OSError as e:
+        raise StatsInputError(f"cannot write --out {out_file}: "
+                              f"{describe_os_error(out_file, e)}") from None
+    echo_err(f"wrote {out_file}")
 
 
 def plot_command(runs: Sequence[Path], *, out_dir: Path | None = None,
@@ -126,7 +145,13 @@ def plot_command(runs: Sequence[Path], *, out_dir: Path | None = None,
         try:
             written, warns = plot_run(run, target)
         except (FileNotFoundError, ValueError) as e:
-            echo_err(f"{ERROR}{run}: {e}")
+            msg = str(e)  # most messages name the run already
+            echo_err(f"{ERROR}{msg if msg.startswith(str(run)) else f'{run}: {msg}'}")
+            continue
+        except OSError as e:  # the plots folder cannot be written
+            where = target if target is not None else run / "plots"
+            echo_err(f"{ERROR}{run}: cannot write the plots to {where}: "
+                     f"{describe_os_error(where, e)}")
             continue
         for w in warns:
             echo_err(WARN + w)

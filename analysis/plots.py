@@ -153,12 +153,13 @@ def plot_run(run: Path, out_dir: Path | None = None) -> tuple[list[Path], list[s
     ts, source = read_timeseries(run)
     summary = _summary(run)
     out = Path(out_dir) if out_dir is not None else run / PLOTS_DIR
-    out.mkdir(parents=True, exist_ok=True)
     warns: list[str] = []
     written: list[Path] = []
     t = _col(ts, "t")
-    if t is None or len(t) == 0:
-        raise ValueError(f"{run}: the time series has no rows (or no 't' column)")
+    if t is None or len(t) == 0:  # before the folder is made: no empty plots/ left behind
+        raise ValueError(f"{run}: the time series has no rows (or no 't' column): nothing "
+                         "to plot")
+    out.mkdir(parents=True, exist_ok=True)
     phase = _col(ts, "phase")
     title = _title(run, summary, source)
     if phase is None:

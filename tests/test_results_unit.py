@@ -1022,3 +1022,26 @@ def test_summary_messages_in_full():
                                          r"None, got 'x'$"):
         tables.summary_table({"status": "fault", "data_gap_s": "x"}, PROV, {},
                              extra_schema=contract.GAP_SCHEMA)
+
+
+def test_recover_on_a_truncated_timeseries_is_one_error_naming_it(tmp_path):
+    """Issue 16 item 8: a truncated consolidated timeseries.parquet (no parts left) made
+    ``recover`` end in a raw ArrowInvalid traceback."""
+    from ramiel_lab.errors import RamielError
+    from ramiel_lab.results import TrialRecorder, recover
+
+    run = tmp_path / "run"
+    with TrialRecorder(run, {"trial_id": "t-1", "trial": "continuous_hop", "backend": "mujoco",
+                             "seed": 0}, "seed: 0\n", background=False, fsync=False) as rec:
+        rec.log({"t": 0.0, "x": 1.0})
+        rec.finish({"status": "completed"})
+    final = run / "timeseries.parquet"
+    final.write_bytes(final.read_bytes()[:40])
+    summary = (run / "summary.parquet").read_bytes()
+    with pytest.raises(RamielError) as e:
+        recover(run)
+    assert e.value.exit_code == 2 and "\n" not in str(e.value)
+    assert str(e.value).startswith("timeseries.parquet is unreadable (truncated or corrupt: "
+                                   "ArrowInvalid")
+    assert "no timeseries.parts/ is left to rebuild it from" in str(e.value)
+    assert (run / "summary.parquet").read_bytes() == summary  # what was recorded is kept

@@ -155,3 +155,57 @@ def test_a_hop_count_that_is_no_count_is_named_and_skipped(tmp_path, value, reas
     assert f"{bad / 'summary.parquet'}: {reason}; the trial is left out of the statistics" \
         in err
     assert not rep["other_trials"]  # not passed off as a trial without hops
+
+
+# --------------------------------------------------------------------------- one-line errors
+# (issue 16 item 8) these were tracebacks, or ignored an option
+
+
+def test_stats_out_is_used_even_when_no_summary_is_readable(tmp_path):
+    killed = tmp_path / "runs" / "t-killed"
+    with TrialRecorder(killed, {"trial_id": "t-killed", "trial": "continuous_hop",
+                                "backend": "mujoco", "seed": 0}, "seed: 0\n",
+                       background=False, fsync=False) as rec:
+        rec.log({"t": 0.0})  # left without a summary: killed
+    out_file = tmp_path / "report.md"
+    out, err = io.StringIO(), io.StringIO()
+    code = stats_command([str(tmp_path / "runs")], out_file=out_file, out=out, err=err)
+    assert code == 2 and out.getvalue() == ""  # it was printed to stdout, --out ignored
+    assert "killed (unrecovered)" in out_file.read_text()
+    assert "no trial summary could be read" in err.getvalue()
+
+
+def test_stats_plots_to_a_folder_that_cannot_be_written_is_one_line(tmp_path):
+    from ramiel_lab.errors import ConfigError
+
+    s = series(tmp_path / "series-a", [1, 2])
+    (tmp_path / "notes").write_text("a file")
+    out = io.StringIO()
+    with pytest.raises(ConfigError) as e:  # the CLI prints it as one line, exit 2
+        stats_command([str(s)], plots_dir=tmp_path / "notes" / "plots", out=out,
+                      err=io.StringIO())
+    assert str(e.value) == (f"--plots {tmp_path / 'notes' / 'plots'} cannot be written: "
+                            f"{str(tmp_path / 'notes')!r} is a file, not a folder")
+    assert out.getvalue() == ""  # refused before the report
+    with pytest.raises(ConfigError, match=r"^--out .* cannot be written: .* is a file"):
+        stats_command([str(s)], out_file=tmp_path / "notes" / "r.md", out=out,
+                      err=io.StringIO())
+
+
+def test_plot_of_a_trial_with_zero_rows_says_so_and_leaves_no_folder(tmp_path):
+    from ramiel_lab_analysis.commands import plot_command
+
+    run = tmp_path / "t-empty"
+    with TrialRecorder(run, {"trial_id": "t-empty", "trial": "continuous_hop",
+                             "backend": "mujoco", "seed": 0}, "seed: 0\n",
+                       background=False, fsync=False) as rec:
+        rec.finish({"status": "aborted"})
+    assert pq.read_metadata(run / "timeseries.parquet").num_rows == 0
+    err = io.StringIO()
+    assert plot_command([run], out=io.StringIO(), err=err) == 2
+    assert err.getvalue() == (f"ramiel-lab: error: {run}: the time series has no rows (or no "
+                              "'t' column): nothing to plot\n")
+    assert not (run / "plots").exists()
+    assert plot_command([run], out_dir=tmp_path / "out", out=io.StringIO(),
+                        err=io.StringIO()) == 2
+    assert not (tmp_path / "out").exists()
