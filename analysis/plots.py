@@ -272,8 +272,9 @@ def _short_labels(groups: Sequence[Mapping[str, Any]]) -> tuple[list[str], str]:
     def parts(g: Mapping[str, Any]) -> list[tuple[str, str]]:
         k = g["key"]
         out = [("side", k["side"] or "")]
+        prefix = {"robot_instance": "robot ", "plant": "plant "}
         out += [(d, SOURCE_LABELS.get(k[d], k[d]) if d == "event_source" else
-                 (f"robot {k[d]}" if d == "robot_instance" else str(k[d])))
+                 f"{prefix.get(d, '')}{k.get(d, 'unknown')}")
                 for d in GROUP_DIMENSIONS]
         out += [(key, f"{key}={v}") for key, v in (k.get("by") or {}).items()]
         return out
