@@ -695,7 +695,7 @@ def test_rows_held_back_by_a_full_disk_are_written_when_the_reserve_is_freed(tmp
     run = tmp_path / "run"
     rec = _rec(run)
     logged, _ = _fill(rec, np.random.default_rng(2), after_full=30)
-    with pytest.raises(recorder.DiskFullError, match=r"summary written \(status fault\)"):
+    with pytest.raises(recorder.DiskFullError, match=r"summary written \(status completed\)"):
         rec.finish({"status": "completed"})
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]
     assert _rows_on_disk(run) == logged  # the part that failed was kept, not dropped

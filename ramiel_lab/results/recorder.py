@@ -735,7 +735,9 @@ class TrialRecorder:
             self._write_disk_full_marker(summary_ok)
         self._release()
         if self._disk_full is not None:
-            raise DiskFullError(self._disk_full_report(summary_ok, merged)) from self._disk_full
+            status = table.column("status")[0].as_py()
+            raise DiskFullError(self._disk_full_report(summary_ok, merged, status)) \
+                from self._disk_full
         return self.run_dir
 
     def _write_unless_full(self, write: Callable[[], Any]) -> bool:
@@ -785,11 +787,11 @@ class TrialRecorder:
             with contextlib.suppress(OSError):
                 write_file(self.run_dir / DISK_FULL_FILE, b"", fsync=False)
 
-    def _disk_full_report(self, summary_ok: bool, merged: bool) -> str:
+    def _disk_full_report(self, summary_ok: bool, merged: bool, status: str) -> str:
         lost = len(self._buf)
         bits = [self._disk_full_text()]
         if summary_ok:
-            bits.append("summary written (status fault" +
+            bits.append(f"summary written (status {status}" +
                         (f", {lost} rows not recorded counted in it)" if lost else ")"))
         else:
             bits.append("the summary could not be written" +
