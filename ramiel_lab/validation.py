@@ -226,8 +226,11 @@ def seed_number(cfg: Any, key: str) -> int:
         if not math.isfinite(f) or f != int(f):
             raise ConfigError(f"{key}={_fmt(v)} must be {rng}")
         x = int(f)
-    if not 0 <= x <= MAX_SEED:
-        raise ConfigError(f"{key}={_fmt(v)} must be {rng}")
+    if x < 0:
+        raise ConfigError(f"{key}={_fmt(v)} must be >= 0 (an integer up to 2**63 - 1)")
+    if x > MAX_SEED:
+        raise ConfigError(f"{key}={_fmt(v)} must be <= {MAX_SEED} (2**63 - 1: seeds are "
+                          "stored as int64)")
     return x
 
 

@@ -251,8 +251,9 @@ def test_run_trial_refuses_a_bad_record_before_writing(tmp_path):
 @pytest.mark.parametrize("override, needle", [
     # 2**63 passed (a float rounds it to 2**63 - 1), ran the trial, then the int64
     # summary column overflowed
-    ("seed=9223372036854775808", "seed=9223372036854775808 must be an integer in [0, "),
-    ("seed=-1", "seed=-1 must be an integer in [0, "),
+    ("seed=9223372036854775808", "seed=9223372036854775808 must be <= 9223372036854775807 "
+     "(2**63 - 1: seeds are stored as int64)"),
+    ("seed=-1", "seed=-1 must be >= 0"),
     ("robot.instance.seed=9223372036854775808", "robot.instance.seed=9223372036854775808"),
     # 1 Hz ran the jig routine and was blamed on the calibration ("check pose not
     # recovered"); the rate is named instead
