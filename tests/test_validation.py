@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -241,3 +242,114 @@ def test_run_trial_refuses_a_bad_record_before_writing(tmp_path):
     with pytest.raises(CalibrationError, match="wire_path_at_jig_m"):
         run_trial(cfg, echo=lambda s: None)
     assert not runs.exists() or not any(runs.iterdir())
+
+
+# --------------------------------------------------------------------------- unbounded inputs
+# (issue 16 item 3) values that passed validation and then ran away or failed late
+
+
+@pytest.mark.parametrize("override, needle", [
+    # 2**63 passed (a float rounds it to 2**63 - 1), ran the trial, then the int64
+    # summary column overflowed
+    ("seed=9223372036854775808", "seed=9223372036854775808 must be <= 9223372036854775807 "
+     "(2**63 - 1: seeds are stored as int64)"),
+    ("seed=-1", "seed=-1 must be >= 0"),
+    ("robot.instance.seed=9223372036854775808", "robot.instance.seed=9223372036854775808"),
+    # 1 Hz ran the jig routine and was blamed on the calibration ("check pose not
+    # recovered"); the rate is named instead
+    ("control_rate_hz=1", "control_rate_hz=1.0 must be in [100, 10000] Hz"),
+    ("control_rate_hz=1e9", "control_rate_hz=1000000000.0 must be in [100, 10000] Hz"),
+    # a huge sensor rate made the simulated T265 queue samples without end (a hang)
+    ("plant.sensors.t265_rate_hz=1e12", "plant.sensors.t265_rate_hz=1000000000000.0 must be "
+     "in (0, 10000] Hz"),
+    ("plant.sensors.imu_rate_hz=20000", "plant.sensors.imu_rate_hz=20000.0 must be in "
+     "(0, 10000] Hz"),
+])
+def test_unbounded_values_are_refused_naming_the_key(override, needle):
+    with pytest.raises(ConfigError) as e:
+        validate_config(compose_config(["trial=continuous_hop", override]))
+    assert needle in str(e.value), str(e.value)
+
+
+def test_the_largest_int64_seed_is_accepted():
+    validate_config(compose_config(["trial=continuous_hop", "seed=9223372036854775807"]))
+    validate_config(compose_config(["trial=continuous_hop", "control_rate_hz=500"]))
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "fifo", "dir-of-fifo"])
+def test_a_calibration_path_that_is_not_a_regular_file_is_refused(tmp_path, special):
+    """``calibration=/dev/zero`` read until the OOM killer ended it (~20 GB); a FIFO would
+    block forever in open()."""
+    import os
+
+    if special == "/dev/zero":
+        path = Path("/dev/zero")
+    else:
+        fifo = tmp_path / ("calibration.json" if special == "dir-of-fifo" else "cal.json")
+        os.mkfifo(fifo)
+        path = tmp_path if special == "dir-of-fifo" else fifo
+    with pytest.raises(CalibrationError, match="is not a regular file"):
+        calib.Calibration.from_file(path)
+
+
+def test_a_huge_calibration_file_is_refused_without_reading_it_all(tmp_path):
+    p = tmp_path / "big.json"
+    with open(p, "wb") as f:  # sparse: 4 GB claimed, nothing on disk
+        f.truncate(4 * 2**30)
+    with pytest.raises(CalibrationError, match=r"larger than 1000000 bytes"):
+        calib.Calibration.from_file(p)
+
+
+def test_the_calibration_config_is_the_trials_own_but_the_trial():
+    """Issue 16 item 4: the automatic calibration copied robot, backend, rate, seed and
+    results root, not ``plant``, so a ``plant=lab`` trial was calibrated on the ideal
+    plant. Every group and key comes from the trial's own config now, except the ones
+    that belong to the run (the trial choice, series id, viewer, calibration path)."""
+    from omegaconf import OmegaConf
+
+    from ramiel_lab.runner import RUN_ONLY_KEYS
+
+    cfg = compose_config(["trial=continuous_hop", "plant=lab", "plant.anchor_error_m=0.015",
+                          "plant.sensors.current_noise_a=0.2", "estimator.madgwick_beta=0.05",
+                          "controller.pretension_n=12", "backend.settle_time_s=0.3",
+                          "control_rate_hz=500", "seed=4", "viewer=true",
+                          "calibration=/somewhere/cal.json"])
+    sub = cfg_with_trial(cfg, "calibration")
+    assert sub.trial.name == "calibration" and cfg.trial.name == "continuous_hop"
+    assert sub.plant.name == "lab" and sub.plant.anchor_error_m == 0.015
+    assert sub.plant.sensors.current_noise_a == 0.2
+    for key in cfg:
+        if key not in RUN_ONLY_KEYS:
+            assert OmegaConf.to_container(sub[key]) == OmegaConf.to_container(cfg[key]) \
+                if OmegaConf.is_config(cfg[key]) else sub[key] == cfg[key], key
+    assert (sub.viewer, sub.calibration) == (False, "latest")
+    sub.plant.anchor_error_m = 0.0  # a copy: the trial's own config is untouched
+    assert cfg.plant.anchor_error_m == 0.015
+    validate_config(sub)
+
+
+def test_the_simulated_instance_key_names_the_plant():
+    from ramiel_lab.backend import instance_key
+    from ramiel_lab.registry import load_backend
+
+    sim = load_backend("mujoco")
+
+    def key(*ov: str) -> str:
+        cfg = compose_config(["trial=continuous_hop", *ov])
+        return instance_key(sim, robot_params(cfg.robot), cfg.plant)
+
+    assert key() == "mujoco-ramiel-instance0"  # the default plant: records made so far fit
+    assert key("plant=ideal") == key()
+    lab, off = key("plant=lab"), key("plant.anchor_error_m=0.015")
+    assert re.fullmatch(r"mujoco-ramiel-instance0-lab-[0-9a-f]{8}", lab)
+    assert re.fullmatch(r"mujoco-ramiel-instance0-ideal-[0-9a-f]{8}", off)
+    keys = {key(), lab, off, key("plant=lab", "plant.anchor_error_m=0.015"),
+            key("plant.sensors.t265_rate_hz=100"), key("robot.instance.seed=3", "plant=lab")}
+    assert len(keys) == 6  # two plants never share a calibration
+    assert key("plant=lab") == lab  # and the same plant always finds its own
+
+    class Robot(sim):  # type: ignore[misc,valid-type]
+        is_simulation = False  # the real robot is the plant: the key ignores cfg.plant
+
+    cfg = compose_config(["plant=lab"])
+    assert instance_key(Robot, robot_params(cfg.robot), cfg.plant) == "mujoco-ramiel"
