@@ -15,6 +15,7 @@ the ``rng`` the trial passes in.
 from __future__ import annotations
 
 import collections
+import math
 from typing import Any
 
 import mujoco
@@ -35,7 +36,7 @@ from ramiel_lab.sensing import RopeForceEstimator
 
 from .config import MujocoBackendConfig
 from .model import ModelIndex, build_spec, model_hash, scene_xml
-from .plant import Plant, plant_robot
+from .plant import Plant, _as_index, plant_robot
 from .sensors import SensorModel
 
 _START_POSES = ("seated",)
@@ -97,7 +98,10 @@ class MujocoBackend(Backend):
         if cfg.start_pose not in _START_POSES:
             raise ConfigError(f"backend.start_pose: {cfg.start_pose!r} not in {_START_POSES}")
         self.n_substeps = n
+        self._check_warnings = bool(cfg.check_warnings)
         self.current_limits_a = robot.current_limits_a
+        # the clamp's constants as floats (physics_steps runs it in every physics step)
+        self._emf = (float(robot.i_emf_per_mps), float(robot.i_max_a), float(robot.i_stall_a))
         self.gear = robot.wire_force_per_amp_n  # N of wire force per A
         self.breaking_tension_n = float(robot.cfg.wire.breaking_tension_n)
         m = robot.cfg.motor
@@ -138,6 +142,8 @@ class MujocoBackend(Backend):
         self.xml_hash = model_hash(spec.to_xml())
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model, self.plant_robot)
+        self._dof_ix = _as_index(self.idx.spool_dof)
+        self._tadr_ix = _as_index(self.idx.tension_adr)
         self.sensors.draw_biases()
         # per-trial disturbances (drawn only when enabled: plant=ideal draws nothing)
         self.plant = Plant(self.plant_cfg, self.model, self.idx, self.plant_robot, self.rng)
@@ -506,27 +512,37 @@ class MujocoBackend(Backend):
 
     def physics_steps(self, n: int) -> None:
         """Advance ``n`` physics steps with the current command (the torque-speed clamp in
-        every step); leaves the data forward-consistent. Used by ``step()`` and tests."""
-        m, d, ix = self.model, self.data, self.idx
-        dof, tadr = ix.spool_dof, ix.tension_adr
-        req = self._cmd_current
-        limits = self.current_limits_a
-        cur = self._applied_current
-        plant = self.plant
+        every step); leaves the data forward-consistent. Used by ``step()`` and tests.
+
+        The per-step clamp is :meth:`RobotParams.current_limits_a` on Python floats (the
+        same operations; six-element numpy calls cost more than the arithmetic)."""
+        m, d = self.model, self.data
+        qvel, sens = d.qvel, d.sensordata
+        dof, tadr = self._dof_ix, self._tadr_ix
+        req = self._cmd_current.tolist()
+        k_emf, i_max, i_stall = self._emf
+        brk = self.breaking_tension_n
+        plant = self.plant if self.plant is not None and self.plant.active else None
+        cur: list[float] | None = None
         for k in range(n):
-            lo, hi = limits(d.qvel[dof])
-            cur = np.minimum(np.maximum(req, lo), hi)
+            cur = []
+            for r, v in zip(req, qvel[dof].tolist(), strict=True):
+                i_emf = k_emf * v
+                lo = max(-i_max, -i_stall - i_emf)
+                hi = min(i_max, i_stall - i_emf)
+                cur.append(min(max(r, lo), hi))
             d.ctrl[:] = cur
             if plant is not None:
                 plant.apply(d)  # friction, rope compliance, tether (plugins/mujoco/plant.py)
             mujoco.mj_step2(m, d)
-            ten = d.sensordata[tadr]
-            if ten.max() > self.breaking_tension_n:
-                for i in np.flatnonzero(ten > self.breaking_tension_n):
+            if max(sens[tadr].tolist()) > brk:
+                ten = sens[tadr]
+                for i in np.flatnonzero(ten > brk):
                     self.cut_wire(int(i), reason="snapped")
             if k + 1 < n:
                 mujoco.mj_step1(m, d)
-        self._applied_current = cur
+        if cur is not None:
+            self._applied_current = np.array(cur)
         mujoco.mj_forward(m, d)
         self._reading = None  # a new state: the next read() samples the sensors
         self._check_health("physics step")
@@ -590,14 +606,24 @@ class MujocoBackend(Backend):
                 "motor_side_tension_n": p.motor_side_tension_n.copy()}
 
     def _contacts(self) -> tuple[bool, bool]:
+        """(foot on the floor, another robot geom on the floor) from the contact list."""
         d, ix = self.data, self.idx
-        if d.ncon == 0:
+        n = d.ncon
+        if n == 0:
             return False, False
-        g = d.contact.geom[: d.ncon]
-        floor = (g == ix.floor_geom).any(axis=1)
-        other = np.where(g[:, 0] == ix.floor_geom, g[:, 1], g[:, 0])[floor]
-        foot = bool((other == ix.foot_geom).any())
-        body = bool((other != ix.foot_geom).any())
+        floor, foot_g = ix.floor_geom, ix.foot_geom
+        foot = body = False
+        for g0, g1 in d.contact.geom[:n].tolist():  # a few contacts: floats beat numpy
+            if g0 == floor:
+                other = g1
+            elif g1 == floor:
+                other = g0
+            else:
+                continue
+            if other == foot_g:
+                foot = True
+            else:
+                body = True
         return foot, body
 
     def _body_vel_world(self) -> np.ndarray:
@@ -628,9 +654,10 @@ class MujocoBackend(Backend):
     def _check_health(self, what: str) -> None:
         d = self.data
         bad = None
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        # a NaN or inf anywhere makes the sum non-finite (one reduction, not four calls)
+        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
             bad = "non-finite state"
-        elif self.cfg.check_warnings and d.warning.number.any():
+        elif self._check_warnings and d.warning.number.any():
             w = self.warning_counts()
             if w:
                 bad = "MuJoCo warnings " + ", ".join(f"{k}={v}" for k, v in w.items())

@@ -177,24 +177,36 @@ def tether_force_n(attach_m: Any, attach_vel_mps: Any, hang_point_m: Any,
     Zero with ``cfg.enabled`` false."""
     if not cfg.enabled:
         return np.zeros(3)
-    a = np.asarray(attach_m, float)
-    p = np.asarray(hang_point_m, float)
-    rel = p - a
-    r = float(np.linalg.norm(rel))
-    h = float(rel[2])
-    horiz = np.array([rel[0], rel[1], 0.0])
-    d = float(np.linalg.norm(horiz))
+    ax, ay, az = np.asarray(attach_m, float).reshape(3).tolist()
+    vx, vy, vz = np.asarray(attach_vel_mps, float).reshape(3).tolist()
+    px, py, pz = np.asarray(hang_point_m, float).reshape(3).tolist()
+    return np.array(_tether_force_xyz(ax, ay, az, vx, vy, vz, px, py, pz, cfg))
+
+
+def _tether_force_xyz(ax: float, ay: float, az: float, vx: float, vy: float, vz: float,
+                      px: float, py: float, pz: float,
+                      cfg: TetherConfig) -> tuple[float, float, float]:
+    """:func:`tether_force_n` (enabled) on floats: it runs in every physics step, where
+    numpy on 3-vectors costs about a microsecond a call."""
+    rx, ry, h = px - ax, py - ay, pz - az
+    r = math.sqrt(rx * rx + ry * ry + h * h)
+    d = math.sqrt(rx * rx + ry * ry)
     w = cfg.mass_kg_per_m * G_MPS2
     s = min(max(0.5 * (cfg.length_m - h), 0.0), cfg.length_m)
-    f = np.array([0.0, 0.0, -w * s])
+    fx, fy, fz = 0.0, 0.0, -w * s
     if d > 1e-9:
-        f += 0.5 * w * d * horiz / d
+        k = 0.5 * w * d
+        fx += k * rx / d
+        fy += k * ry / d
     if r > cfg.length_m and r > 1e-9:
-        u = rel / r
-        r_dot = -float(np.dot(np.asarray(attach_vel_mps, float), u))  # + = moving away
+        ux, uy, uz = rx / r, ry / r, h / r
+        r_dot = -(vx * ux + vy * uy + vz * uz)  # + = moving away
         pull = cfg.stiffness_n_per_m * (r - cfg.length_m) + cfg.damping_ns_per_m * r_dot
-        f += max(pull, 0.0) * u
-    return f
+        if pull > 0.0:
+            fx += pull * ux
+            fy += pull * uy
+            fz += pull * uz
+    return fx, fy, fz
 
 
 def cable_contact_force_n(t_since_landing_s: float, amplitude_n: float,
@@ -248,6 +260,15 @@ def tether_swing_frequency_hz(cfg: TetherConfig) -> float:
 
 
 # --------------------------------------------------------------------------- in a simulation
+
+
+def _as_index(ids: np.ndarray) -> slice | np.ndarray:
+    """``ids`` as a slice when they are consecutive (indexing with it is a view and
+    several times cheaper than fancy indexing), else the ids themselves."""
+    a = np.asarray(ids, int).reshape(-1)
+    if a.size and np.array_equal(a, np.arange(a[0], a[0] + a.size)):
+        return slice(int(a[0]), int(a[0]) + int(a.size))
+    return a
 
 
 @dataclass
@@ -325,6 +346,23 @@ class Plant:
         self.motor_side_tension_n = np.zeros(N_WIRES)
         self.active = bool(self.friction.enabled or self.rope.compliance_enabled
                            or self.tether.enabled)
+        # per-step constants (apply()): slices where the ids are contiguous (views, not
+        # copies), floats where numpy scalars would cost
+        self._tadr = _as_index(idx.tension_adr)
+        self._sdof = _as_index(idx.spool_dof)
+        self._sq = _as_index(idx.spool_qpos)
+        self._ten = _as_index(idx.tendon)
+        self._fric_on = bool(self.friction.enabled)
+        fr = self.friction
+        self._fric_consts = (float(fr.mu * fr.wrap_angle_rad), float(fr.smooth_speed_mps),
+                             float(fr.viscous_ns_per_m), float(fr.coulomb_n))
+        self._base_damping_l = [float(x) for x in self.base_damping]
+        self._invweight_l = [float(x) for x in self.invweight]
+        self._zero3 = np.zeros(3)
+        self._attach_l = tuple(float(x) for x in self.attach_body_m)
+        self._hang_l = tuple(float(x) for x in self.draws.hang_point_m)
+        self._swing = (tuple(self.draws.swing_amplitude_n.tolist()),
+                       tuple(self.draws.swing_phase_rad.tolist()))
 
     def reset(self, data: mujoco.MjData) -> None:
         """Remove the plant's own forces and model edits (after ``mj_resetData``, which
@@ -349,60 +387,130 @@ class Plant:
         data.qfrc_applied[:] -= self._qfrc
         self._qfrc[:] = 0.0
 
+    def _bind(self, data: mujoco.MjData) -> None:
+        """Per-step views of ``data``/``model`` and the constants of :meth:`apply` as
+        Python floats: it runs in every physics step (2 kHz), where each numpy call on a
+        six-vector and each config attribute costs about a microsecond."""
+        m, ix = self.model, self.idx
+        self._data = data
+        self._v_qvel = data.qvel
+        self._v_qpos = data.qpos
+        self._v_sens = data.sensordata
+        self._v_tenlen = data.ten_length
+        self._v_damp = m.dof_damping
+        self._v_solref = m.tendon_solref_lim
+        self._v_xpos = data.xpos
+        self._v_xmat = data.xmat
+
     def _update_rope(self, data: mujoco.MjData) -> None:
         ix = self.idx
         path = data.ten_length[ix.tendon] - ix.d0_m - data.qpos[ix.spool_qpos]
         self.model.tendon_solref_lim[ix.tendon] = rope_solref(
             path, self.max_tension_n, self.rope, self.invweight)
 
+    def _rope_solref_rows(self, path_m: list[float]) -> list[list[float]]:
+        """:func:`rope_solref` for six free lengths, in floats (the same operations in the
+        same order)."""
+        kmax = self.max_tension_n
+        elong = self.rope.elongation_at_max_tension
+        zeta2 = 2.0 * self.rope.damping_ratio
+        keep = 1.0 - ROPE_IMPEDANCE
+        rows = []
+        for p, a in zip(path_m, self._invweight_l, strict=True):
+            k = kmax / (elong * (p if p > _MIN_ROPE_PATH_M else _MIN_ROPE_PATH_M))
+            c = zeta2 * math.sqrt(k / a)
+            rows.append([-k * keep * a, -c * a])
+        return rows
+
     def apply(self, data: mujoco.MjData) -> None:
-        """Per physics step, between ``mj_step1`` and ``mj_step2``."""
+        """Per physics step, between ``mj_step1`` and ``mj_step2``.
+
+        Written on Python floats with cached views (one call per physics step); the
+        arithmetic is that of :func:`rope_solref`, :func:`transit_friction_force_n`,
+        :func:`transit_friction_slope_ns_per_m`, :func:`capstan_ratio` and
+        :func:`tether_force_n` (tests/test_plant.py checks them against each other)."""
         if not self.active:
             return
-        m, ix = self.model, self.idx
-        new = np.zeros(m.nv)
+        if data is not getattr(self, "_data", None):
+            self._bind(data)
+        ix = self.idx
+        tadr, sdof, sq, ten_ix = self._tadr, self._sdof, self._sq, self._ten
         if self.rope.compliance_enabled:
-            self._update_rope(data)
-        tension = data.sensordata[ix.tension_adr]  # rope force at the leg, last step
-        v = data.qvel[ix.spool_dof]
-        if self.friction.enabled:
-            f = transit_friction_force_n(tension, v, self.friction)
-            slope = transit_friction_slope_ns_per_m(tension, v, self.friction)
-            # MuJoCo's passive force of this step used the damping set last step; add it
-            # back so the net force is f, and hand the new slope to the implicit integrator
-            prev = m.dof_damping[ix.spool_dof] - self.base_damping
-            new[ix.spool_dof] = f + prev * v
-            m.dof_damping[ix.spool_dof] = self.base_damping + slope
-            self.motor_side_tension_n = tension * capstan_ratio(v, self.friction)
+            tl = self._v_tenlen[ten_ix].tolist()
+            s = self._v_qpos[sq].tolist()
+            d0 = ix.d0_m
+            self._v_solref[ten_ix] = self._rope_solref_rows(
+                [(a - d0) - b for a, b in zip(tl, s, strict=True)])
+        tension = self._v_sens[tadr].tolist()  # rope force at the leg, last step
+        new = np.zeros(self.model.nv)
+        if self._fric_on:
+            v_l = self._v_qvel[sdof].tolist()
+            mt, vs, cv, fc = self._fric_consts
+            base = self._base_damping_l
+            prev_damp = self._v_damp[sdof].tolist()
+            force, damp, motor = [], [], []
+            for t_raw, v, b, pd in zip(tension, v_l, base, prev_damp, strict=True):
+                t = t_raw if t_raw > 0.0 else 0.0
+                th = math.tanh(v / vs)
+                e = math.exp(mt * th)  # capstan ratio T_motor / T_leg
+                f = -t * (e - 1.0) - cv * v - fc * th
+                slope = (t * mt * e + fc) * (1.0 - th * th) / vs + cv
+                # MuJoCo's passive force of this step used the damping set last step; add
+                # it back so the net force is f, and hand the new slope to the implicit
+                # integrator
+                force.append(f + (pd - b) * v)
+                damp.append(b + slope)
+                motor.append(t_raw * e)
+            new[sdof] = force
+            self._v_damp[sdof] = damp
+            self.motor_side_tension_n = np.array(motor)
         else:
-            self.motor_side_tension_n = tension.copy()
+            self.motor_side_tension_n = np.array(tension)
         if self.tether.enabled:
-            xmat = data.xmat[ix.body].reshape(3, 3)
-            point = data.xpos[ix.body] + xmat @ self.attach_body_m
-            vel = data.qvel[ix.root_dof:ix.root_dof + 3]  # free joint: world, body origin
-            ft = tether_force_n(point, vel, self.draws.hang_point_m, self.tether)
-            ph = self.swing_omega * float(data.time) + self.draws.swing_phase_rad
-            ft[:2] += self.draws.swing_amplitude_n * np.sin(ph)
-            if self.draws.contact_amplitude_n > 0.0:
-                if self.landing.step(float(data.time), self._foot_contact(data),
-                                     float(vel[2])):
-                    self.landing_t = float(data.time)
-                    self.landings += 1
-                ft += cable_contact_force_n(float(data.time) - self.landing_t,
-                                            self.draws.contact_amplitude_n,
-                                            self.draws.contact_direction, self.tether)
-            self.tether_force_n = ft
-            mujoco.mj_applyFT(m, data, ft, np.zeros(3), point, ix.body, new)
+            self._apply_tether(data, new)
         data.qfrc_applied[:] += new - self._qfrc
         self._qfrc = new
 
+    def _apply_tether(self, data: mujoco.MjData, new: np.ndarray) -> None:
+        ix = self.idx
+        b = ix.body
+        # attachment point = body origin + R · attach (floats: once per physics step)
+        x0, x1, x2, x3, x4, x5, x6, x7, x8 = self._v_xmat[b].tolist()
+        o0, o1, o2 = self._v_xpos[b].tolist()
+        c0, c1, c2 = self._attach_l
+        ax = o0 + (x0 * c0 + x1 * c1 + x2 * c2)
+        ay = o1 + (x3 * c0 + x4 * c1 + x5 * c2)
+        az = o2 + (x6 * c0 + x7 * c1 + x8 * c2)
+        r0 = ix.root_dof
+        vx, vy, vz = self._v_qvel[r0:r0 + 3].tolist()  # free joint: world, body origin
+        px, py, pz = self._hang_l
+        fx, fy, fz = _tether_force_xyz(ax, ay, az, vx, vy, vz, px, py, pz, self.tether)
+        t_s = float(data.time)
+        (a0, a1), (p0, p1) = self._swing
+        fx += a0 * math.sin(self.swing_omega * t_s + p0)
+        fy += a1 * math.sin(self.swing_omega * t_s + p1)
+        ft = np.array([fx, fy, fz])
+        if self.draws.contact_amplitude_n > 0.0:
+            if self.landing.step(t_s, self._foot_contact(data), vz):
+                self.landing_t = t_s
+                self.landings += 1
+            if 0.0 <= t_s - self.landing_t < self.tether.contact_duration_s:
+                ft += cable_contact_force_n(t_s - self.landing_t,
+                                            self.draws.contact_amplitude_n,
+                                            self.draws.contact_direction, self.tether)
+        self.tether_force_n = ft
+        mujoco.mj_applyFT(self.model, data, ft, self._zero3, np.array([ax, ay, az]), b, new)
+
     def _foot_contact(self, data: mujoco.MjData) -> bool:
         """The foot touches the floor (the physics' contact list)."""
-        if data.ncon == 0:
+        n = data.ncon
+        if n == 0:
             return False
-        g = data.contact.geom[: data.ncon]
         f, ft = self.idx.floor_geom, self.idx.foot_geom
-        return bool((((g[:, 0] == f) & (g[:, 1] == ft)) | ((g[:, 1] == f) & (g[:, 0] == ft))).any())
+        for g0, g1 in data.contact.geom[:n].tolist():
+            if (g0 == f and g1 == ft) or (g1 == f and g0 == ft):
+                return True
+        return False
 
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {
