@@ -11,8 +11,10 @@ and averaged, so a change of machine load during the run shows in both.
 Printed (notes): the loop's wall time over the floor's (target <= 3x), real-time factor
 ``duration_s / wall_time_s`` and the logging share: the trial's per-tick log calls
 (``_log``: row dict, ``TrialContext.log_tick``, ``TrialRecorder.log``) plus the recorder's
-part writes (``_flush_once``, on its writer thread), over the trial's wall time
-(target <= 10 %). Rows: per tick, the loop and the floor [µs].
+part writes (``_flush_once``, on its writer thread), over the loop's CPU time (the
+trial's thread plus the writer's; target <= 10 %). The loop/floor ratio is given in wall
+time (the issue's definition) and in CPU time (far less sensitive to other processes).
+Rows: per tick, the loop and the floor [µs].
 
 The calibration each trial needs is run first (not timed). ``python -m benchmarks
 closed_loop``; the machine is shared: compare the ratios, and state ``uptime``.
@@ -119,7 +121,7 @@ def _one(plant: str, root: Path) -> dict[str, float]:
     floor_cpu_s = 0.5 * (pre_cpu / n_pre * n_steps + post_cpu)
     ticks = round(duration_s * float(cfg.control_rate_hz))
     return {"duration_s": duration_s, "wall_s": wall_s, "floor_s": floor_s,
-            "n_steps": n_steps, "ticks": ticks, "log_s": log_t.total_s,
+            "n_steps": n_steps, "ticks": ticks, "log_s": log_t.cpu_s,
             "write_s": write_t.cpu_s, "status": s["status"], "hops": s["hop_count"],
             # CPU time: the trial's thread plus the writer's; much less sensitive to the
             # load of a shared machine than wall time
@@ -137,7 +139,9 @@ def run() -> list[Row]:
         for plant in ("ideal", "lab"):
             r = _one(plant, Path(tmp))
             ratio = r["wall_s"] / r["floor_s"]
-            log_share = (r["log_s"] + r["write_s"]) / r["wall_s"]
+            # in CPU time: the wall time of a short call on a loaded machine is mostly
+            # the time the thread waited for a core
+            log_share = (r["log_s"] + r["write_s"]) / r["loop_cpu_s"]
             cpu_ratio = r["loop_cpu_s"] / r["floor_cpu_s"]
             per_tick_us = 1e6 * r["wall_s"] / r["ticks"]
             floor_tick_us = 1e6 * r["floor_s"] / r["ticks"]
@@ -152,8 +156,9 @@ def run() -> list[Row]:
                 f"{r['n_steps']} mj_step -> loop/floor {ratio:.2f}x (target <= "
                 f"{TARGET_RATIO:g}x: {'MET' if ratio <= TARGET_RATIO else 'NOT MET'}; in CPU "
                 f"time {cpu_ratio:.2f}x); "
-                f"logging {100 * log_share:.1f} % of the loop (rows "
-                f"{r['log_s']:.2f} s + part writes {r['write_s']:.2f} s CPU; target <= "
+                f"logging {100 * log_share:.1f} % of the loop's CPU time (rows "
+                f"{r['log_s']:.2f} s + part writes {r['write_s']:.2f} s of "
+                f"{r['loop_cpu_s']:.2f} s; target <= "
                 f"{100 * TARGET_LOG_SHARE:g} %: "
                 f"{'MET' if log_share <= TARGET_LOG_SHARE else 'NOT MET'})")
     _notes.append("load average at the end (1, 5, 15 min): "

@@ -38,7 +38,9 @@ from .results.contract import EVENT_COLUMNS
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
               min_stance_s: float) -> np.ndarray:
-    g = on_ground.copy()
+    # on lists: element access on numpy arrays costs ~100 ns each, and this walks every tick
+    g = np.asarray(on_ground, bool).tolist()
+    t = np.asarray(t, float).tolist()
     # fill short flights (False runs), then short stances (True runs)
     for value, min_len in ((False, min_flight_s), (True, min_stance_s)):
         n = len(g)
@@ -50,11 +52,11 @@ def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
                     j += 1
                 bounded = i > 0 and j < n  # a run touching the ends is kept
                 if bounded and t[j - 1] - t[i] < min_len:
-                    g[i:j] = not value
+                    g[i:j] = [not value] * (j - i)
                 i = j
             else:
                 i += 1
-    return g
+    return np.array(g, bool)
 
 
 def ground_signal(ts: pd.DataFrame, source: Literal["contact", "detector"]) -> np.ndarray:

@@ -42,9 +42,15 @@ class WireKinematics:
         return pts, v, rx, ry, drx, dry, rot
 
     def lengths(self, q: np.ndarray) -> np.ndarray:
-        """g(q): the six wire path lengths [m]."""
-        pts = self._leg_points(q)[0]
-        return np.linalg.norm(pts - self.b, axis=1)
+        """g(q): the six wire path lengths [m]. (Runs every control tick, for the snap
+        detector: Rx(roll) Ry(pitch) written out, the derivative matrices skipped.)"""
+        r, p, s = float(q[0]), float(q[1]), float(q[2])
+        cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+        rot_t = np.array([[cp, sr * sp, -cr * sp], [0.0, cr, sr], [sp, -sr * cp, cr * cp]])
+        v = self.a.copy()
+        v[:, 2] -= s
+        d = v @ rot_t - self.b
+        return np.sqrt(np.add.reduce(d * d, axis=1))
 
     def lengths_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """g(q) (6,) and J_m(q) = dg/dq (6, 3), analytic."""
@@ -105,12 +111,18 @@ class CogModel:
         c = robot.cfg
         m_b, m_l = float(c.body.mass_kg), float(c.leg.mass_kg)
         self._body = m_b * np.array([float(x) for x in c.body.com_m]) / (m_b + m_l)
+        self._body_l = tuple(self._body.tolist())
         self._leg = m_l / (m_b + m_l)
         self._com_z = float(c.leg.com_z_m)
 
     def body_frame_m(self, q: np.ndarray) -> np.ndarray:
-        r, p, s = float(q[0]), float(q[1]), float(q[2])
+        return np.array(self.body_frame_xyz(q))
+
+    def body_frame_xyz(self, q: np.ndarray) -> tuple[float, float, float]:
+        """:meth:`body_frame_m` as three floats (for callers that go on in floats)."""
+        r, p, s = np.asarray(q, float).tolist()[:3]
         cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
         # Rx(r) Ry(p) (0, 0, z): the leg CoM sits on the leg axis
         z = (self._com_z - s) * self._leg
-        return self._body + np.array([sp * z, -sr * cp * z, cr * cp * z])
+        bx, by, bz = self._body_l
+        return bx + sp * z, by + -sr * cp * z, bz + cr * cp * z

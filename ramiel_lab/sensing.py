@@ -90,7 +90,12 @@ class SnapDetector:
 
     def check(self, wire_len_m: np.ndarray, path_est_m: np.ndarray) -> tuple[str, ...]:
         short = np.asarray(path_est_m, float) - np.asarray(wire_len_m, float)
-        self._count = np.where(short > self.shortfall_m, self._count + 1, 0)
+        over = short > self.shortfall_m
+        if not over.any():  # every tick but a snap's: no per-wire work
+            if self._count.any():
+                self._count = np.zeros(N_WIRES, int)
+            return ()
+        self._count = np.where(over, self._count + 1, 0)
         return tuple(f"wire {i} snapped (length signature: {short[i] * 1e3:.0f} mm shorter "
                      f"than its path at the estimated pose)"
                      for i in np.flatnonzero(self._count >= self.n_hold))

@@ -154,6 +154,7 @@ class _HopTrial(ClosedLoopTrial):
         t0 = state.t_s
         q_lo = robot.q_min[:2] + float(c.joint_margin_rad)
         q_hi = robot.q_max[:2] - float(c.joint_margin_rad)
+        (q_lo0, q_lo1), (q_hi0, q_hi1) = q_lo.tolist(), q_hi.tolist()  # floats: every tick
         seated_z = float(robot.cfg.seated_height_m)
         falls = TruthFalls()  # first truth-based fall (simulation), for the final status
         while not ctrl.done:
@@ -180,7 +181,8 @@ class _HopTrial(ClosedLoopTrial):
             if tilt > c.tilt_limit_rad:
                 reason = f"body tilt {tilt:.2f} rad > trial.tilt_limit_rad={c.tilt_limit_rad}"
                 kind = "tilt"
-            elif np.any(state.q[:2] < q_lo) or np.any(state.q[:2] > q_hi):
+            elif ((r_est := float(state.q[0])) < q_lo0 or r_est > q_hi0
+                  or (p_est := float(state.q[1])) < q_lo1 or p_est > q_hi1):
                 reason = (f"joint range exceeded: roll {state.q[0]:+.2f}, pitch "
                           f"{state.q[1]:+.2f} rad (range ±{robot.q_max[0]:.2f})")
                 kind = "joint_range"

@@ -144,6 +144,8 @@ class MujocoBackend(Backend):
         self.idx = ModelIndex.of(self.model, self.plant_robot)
         self._dof_ix = _as_index(self.idx.spool_dof)
         self._tadr_ix = _as_index(self.idx.tension_adr)
+        self._sq_ix = _as_index(self.idx.spool_qpos)
+        self._jq_ix = _as_index(self.idx.joint_qpos)
         self.sensors.draw_biases()
         # per-trial disturbances (drawn only when enabled: plant=ideal draws nothing)
         self.plant = Plant(self.plant_cfg, self.model, self.idx, self.plant_robot, self.rng)
@@ -413,7 +415,7 @@ class MujocoBackend(Backend):
     # ------------------------------------------------------------------ command / step
     def _command(self, cmd: Command) -> AppliedCommand:
         vals = np.asarray(cmd.values, float)
-        if not np.all(np.isfinite(vals)):
+        if not np.isfinite(vals).all():
             self._fault("non-finite command")
         if cmd.mode is CommandMode.TENSION:
             req = vals / self.gear
@@ -422,10 +424,14 @@ class MujocoBackend(Backend):
         else:  # pragma: no cover
             raise ValueError(f"unknown command mode {cmd.mode}")
         # the transport delay: the drives get it command_delay_ticks control ticks later
-        self._pending.append((self._tick + self.command_delay_ticks, np.array(req, float)))
+        self._pending.append((self._tick + self.command_delay_ticks, req))
         req = self._current_due()
-        lo, hi = self.current_limits_a(self.data.qvel[self.idx.spool_dof])
-        cur = np.clip(req, lo, hi)
+        # the torque-speed clamp at the current spool speed (RobotParams.current_limits_a)
+        k_emf, i_max, i_stall = self._emf
+        i_emf = k_emf * self.data.qvel[self._dof_ix]
+        hi = np.minimum(i_max, i_stall - i_emf)
+        lo = np.maximum(-i_max, -i_stall - i_emf)
+        cur = np.minimum(np.maximum(req, lo), hi)
         return AppliedCommand(
             current_a=cur, tension_n=cur * self.gear, clipped=np.abs(cur - req) > 1e-9
         )
@@ -555,11 +561,12 @@ class MujocoBackend(Backend):
             return self._reading
         d, ix, sn = self.data, self.idx, self.sensors
         t = float(d.time)
-        enc, speed = sn.encoders(d.qpos[ix.spool_qpos], d.qvel[ix.spool_dof],
+        sens = d.sensordata
+        enc, speed = sn.encoders(d.qpos[self._sq_ix], d.qvel[self._dof_ix],
                                  self.encoder_offset_m)
         cur = sn.currents(self._applied_current)
-        acc, gyro = sn.imu(t, d.sensordata[ix.acc_adr:ix.acc_adr + 3],
-                           d.sensordata[ix.gyro_adr:ix.gyro_adr + 3])
+        acc, gyro = sn.imu(t, sens[ix.acc_adr:ix.acc_adr + 3],
+                           sens[ix.gyro_adr:ix.gyro_adr + 3])
         cam = sn.t265(t, d.xpos[ix.body], d.xquat[ix.body], self._body_vel_world())
         self._reading = SensorReading(
             t_s=t,
@@ -581,20 +588,23 @@ class MujocoBackend(Backend):
     def truth(self) -> SimTruth:
         """Ground truth at the current state (consistent: data is forward-fresh)."""
         d, ix = self.data, self.idx
-        s = d.qpos[ix.spool_qpos].copy()
+        qpos = d.qpos.copy()  # one copy; the fields below are views of it
+        s = qpos[self._sq_ix]
         foot, body = self._contacts()
+        b = ix.body
         return SimTruth(
-            q=d.qpos[ix.joint_qpos].copy(),
-            qd=d.qvel[ix.joint_dof].copy(),
+            q=qpos[self._jq_ix],
+            qd=d.qvel[ix.joint_dof],
             foot_contact=foot,
-            cog_m=d.subtree_com[ix.body].copy(),
-            body_pos_m=d.xpos[ix.body].copy(),
-            body_quat=d.xquat[ix.body].copy(),
-            wire_tension_n=d.sensordata[ix.tension_adr].copy(),
+            cog_m=d.subtree_com[b].copy(),
+            body_pos_m=d.xpos[b].copy(),
+            body_quat=d.xquat[b].copy(),
+            wire_tension_n=d.sensordata[self._tadr_ix].copy(),
             wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s,
             winding_m=s,
             body_contact=body,
-            snapped=tuple(int(i) for i in np.flatnonzero(self._snapped)),
+            snapped=tuple(int(i) for i in np.flatnonzero(self._snapped)) if self._snapped.any()
+            else (),
             **self._plant_truth(),
         )
 

@@ -391,7 +391,7 @@ class Plant:
         """Per-step views of ``data``/``model`` and the constants of :meth:`apply` as
         Python floats: it runs in every physics step (2 kHz), where each numpy call on a
         six-vector and each config attribute costs about a microsecond."""
-        m, ix = self.model, self.idx
+        m = self.model
         self._data = data
         self._v_qvel = data.qvel
         self._v_qpos = data.qpos

@@ -98,7 +98,7 @@ class SensorModel:
         enc = np.asarray(winding_m, float) + offset_m
         if c.encoder_quantise:
             res = self.encoder_resolution_m
-            enc = np.round(enc / res) * res
+            enc = np.rint(enc / res) * res  # = np.round(., 0), without its wrapper
         if c.encoder_noise_m > 0:
             enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
         speed = np.asarray(winding_speed_mps, float).copy()

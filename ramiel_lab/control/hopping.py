@@ -101,6 +101,12 @@ G = 9.81
 __all__ = ["HopCommand", "HopController", "HopGains", "PhysicsBound", "physics_bound"]
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` for a scalar (np.clip on a scalar costs microseconds,
+    and this runs several times a tick)."""
+    return lo if x < lo else hi if x > hi else x
+
+
 @dataclass
 class HopCommand:
     tau: np.ndarray
@@ -430,20 +436,20 @@ class HopController:
             if self.end_cause is not None and x <= self.seated_slide + g.land_leg_hold_m:
                 # the body sits on its landing legs: hold the seated slide gently (a
                 # pressing foot would drive a trailing leg out along the floor)
-                tau[2] = float(np.clip(g.kp_slide_n_per_m * (self.seated_slide - x)
-                                       - g.kd_slide_ns_per_m * xd,
-                                       -g.land_min_force_n, g.land_min_force_n))
+                tau[2] = _clip(g.kp_slide_n_per_m * (self.seated_slide - x)
+                               - g.kd_slide_ns_per_m * xd,
+                               -g.land_min_force_n, g.land_min_force_n)
         # end-stop guard (any phase): brake hard near the end of the stroke
         room = self.slide_max - x
         if room < g.endstop_guard_m and xd > 0:
             tau[2] = min(tau[2], -g.endstop_k_n_per_m * (g.endstop_guard_m - room)
                          - g.kd_slide_ns_per_m * xd)
-        tau[2] = float(np.clip(tau[2], -g.f_slide_max_n, g.f_slide_max_n))
+        tau[2] = _clip(float(tau[2]), -g.f_slide_max_n, g.f_slide_max_n)
 
         # ---- wire-level speed tracking (slack wires) ---------------------------------
         extra = None
         # only while a wire reads slack (measured tension below the EKF's threshold)
-        if g.k_wire_ns_per_m > 0 and bool(np.any(st.slack)):
+        if g.k_wire_ns_per_m > 0 and bool(np.asarray(st.slack).any()):
             jac = getattr(st, "jac_m", None)
             if jac is None:
                 path, jac = self.kin.lengths_and_jacobian(q)
@@ -465,11 +471,11 @@ class HopController:
         """Gimbal (roll, pitch) that points the leg (down) at horizontal direction
         sine ``s_xy`` in the world, given the body attitude ``rot``."""
         lim = math.sin(self.g.max_foot_angle_rad)
-        sx = float(np.clip(s_xy[0], -lim, lim))
-        sy = float(np.clip(s_xy[1], -lim, lim))
+        sx = _clip(float(s_xy[0]), -lim, lim)
+        sy = _clip(float(s_xy[1]), -lim, lim)
         d_w = np.array([sx, sy, -math.sqrt(max(1.0 - sx * sx - sy * sy, 0.0))])
         d_b = rot.T @ d_w
-        p_des = math.asin(float(np.clip(-d_b[0], -1.0, 1.0)))
+        p_des = math.asin(_clip(-float(d_b[0]), -1.0, 1.0))
         r_des = math.atan2(float(d_b[1]), float(-d_b[2]))
         return np.array([r_des, p_des])
 

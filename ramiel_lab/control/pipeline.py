@@ -106,14 +106,20 @@ def measured_cog_m(cog: CogModel, reading: Any, q: np.ndarray,
     """The world CoG from the robot's own sensors: the T265 pose (brought forward by its
     velocity × ``t265_latency_s``, the lag the lab assumes; 0 = as it comes) and the
     body-frame CoG at the joint estimate ``q``."""
-    pos = np.asarray(reading.body_pos_m, float)
+    px, py, pz = np.asarray(reading.body_pos_m, float).tolist()
     if t265_latency_s > 0:
-        pos = pos + np.asarray(reading.body_vel_mps, float) * t265_latency_s
-    w, x, y, z = np.asarray(reading.body_quat, float)
-    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return pos + rot @ cog.body_frame_m(q)
+        vx, vy, vz = np.asarray(reading.body_vel_mps, float).tolist()
+        px, py, pz = px + vx * t265_latency_s, py + vy * t265_latency_s, pz + vz * t265_latency_s
+    w, x, y, z = np.asarray(reading.body_quat, float).tolist()
+    cx, cy, cz = cog.body_frame_xyz(q)
+    # pos + R(quat) · c, written out (it runs every tick; 3-vector numpy costs more)
+    return np.array([
+        px + ((1 - 2 * (y * y + z * z)) * cx + 2 * (x * y - w * z) * cy
+              + 2 * (x * z + w * y) * cz),
+        py + (2 * (x * y + w * z) * cx + (1 - 2 * (x * x + z * z)) * cy
+              + 2 * (y * z - w * x) * cz),
+        pz + (2 * (x * z - w * y) * cx + 2 * (y * z + w * x) * cy
+              + (1 - 2 * (x * x + y * y)) * cz)])
 
 
 class TensionAllocator:
