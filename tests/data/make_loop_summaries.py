@@ -24,7 +24,9 @@ CASES: list[tuple[str, list[str]]] = [
     ("hop_lab_s2", ["trial=continuous_hop", "seed=2", "plant=lab"]),
     ("hop_lab_s4", ["trial=continuous_hop", "seed=4", "plant=lab"]),
     ("jump_ideal_s0", ["trial=high_jump", "seed=0", "plant=ideal"]),
-    ("stand_lab_s1", ["trial=stand", "seed=1", "plant=lab"]),
+    # (stand under plant=lab ends on the tilt limit itself, 0.250 rad > 0.25 for seeds 0
+    # and 1: the last bit of any arithmetic decides when; a poor regression case)
+    ("stand_ideal_s1", ["trial=stand", "seed=1", "plant=ideal"]),
 ]
 #: summary columns that must not change (wall time, ids and paths do)
 NUMERIC = ["hop_count", "commanded_cog_height_m", "takeoff_cog_height_m",
