@@ -247,8 +247,9 @@ class _HopTrial(ClosedLoopTrial):
         # runs), and the truth's beside it
         cog = state.cog_m if state is not None else _NAN3
         cog_true = tr.cog_m if tr is not None else _NAN3
-        for k, x in zip(_MEM_COG, (*cog, *cog_true), strict=True):
-            mem[k].append(float(x))
+        for k, x in zip(_MEM_COG, [*np.asarray(cog, float).tolist(),
+                                   *np.asarray(cog_true, float).tolist()], strict=True):
+            mem[k].append(x)
         # the true gimbal-centre height (how high the body is; NaN without truth)
         if tr is not None:
             extra = {**extra, "body_z_true": float(tr.body_pos_m[2])}

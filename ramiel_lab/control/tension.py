@@ -140,7 +140,9 @@ class TensionSolver(abc.ABC):
             np.minimum(np.maximum(f, self.f_min, out=f), self.f_max, out=f)
             jf = jac_m.T @ f
             r = jf + tau  # = τ − τ_achieved
-            if float(np.abs(r).max()) <= self.eq_tol:
+            tol = self.eq_tol
+            # = max|r| <= eq_tol on three floats (NaN fails it, as np.abs(r).max() did)
+            if all(-tol <= v <= tol for v in r.tolist()):
                 return TensionSolution(f, np.negative(jf, out=jf), True, "optimal")
 
         if not np.isfinite(float(jac_m.sum()) + float(tau.sum())):

@@ -88,9 +88,17 @@ def madgwick_imu_update(
 # --------------------------------------------------------------------------- angles
 
 
+def _floats4(quat: Any) -> list[float]:
+    """(w, x, y, z) as Python floats (``tolist`` for an array: a generator of float()
+    calls costs more, and these run every tick)."""
+    if isinstance(quat, np.ndarray):
+        return quat.astype(float, copy=False).reshape(4).tolist()
+    return [float(c) for c in quat]
+
+
 def tilt_rad(quat: Any) -> float:
     """Angle between body z and world z [rad], in [0, π]."""
-    w, x, y, z = (float(c) for c in quat)
+    w, x, y, z = _floats4(quat)
     n2 = w * w + x * x + y * y + z * z
     r13 = 2.0 * (x * z + w * y) / n2  # body z in world: third column of R
     r23 = 2.0 * (y * z - w * x) / n2
@@ -100,7 +108,7 @@ def tilt_rad(quat: Any) -> float:
 
 def roll_pitch_rad(quat: Any) -> tuple[float, float]:
     """(roll, pitch) [rad] of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    w, x, y, z = (float(c) for c in quat)
+    w, x, y, z = _floats4(quat)
     n2 = w * w + x * x + y * y + z * z
     r31 = 2.0 * (x * z - w * y) / n2
     r32 = 2.0 * (y * z + w * x) / n2
