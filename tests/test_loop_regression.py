@@ -9,10 +9,11 @@ every height, duration and last-tick estimate or truth within ``ABS_TOL`` (1e-4 
 keep the arithmetic but not always its last bit (Python's ``math.tanh`` for numpy's, a dot
 product summed in another order), and a closed loop carries such differences along:
 measured after the plant/backend rewrite, ``plant=ideal`` reproduced the fixture bit for
-bit and ``plant=lab`` to ~1e-6 m and ~1e-5 N. The tolerances are far below anything a summary
-reports (heights in mm). (``trial=stand`` under ``plant=lab`` was dropped from the
-fixture: seeds 0 and 1 end exactly on the tilt limit, 0.250 rad > 0.25, so the last bit
-decides the tick the trial ends on.)
+bit and ``plant=lab`` to ~1e-6 m and ~1e-5 N (re-measured on the final code: the
+same). The tolerances are far below anything a summary reports (heights in mm).
+(``trial=stand`` under ``plant=lab`` was dropped from the fixture: seeds 0 and 1 end
+exactly on the tilt limit, 0.250 rad > 0.25, so the last bit decides the tick the trial
+ends on.)
 """
 
 from __future__ import annotations
