@@ -139,11 +139,18 @@ def compose_config(overrides: Sequence[str] = (), *,
 
 @contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops a trial the same safe way as Ctrl-C (the CLI installs the same
-    handler at start-up; this is for library callers)."""
-    try:
-        old = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
-    except ValueError:  # not in the main thread
+    """SIGTERM stops a trial the same safe way as Ctrl-C, for library callers that left
+    it at its default (which would kill the process mid-record). A handler the caller
+    installed stays: the CLI's raises already, and a series job's also notes the signal,
+    which decides whether the whole series stops (replacing it made a SIGTERM to a
+    series that runs its jobs in the CLI's process stop only the running trial)."""
+    old = None
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        try:
+            old = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
+        except ValueError:  # not in the main thread
+            pass
+    if old is None:
         yield
         return
     try:

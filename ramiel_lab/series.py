@@ -868,7 +868,10 @@ def run_job(cfg: Any, run_dir: Path, *, series_dir: Path, job_num: int,
         # a Ctrl-C stops the whole series, also when it reached this job first (or only:
         # the trial ran in the CLI's own process); a SIGTERM to one job (a cluster's time
         # limit, a scancel) stops only that trial — unless it came from the CLI itself
-        if (signal.SIGINT in came or (came and in_cli)) and not stop_file.exists():
+        # (in the CLI's process a stop the runner held back while it wrote the record
+        # reaches only ``interrupted``: it is the CLI's stop all the same)
+        stopped_here = bool(came) or bool(out.get("interrupted"))
+        if (signal.SIGINT in came or (stopped_here and in_cli)) and not stop_file.exists():
             with contextlib.suppress(OSError):
                 atomic_write_json(stop_file, {"signal": int(came[0]), "at": _now(),
                                               "pid": os.getpid(), "by": "job"})

@@ -338,6 +338,47 @@ def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
     assert sorted(d.name for d in aside) == sorted(d.name for d in dirs)
 
 
+MODES = {  # launcher overrides -> (seeds, trials running at the stop)
+    "n_jobs=1": (["hydra.launcher.n_jobs=1"], "0,1", 1),  # jobs in the CLI's own process
+    "n_jobs=2": ([TWO], "0,1,2", 2),
+    "submitit_local": (["hydra/launcher=submitit_local"], "0,1", 2),
+}
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("mode", list(MODES))
+def test_a_stop_ends_the_series_in_every_launcher_mode(tmp_path, mode, sig):
+    """Issue 16 item 1: Ctrl-C (SIGINT to the process group, as a terminal sends it) or
+    SIGTERM to the CLI alone (a scheduler's, a ``kill``) stops the whole series whatever
+    the launcher: no queued trial starts, the running ones end aborted with complete
+    records, series.json says stopped, exit 130. With n_jobs=1 joblib runs the jobs in
+    the CLI's own process (the SIGTERM used to stop only the running trial)."""
+    launcher, seeds, running = MODES[mode]
+    p = _start(tmp_path, "-m", *launcher, *LONG, f"seed={seeds}")
+    _wait_running(tmp_path / "runs", running, p)
+    time.sleep(0.3)
+    if sig == "SIGINT":
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        os.kill(p.pid, signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, (out, err)
+    assert "Traceback" not in err + out
+    (series,) = series_dirs(tmp_path / "runs")
+    rec = record(series)
+    assert rec["state"] == "stopped", rec
+    n_jobs = len(seeds.split(","))
+    expected = {"aborted": running} | ({"not_run": n_jobs - running} if n_jobs > running
+                                       else {})
+    assert counts(rec) == expected, (rec, out, err)
+    dirs = trial_dirs(series)
+    assert len(dirs) == running
+    for d in dirs:
+        assert_complete(d)
+        s = summary(d)
+        assert s["status"] == "aborted" and s["status_reason"].startswith("interrupted")
+
+
 # --------------------------------------------------------------------------- submitit, SLURM
 
 
