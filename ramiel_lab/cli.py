@@ -77,55 +77,6 @@ def _valid_keys(e: Any) -> list[str]:
     return []
 
 
-def _validate(argv: list[str], *, check_results: bool = True,
-              check_ranges: bool = True) -> Any:
-    """Compose every job of ``argv`` before Hydra runs and check it, so that a config
-    error is one line and exit 2 instead of Hydra's multi-line report, and so that
-    nothing (not even Hydra's ``.hydra/`` folder) is written for a run that cannot start.
-
-    ``check_results``: also the run's environment (:func:`ramiel_lab.runner.preflight`:
-    results folder, calibration record or room for one) and that Hydra's output folder
-    is not an existing trial or series folder. ``check_ranges=False`` (``--cfg``,
-    ``--help``, ``--info``: nothing runs) only composes, so a bad value can be inspected."""
-    import copy
-
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from omegaconf import DictConfig, OmegaConf
-
-    from .runner import compose_config, preflight, validate_config
-
-    run_args = _parse_run_args(argv)
-    args, first, sweeps, hydra_keys = (run_args.args, run_args.first, run_args.sweeps,
-                                       run_args.hydra_keys)
-    parser = OverridesParser.create()
-    try:
-        cfg = compose_config(first)
-        if not check_ranges:
-            return cfg
-        validate_config(cfg)
-        for i, key, values in sweeps:  # every value of every swept key, one at a time
-            node = OmegaConf.select(cfg, key.lstrip("+~"), default=None)
-            group = key[:1] in "+~" or "/" in key or isinstance(node, DictConfig)
-            for v in values:
-                if group:  # a group choice (or an addition): compose that job
-                    job = compose_config([*first[:i], f"{key}={v}", *first[i + 1:]])
-                else:  # a value: set it on a copy of the first job
-                    job = copy.deepcopy(cfg)
-                    OmegaConf.update(job, key, parser.parse_override(f"{key}={v}").value(),
-                                     merge=False)
-                validate_config(job)
-        if check_results:
-            preflight(cfg, echo=lambda _msg: None)  # its warnings come again in the run
-            if hydra_keys:
-                _check_output_dir(first + [a for a in args.overrides if a.lstrip("+~")
-                                           .startswith("hydra")], multirun=args.multirun)
-    except RamielError as e:
-        fail(str(e), e.exit_code)
-    except Exception as e:  # noqa: BLE001
-        fail(describe_config_error(e))
-    return cfg
-
-
 @dataclass
 class _RunArgs:
     """``ramiel-lab run``'s arguments, parsed as Hydra parses them."""
@@ -136,6 +87,7 @@ class _RunArgs:
     hydra_keys: list[str]  # keys of the hydra.* / hydra/... overrides
     task: list[str]  # the task overrides as given (sweeps unexpanded)
     hydra: list[str]  # the hydra overrides as given
+    task_keys: list[str]  # keys of the task overrides
 
 
 def _parse_run_args(argv: list[str]) -> _RunArgs:
@@ -153,7 +105,7 @@ def _parse_run_args(argv: list[str]) -> _RunArgs:
         parsed = OverridesParser.create().parse_overrides(args.overrides)
     except Exception as e:  # noqa: BLE001 - Hydra's parser raises several types
         fail(describe_config_error(e))
-    out = _RunArgs(args, [], [], [], [], [])
+    out = _RunArgs(args, [], [], [], [], [], [])
     for o in parsed:
         key = o.get_key_element()
         if key.lstrip("+~").startswith("hydra"):
@@ -161,15 +113,130 @@ def _parse_run_args(argv: list[str]) -> _RunArgs:
             out.hydra.append(str(o.input_line))
             continue
         out.task.append(str(o.input_line))
+        out.task_keys.append(key.lstrip("+~"))
         if o.is_sweep_override():
             if not args.multirun:
                 fail(f"{o.input_line!r} is a sweep; add -m to run a series")
             values = list(o.sweep_string_iterator())
+            if not values:
+                fail(f"{o.input_line!r} is an empty sweep: it makes no trial")
             out.first.append(f"{key}={values[0]}")
             out.sweeps.append((len(out.first) - 1, key, values[1:]))
         else:
             out.first.append(str(o.input_line))
     return out
+
+
+@dataclass
+class _Composed:
+    """What the CLI's pre-check composed, for the run to reuse (one composition)."""
+
+    session: Any  # ramiel_lab.hydra_app.HydraSession (close it before Hydra's own main)
+    full: Any  # the first job's config with its hydra node
+    cfg: Any  # the same without it: what the trial gets
+    run_args: _RunArgs
+
+
+#: keys the CLI sets itself: ``series_id`` is the series folder's name (``run -m``)
+_NOT_SETTABLE = {"series_id": "series_id is set by a series (run -m) to its folder's name; "
+                               "it cannot be given (a single run has none)"}
+
+
+def _validate(argv: list[str], *, check_results: bool = True,
+              check_ranges: bool = True) -> _Composed:
+    """Compose every job of ``argv`` before Hydra runs and check it, so that a config
+    error is one line and exit 2 instead of Hydra's multi-line report, and so that
+    nothing (not even Hydra's ``.hydra/`` folder or a series folder) is written for a run
+    that cannot start. Composes with Hydra set up as the run will be (the same search
+    path: ``-cp``, ``-cn``, ``-cd``); the run reuses this composition.
+
+    ``check_results``: also the run's environment (:func:`ramiel_lab.runner.preflight`:
+    results folder, calibration record or room for one), the launcher of a series, and
+    that Hydra's output folder is not an existing trial or series folder.
+    ``check_ranges=False`` (``--cfg``, ``--help``, ``--info``: nothing runs) only
+    composes, so a bad value can be inspected."""
+    import copy
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import DictConfig, OmegaConf
+
+    from .hydra_app import HydraSession
+    from .runner import preflight, validate_config
+
+    run_args = _parse_run_args(argv)
+    args, first, sweeps = run_args.args, run_args.first, run_args.sweeps
+    multirun = bool(args.multirun)
+    parser = OverridesParser.create()
+    try:
+        session = HydraSession(args)
+        full = session.compose(first + run_args.hydra, multirun=multirun)
+        cfg = _task_config(full)
+        out = _Composed(session, full, cfg, run_args)
+        if not check_ranges:
+            return out
+        for key in run_args.task_keys:
+            if key in _NOT_SETTABLE:
+                raise ConfigError(_NOT_SETTABLE[key])
+        if multirun:
+            check_launcher(full.hydra)
+        if check_results:
+            preflight(cfg, echo=lambda _msg: None)  # its warnings come again in the run
+        else:
+            validate_config(cfg)
+        for i, key, values in sweeps:  # every value of every swept key, one at a time
+            node = OmegaConf.select(cfg, key.lstrip("+~"), default=None)
+            group = key[:1] in "+~" or "/" in key or isinstance(node, DictConfig)
+            for v in values:
+                if group:  # a group choice (or an addition): compose that job
+                    job = _task_config(session.compose(
+                        [*first[:i], f"{key}={v}", *first[i + 1:], *run_args.hydra],
+                        multirun=multirun))
+                else:  # a value: set it on a copy of the first job
+                    job = copy.deepcopy(cfg)
+                    OmegaConf.update(job, key, parser.parse_override(f"{key}={v}").value(),
+                                     merge=False)
+                validate_config(job)
+        if check_results and run_args.hydra_keys:
+            _check_output_dir(full.hydra, multirun=multirun)
+    except RamielError as e:
+        fail(str(e), e.exit_code)
+    except Exception as e:  # noqa: BLE001
+        fail(describe_config_error(e))
+    return out
+
+
+def _task_config(full: Any) -> Any:
+    """The config without its ``hydra`` node, as Hydra hands it to the job."""
+    import copy
+
+    from omegaconf import open_dict, read_write
+
+    cfg = copy.deepcopy(full)
+    with read_write(cfg), open_dict(cfg):
+        del cfg["hydra"]
+    return cfg
+
+
+def check_launcher(hydra_cfg: Any) -> None:
+    """What the chosen launcher needs, checked before the series folder is made (the
+    launcher plugins only find out when they start the first job): joblib a worker count
+    other than 0, SLURM its ``srun`` and ``sbatch`` on PATH. Raises ConfigError."""
+    import shutil
+
+    target = str(hydra_cfg.launcher.get("_target_", ""))
+    choice = str(hydra_cfg.runtime.choices.get("hydra/launcher", "") or "")
+    if target.endswith("JoblibLauncher"):
+        n_jobs = hydra_cfg.launcher.get("n_jobs")
+        if n_jobs is not None and int(n_jobs) == 0:
+            raise ConfigError("hydra.launcher.n_jobs=0: the number of parallel workers must "
+                              "be at least 1 (or -1: one per core)")
+    elif target.endswith("SlurmLauncher"):
+        missing = [t for t in ("srun", "sbatch") if shutil.which(t) is None]
+        if missing:
+            raise ConfigError(f"hydra/launcher={choice or 'slurm'} needs SLURM's "
+                              f"{' and '.join(missing)} on PATH (not found): run the series "
+                              "on the cluster's login node, or choose "
+                              "hydra/launcher=joblib or submitit_local")
 
 
 def _pop_resume(argv: list[str]) -> tuple[str | None, list[str]]:
@@ -189,21 +256,19 @@ def _pop_resume(argv: list[str]) -> tuple[str | None, list[str]]:
     return resume, rest
 
 
-def _prepare_series(cfg: Any, argv: list[str], resume: str | None) -> Any:
+def _prepare_series(composed: _Composed, argv: list[str], resume: str | None) -> Any:
     """Create (or find, to resume) the series folder and write its series.json, before
     Hydra starts: the folder and its id are the CLI's, unique even for two series started
     in the same second. One line and exit 2 for a bad resume."""
-    from .runner import compose_config
     from .series import SeriesRun
 
-    ra = _parse_run_args(argv)
+    cfg, ra = composed.cfg, composed.run_args
     sweep_dir = None
     if "hydra.sweep.dir" in ra.hydra_keys:
         if resume is not None:
             fail("give resume=SERIES_DIR or hydra.sweep.dir, not both")
         try:
-            sweep_dir = Path(str(compose_config(ra.first + ra.hydra, return_hydra_config=True)
-                                 .hydra.sweep.dir))
+            sweep_dir = Path(str(composed.full.hydra.sweep.dir))
         except Exception as e:  # noqa: BLE001
             fail(f"hydra.sweep.dir cannot be resolved before the series starts: "
                  f"{describe_config_error(e)}")
@@ -223,15 +288,15 @@ def _prepare_series(cfg: Any, argv: list[str], resume: str | None) -> Any:
         fail(f"cannot create the series folder under {cfg.results_dir}: {e.strerror or e}")
 
 
-def _check_output_dir(overrides: list[str], *, multirun: bool) -> None:
+def _check_output_dir(hydra_cfg: Any, *, multirun: bool) -> None:
     """Refuse an overridden ``hydra.run.dir`` that is an existing trial folder (Hydra would
     overwrite its ``.hydra/`` record before the trial could refuse), or an overridden
-    ``hydra.sweep.dir`` that already holds a series."""
-    from .runner import TRIAL_RECORD_FILES, compose_config
+    ``hydra.sweep.dir`` that already holds a series. ``hydra_cfg``: the composed ``hydra``
+    node."""
+    from .runner import TRIAL_RECORD_FILES
 
     try:
-        hcfg = compose_config(overrides, return_hydra_config=True).hydra
-        out = Path(str(hcfg.sweep.dir if multirun else hcfg.run.dir))
+        out = Path(str(hydra_cfg.sweep.dir if multirun else hydra_cfg.run.dir))
     except Exception:  # noqa: BLE001 - resolved by Hydra at run time (e.g. ${hydra.job...})
         return
     key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
@@ -312,13 +377,15 @@ def run(hydra_args: tuple[str, ...]) -> None:
     if resume is not None and not flags:
         fail(f"resume={resume} resumes a series: add -m (ramiel-lab run -m ... resume=...)")
     series = None
+    composed = None
     if not any(a in ("--shell-completion", "-sc") for a in argv):
-        cfg = _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
-                        check_results=not inspect_only, check_ranges=not inspect_only)
+        composed = _validate([a for a in argv if a not in ("--help", "-h", "--hydra-help")],
+                             check_results=not inspect_only, check_ranges=not inspect_only)
         if flags and not inspect_only:
-            series = _prepare_series(cfg, argv, resume)
-            # the folder goes to Hydra through the environment (any characters)
-            argv = [a for a in argv if not a.lstrip("+").startswith("hydra.sweep.dir=")]
+            series = _prepare_series(composed, argv, resume)
+        if inspect_only:  # Hydra's own main shows it (it sets Hydra up itself)
+            composed.session.close()
+            composed = None
     from .hydra_app import hold_stops_until_the_job_starts, hydra_main, release_held_stops
 
     sys.argv = ["ramiel-lab run", *argv]
@@ -327,14 +394,20 @@ def run(hydra_args: tuple[str, ...]) -> None:
     # line (most are caught above, before Hydra starts), and a bug a plain traceback
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
-        if series is None:
+        if composed is None:  # --cfg, --help, --info, shell completion: nothing runs
             hold_stops_until_the_job_starts()
             hydra_main()
             if release_held_stops():  # e.g. --cfg job: no job ran to act on the stop
                 exit_interrupted()
+        elif series is None:  # one trial, with the config the pre-check composed
+            hold_stops_until_the_job_starts()
+            composed.session.run(composed.full)
         else:
+            # the folder goes to Hydra through the environment (any characters)
+            overrides = [a for a in composed.run_args.args.overrides
+                         if not a.lstrip("+").startswith("hydra.sweep.dir=")]
             with series:
-                hydra_main()
+                composed.session.multirun(overrides)
     except Exception as e:
         from hydra.errors import HydraException
         from omegaconf.errors import OmegaConfBaseException
@@ -402,17 +475,38 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     problem = _path_problem(path)  # before the (slow) model build
     if problem:
         fail(f"cannot write {path}: {problem}")
-    cfg = _validate(list(overrides), check_results=False)
+    composed = _validate(list(overrides), check_results=False)
+    cfg = composed.cfg
     backend_cls = load_backend(cfg.backend.name)
     export = getattr(backend_cls, "export_model", None)
     if export is None:
         fail(f"backend {cfg.backend.name!r} has no model to export")
+    # the plant's keys the exported file holds; any other plant.* override is refused
+    # (the file could not honour it), not silently dropped
+    held = tuple(getattr(backend_cls, "exported_plant_keys", ()))
+    for key in composed.run_args.task_keys:
+        if key == "plant" or key.startswith("plant."):
+            sub = key.partition(".")[2].split(".")[0]
+            if sub and sub not in held:
+                fail(f"model export cannot honour {key}: the exported model holds the robot "
+                     f"as built (plant.{', plant.'.join(held[1:]) or ' none'}); "
+                     f"{key} acts while the simulation runs, not in the MJCF"
+                     if held else f"model export of backend {cfg.backend.name!r} cannot "
+                     f"honour {key}: its exported model holds no plant")
     try:
-        xml = export(cfg.backend, robot_params(cfg.robot))
+        if held:
+            xml = export(cfg.backend, robot_params(cfg.robot), plant=cfg.get("plant"))
+        else:
+            xml = export(cfg.backend, robot_params(cfg.robot))
     except RamielError as e:
         fail(str(e), e.exit_code)
     except ValueError as e:  # the simulator rejects the model built from this robot config
         fail(f"backend {cfg.backend.name!r} cannot build the model from this config: {e}")
+    plant_name = str(cfg.get("plant", {}).get("name", "ideal"))
+    if held and plant_name != "ideal":
+        click.echo(f"note: plant={plant_name}: the file holds the robot as built (masses, "
+                   "inertias, anchors, rotor inertia, landing springs); its friction, rope, "
+                   "tether and sensor models act at run time and are not in it", err=True)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(xml)

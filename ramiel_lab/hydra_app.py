@@ -113,8 +113,8 @@ def _series_job(cfg: DictConfig, run_dir: Path, series_dir: Path, job_num: int) 
     return out
 
 
-@hydra.main(config_path="pkg://ramiel_lab_conf", config_name="config", version_base="1.3")
-def hydra_main(cfg: DictConfig) -> dict | None:
+def run_hydra_job(cfg: DictConfig) -> dict | None:
+    """The task function: one trial (single run), or one job of a series."""
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
@@ -145,3 +145,94 @@ def hydra_main(cfg: DictConfig) -> dict | None:
     if result.refused:
         sys.exit(2)
     return None
+
+
+#: where ``ramiel-lab run`` finds its configs (``-cp`` replaces it, ``-cd`` adds a folder)
+CONFIG_PATH = "pkg://ramiel_lab_conf"
+CONFIG_NAME = "config"
+
+#: Hydra's own entry point, for what only shows (``--cfg``, ``--help``, ``--info``, shell
+#: completion); runs and series go through :class:`HydraSession` (composed once)
+hydra_main = hydra.main(config_path=CONFIG_PATH, config_name=CONFIG_NAME,
+                        version_base="1.3")(run_hydra_job)
+
+
+class HydraSession:
+    """Hydra set up exactly as ``@hydra.main`` sets it up for ``ramiel-lab run``'s flags
+    (``-cp/--config-path``, ``-cn/--config-name``, ``-cd/--config-dir``), so that the CLI's
+    pre-check composes what the run will run, and the run reuses that composition instead
+    of composing again (Hydra's own ``main`` composes twice: once for the mode, once for
+    the run; each composition costs ~0.3 s). Mirrors ``hydra._internal.utils._run_hydra``
+    and ``Hydra.run`` of hydra-core 1.3 (pinned <1.4 in pyproject.toml)."""
+
+    def __init__(self, args: Any) -> None:
+        import os
+
+        from hydra._internal.hydra import Hydra
+        from hydra._internal.utils import (
+            create_automatic_config_search_path,
+            detect_calling_file_or_module_from_task_function,
+            detect_task_name,
+            validate_config_path,
+        )
+        from hydra.core.config_search_path import SearchPathQuery
+        from hydra.core.global_hydra import GlobalHydra
+        from hydra.errors import SearchPathException
+
+        self.config_name: str = args.config_name or CONFIG_NAME
+        config_path = args.config_path if args.config_path is not None else CONFIG_PATH
+        calling_file, calling_module = \
+            detect_calling_file_or_module_from_task_function(run_hydra_job)
+        validate_config_path(config_path)
+        search_path = create_automatic_config_search_path(calling_file, calling_module,
+                                                          config_path)
+        if args.config_dir is not None:
+            config_dir = os.path.abspath(args.config_dir)
+            if not os.path.isdir(config_dir):
+                raise SearchPathException(
+                    f"--config-dir {args.config_dir!r}: no such folder ({config_dir})")
+            search_path.prepend(provider="command-line", path=f"file://{config_dir}",
+                                anchor=SearchPathQuery(provider="schema"))
+        GlobalHydra.instance().clear()  # (a library caller's initialize_config_module)
+        self.hydra = Hydra.create_main_hydra2(task_name=detect_task_name(
+            calling_file, calling_module), config_search_path=search_path)
+
+    def compose(self, overrides: list[str], *, multirun: bool) -> DictConfig:
+        """The whole config (with its ``hydra`` node) for these overrides."""
+        return self.hydra.compose_config(
+            config_name=self.config_name, overrides=_with_mode(overrides, multirun),
+            run_mode=RunMode.MULTIRUN if multirun else RunMode.RUN,
+            with_log_configuration=False)
+
+    def run(self, cfg: DictConfig) -> None:
+        """Run one trial with the config :meth:`compose` made (``multirun=False``)."""
+        from hydra._internal.callbacks import Callbacks
+        from hydra.core.utils import configure_log, run_job
+        from hydra.types import HydraContext
+
+        configure_log(cfg.hydra.hydra_logging, cfg.hydra.verbose)
+        callbacks = Callbacks(cfg)
+        callbacks.on_run_start(config=cfg, config_name=self.config_name)
+        ret = run_job(hydra_context=HydraContext(config_loader=self.hydra.config_loader,
+                                                 callbacks=callbacks),
+                      task_function=run_hydra_job, config=cfg, job_dir_key="hydra.run.dir",
+                      job_subdir_key=None, configure_logging=True)
+        callbacks.on_run_end(config=cfg, config_name=self.config_name, job_return=ret)
+        _ = ret.return_value  # re-raises the job's exception
+
+    def multirun(self, overrides: list[str]) -> None:
+        """Run the series these overrides sweep (Hydra's sweeper and launcher)."""
+        self.hydra.multirun(config_name=self.config_name, task_function=run_hydra_job,
+                            overrides=_with_mode(overrides, True))
+
+    def close(self) -> None:
+        from hydra.core.global_hydra import GlobalHydra
+
+        GlobalHydra.instance().clear()
+
+
+def _with_mode(overrides: list[str], multirun: bool) -> list[str]:
+    """``hydra.mode``, as Hydra's main adds it (the job tells a series by it)."""
+    if any(o.lstrip("+~").startswith("hydra.mode=") for o in overrides):
+        return list(overrides)
+    return [*overrides, f"hydra.mode={'MULTIRUN' if multirun else 'RUN'}"]

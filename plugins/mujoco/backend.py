@@ -248,9 +248,20 @@ class MujocoBackend(Backend):
         mujoco.mj_forward(m, d)
         self._restart_sensors()
 
+    #: the ``plant.*`` keys an exported model holds: the robot as built (:func:`plant_robot`).
+    #: The rest of a plant (friction, rope, tether, sensors, delay) acts while the
+    #: simulation runs, in Python, and is not part of the MJCF
+    exported_plant_keys = ("name", "body_mass_scale", "leg_mass_scale", "inertia_scale",
+                           "anchor_error_m", "rotor_inertia_scale", "landing_spring_scale")
+
     @classmethod
-    def export_model(cls, backend_cfg: Any, robot: RobotParams) -> str:
-        """The compiled scene (robot + floor) as MJCF, for ``ramiel-lab model export``."""
+    def export_model(cls, backend_cfg: Any, robot: RobotParams, plant: Any = None) -> str:
+        """The compiled scene (robot + floor) as MJCF, for ``ramiel-lab model export``:
+        the robot as ``plant`` (``cfg.plant``; None: the nominal robot) builds it."""
+        from ramiel_lab.schemas import plant_config
+
+        if plant is not None:
+            robot = plant_robot(robot, plant_config(plant))
         try:
             return scene_xml(robot, backend_cfg)
         except ValueError as e:  # MuJoCo's compiler rejects the model
