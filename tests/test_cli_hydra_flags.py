@@ -104,12 +104,14 @@ def test_config_path_and_name_pass_the_pre_check(tmp_path):
     d = tmp_path / "tree"
     shutil.copytree(src, d, ignore=shutil.ignore_patterns("__pycache__", "*.py"))
     (d / "lab.yaml").write_text((d / "config.yaml").read_text().replace(
-        "  - trial: calibration\n", "  - trial: quick_cal\n"))
+        "\nseed: 0 ", "\nseed: 5 "))
     (d / "trial" / "quick_cal.yaml").write_text(
         (_config_dir(tmp_path) / "trial" / "quick_cal.yaml").read_text())
-    r = cli("run", "-cp", str(d), "-cn", "lab", cwd=tmp_path)
+    r = cli("run", "-cp", str(d), "-cn", "lab", "trial=quick_cal", cwd=tmp_path)
     assert r.returncode == 0, (r.stdout, r.stderr)
     assert "max_duration_s=0.001 s reached" in r.stdout, r.stdout
+    (trial,) = [p for p in (tmp_path / "runs").iterdir() if p.name != "calibrations"]
+    assert trial.name.endswith("-calibration-s5"), trial  # lab.yaml's seed
 
 
 def test_a_missing_config_dir_is_one_line(tmp_path):
