@@ -262,7 +262,7 @@ def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
     Returns the calibration the trial will use if it exists already."""
     trial_cls = load_trial(cfg.trial.name)
     backend_cls = load_backend(cfg.backend.name)
-    validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
+    _validate_once(cfg, trial_cls, backend_cls)
     if run_dir is not None:
         run_dir = Path(run_dir)
         if run_dir.exists() and not run_dir.is_dir():
@@ -279,6 +279,19 @@ def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
     if trial_cls.writes_calibration or (trial_cls.needs_calibration and cal is None):
         calib.check_writable(results_dir)
     return cal
+
+
+#: the configs (as YAML) :func:`validate_config` passed in this process: ``ramiel-lab run``
+#: checks the config before Hydra starts and the trial gets the same one; checking it
+#: again costs ~0.15 s (the backend compiles its model to check it)
+_validated: set[str] = set()
+
+
+def _validate_once(cfg: DictConfig, trial_cls: Any, backend_cls: Any) -> None:
+    key = OmegaConf.to_yaml(cfg)  # ~10 ms; the same text is the same check
+    if key not in _validated:
+        validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
+        _validated.add(key)
 
 
 def _sigterm_wrapped(fn: Callable[..., Any]) -> Callable[..., Any]:
