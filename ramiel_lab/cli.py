@@ -466,7 +466,9 @@ def model() -> None:
 def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     """Write the compiled scene (robot + floor) as MJCF to PATH.
 
-    OVERRIDES are Hydra overrides of the robot, e.g. robot.leg.mass_kg=0.6.
+    OVERRIDES are Hydra overrides of the robot, e.g. robot.leg.mass_kg=0.6, and of the
+    robot as the plant builds it (plant=lab, plant.body_mass_scale=1.1; a plant key that
+    acts only while the simulation runs is refused).
     Open the file with MuJoCo's own tools: python -m mujoco.viewer --mjcf=PATH
     """
     from .registry import load_backend
