@@ -614,9 +614,12 @@ class _Stopper:
             got = signal.sigtimedwait({signal.SIGINT}, 0.2)
             if got is not None:
                 self.on_stop(got.si_signo)
-            elif not marker_seen and self.stop_file.exists():  # a job got the Ctrl-C
+            elif not marker_seen and self.stop_file.exists():  # a job got the stop
                 marker_seen = True
-                self.on_stop(signal.SIGINT)
+                # the signal the job got (a SIGTERM when the job ran in this process)
+                sig = (_read_json(self.stop_file) or {}).get("signal", signal.SIGINT)
+                self.on_stop(int(sig) if sig in (signal.SIGINT, signal.SIGTERM)
+                             else signal.SIGINT)
 
     def close(self) -> None:
         if not self.active:

@@ -371,6 +371,7 @@ def test_a_stop_ends_the_series_in_every_launcher_mode(tmp_path, mode, sig):
     expected = {"aborted": running} | ({"not_run": n_jobs - running} if n_jobs > running
                                        else {})
     assert counts(rec) == expected, (rec, out, err)
+    assert f"stopping the series ({sig})" in err, err  # the signal that came, named
     dirs = trial_dirs(series)
     assert len(dirs) == running
     for d in dirs:
