@@ -140,11 +140,18 @@ def compose_config(overrides: Sequence[str] = (), *,
 
 @contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops a trial the same safe way as Ctrl-C (the CLI installs the same
-    handler at start-up; this is for library callers)."""
-    try:
-        old = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
-    except ValueError:  # not in the main thread
+    """SIGTERM stops a trial the same safe way as Ctrl-C, for library callers that left
+    it at its default (which would kill the process mid-record). A handler the caller
+    installed stays: the CLI's raises already, and a series job's also notes the signal,
+    which decides whether the whole series stops (replacing it made a SIGTERM to a
+    series that runs its jobs in the CLI's process stop only the running trial)."""
+    old = None
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        try:
+            old = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
+        except ValueError:  # not in the main thread
+            pass
+    if old is None:
         yield
         return
     try:
@@ -262,7 +269,7 @@ def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
     Returns the calibration the trial will use if it exists already."""
     trial_cls = load_trial(cfg.trial.name)
     backend_cls = load_backend(cfg.backend.name)
-    validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
+    _validate_once(cfg, trial_cls, backend_cls)
     if run_dir is not None:
         run_dir = Path(run_dir)
         if run_dir.exists() and not run_dir.is_dir():
@@ -279,6 +286,19 @@ def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
     if trial_cls.writes_calibration or (trial_cls.needs_calibration and cal is None):
         calib.check_writable(results_dir)
     return cal
+
+
+#: the configs (as YAML) :func:`validate_config` passed in this process: ``ramiel-lab run``
+#: checks the config before Hydra starts and the trial gets the same one; checking it
+#: again costs ~0.15 s (the backend compiles its model to check it)
+_validated: set[str] = set()
+
+
+def _validate_once(cfg: DictConfig, trial_cls: Any, backend_cls: Any) -> None:
+    key = OmegaConf.to_yaml(cfg)  # ~10 ms; the same text is the same check
+    if key not in _validated:
+        validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
+        _validated.add(key)
 
 
 def _sigterm_wrapped(fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -614,9 +614,12 @@ class _Stopper:
             got = signal.sigtimedwait({signal.SIGINT}, 0.2)
             if got is not None:
                 self.on_stop(got.si_signo)
-            elif not marker_seen and self.stop_file.exists():  # a job got the Ctrl-C
+            elif not marker_seen and self.stop_file.exists():  # a job got the stop
                 marker_seen = True
-                self.on_stop(signal.SIGINT)
+                # the signal the job got (a SIGTERM when the job ran in this process)
+                sig = (_read_json(self.stop_file) or {}).get("signal", signal.SIGINT)
+                self.on_stop(int(sig) if sig in (signal.SIGINT, signal.SIGTERM)
+                             else signal.SIGINT)
 
     def close(self) -> None:
         if not self.active:
@@ -868,7 +871,10 @@ def run_job(cfg: Any, run_dir: Path, *, series_dir: Path, job_num: int,
         # a Ctrl-C stops the whole series, also when it reached this job first (or only:
         # the trial ran in the CLI's own process); a SIGTERM to one job (a cluster's time
         # limit, a scancel) stops only that trial — unless it came from the CLI itself
-        if (signal.SIGINT in came or (came and in_cli)) and not stop_file.exists():
+        # (in the CLI's process a stop the runner held back while it wrote the record
+        # reaches only ``interrupted``: it is the CLI's stop all the same)
+        stopped_here = bool(came) or bool(out.get("interrupted"))
+        if (signal.SIGINT in came or (stopped_here and in_cli)) and not stop_file.exists():
             with contextlib.suppress(OSError):
                 atomic_write_json(stop_file, {"signal": int(came[0]), "at": _now(),
                                               "pid": os.getpid(), "by": "job"})
