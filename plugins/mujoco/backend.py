@@ -36,7 +36,7 @@ from ramiel_lab.sensing import RopeForceEstimator
 
 from .config import MujocoBackendConfig
 from .model import ModelIndex, build_spec, model_hash, scene_xml
-from .plant import Plant, _as_index, plant_robot
+from .plant import Plant, as_index, plant_robot
 from .sensors import SensorModel
 
 _START_POSES = ("seated",)
@@ -142,10 +142,10 @@ class MujocoBackend(Backend):
         self.xml_hash = model_hash(spec.to_xml())
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model, self.plant_robot)
-        self._dof_ix = _as_index(self.idx.spool_dof)
-        self._tadr_ix = _as_index(self.idx.tension_adr)
-        self._sq_ix = _as_index(self.idx.spool_qpos)
-        self._jq_ix = _as_index(self.idx.joint_qpos)
+        self._dof_ix = as_index(self.idx.spool_dof)
+        self._tadr_ix = as_index(self.idx.tension_adr)
+        self._sq_ix = as_index(self.idx.spool_qpos)
+        self._jq_ix = as_index(self.idx.joint_qpos)
         self.sensors.draw_biases()
         # per-trial disturbances (drawn only when enabled: plant=ideal draws nothing)
         self.plant = Plant(self.plant_cfg, self.model, self.idx, self.plant_robot, self.rng)

@@ -262,7 +262,7 @@ def tether_swing_frequency_hz(cfg: TetherConfig) -> float:
 # --------------------------------------------------------------------------- in a simulation
 
 
-def _as_index(ids: np.ndarray) -> slice | np.ndarray:
+def as_index(ids: np.ndarray) -> slice | np.ndarray:
     """``ids`` as a slice when they are consecutive (indexing with it is a view and
     several times cheaper than fancy indexing), else the ids themselves."""
     a = np.asarray(ids, int).reshape(-1)
@@ -348,10 +348,10 @@ class Plant:
                            or self.tether.enabled)
         # per-step constants (apply()): slices where the ids are contiguous (views, not
         # copies), floats where numpy scalars would cost
-        self._tadr = _as_index(idx.tension_adr)
-        self._sdof = _as_index(idx.spool_dof)
-        self._sq = _as_index(idx.spool_qpos)
-        self._ten = _as_index(idx.tendon)
+        self._tadr = as_index(idx.tension_adr)
+        self._sdof = as_index(idx.spool_dof)
+        self._sq = as_index(idx.spool_qpos)
+        self._ten = as_index(idx.tendon)
         self._fric_on = bool(self.friction.enabled)
         fr = self.friction
         self._fric_consts = (float(fr.mu * fr.wrap_angle_rad), float(fr.smooth_speed_mps),
