@@ -771,3 +771,18 @@ def test_a_real_full_tmpfs_keeps_or_counts_every_row(tiny_tmpfs):
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]
     assert _rows_on_disk(run) + s["data_gap_rows"] == logged
     assert s["data_gap_rows"] > 0
+
+
+def test_a_disk_too_full_to_start_on_is_one_line_and_leaves_no_trial(tmp_path, monkeypatch):
+    """The reserve (RESERVE_BYTES) did not fit on a nearly full disk: the recorder raised
+    the raw ENOSPC (the runner made it a ConfigError, exit 2) and left config.yaml and
+    provenance.json behind, a trial folder with no rows that ``stats`` listed as killed."""
+    from ramiel_lab.results.readers import is_trial_dir
+
+    monkeypatch.setattr(recorder, "write_file", SmallDisk(tmp_path, capacity=20_000))
+    run = tmp_path / "run"
+    with pytest.raises(recorder.DiskFullError, match=r"^disk full: no space left on ") as e:
+        _rec(run)
+    assert "\n" not in str(e.value) and str(run) in str(e.value)
+    assert e.value.exit_code == 1
+    assert not is_trial_dir(run) and sorted(p.name for p in run.iterdir()) == []

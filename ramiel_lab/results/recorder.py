@@ -372,10 +372,22 @@ class TrialRecorder:
             )
             # held back until the disk fills: then it is room for the summary
             write_file(self._reserve, bytes(RESERVE_BYTES), fsync=fsync)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                self._reserve.unlink()
+        except BaseException as e:
+            full = is_disk_full(e)
+            # on a full disk nothing is recorded: take back what was written, so that no
+            # trial folder without rows is left (stats would list it as killed)
+            for p in ((self._reserve, self.run_dir / CONFIG_FILE,
+                       self.run_dir / PROVENANCE_FILE) if full else (self._reserve,)):
+                with contextlib.suppress(OSError):
+                    p.unlink()
             self._lock.release()
+            if full:
+                with contextlib.suppress(OSError):
+                    (self.run_dir / LOCK_FILE).unlink()
+                raise DiskFullError(
+                    f"disk full: no space left on {disk_of(self.run_dir)} to start recording "
+                    f"{self.run_dir} (it holds {RESERVE_BYTES // 1024} kB back for the "
+                    "summary); nothing was recorded") from e
             raise
 
         self._parts_dir = self.run_dir / PARTS_DIR
