@@ -1045,3 +1045,29 @@ def test_recover_on_a_truncated_timeseries_is_one_error_naming_it(tmp_path):
                                    "ArrowInvalid")
     assert "no timeseries.parts/ is left to rebuild it from" in str(e.value)
     assert (run / "summary.parquet").read_bytes() == summary  # what was recorded is kept
+
+
+def test_the_cli_gets_pyarrows_system_allocator_unless_the_user_chose():
+    """ramiel_lab/__init__.py sets ARROW_DEFAULT_MEMORY_POOL=system (issue 15: one trial's
+    peak memory 40-55 MB lower). pyarrow fixes its pool when it is imported, so the line
+    only works while nothing imports pyarrow before it: the console script's import path
+    (ramiel_lab.cli) is checked here, and a user's own choice must win."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import ramiel_lab.cli, pyarrow, os; "
+            "print(pyarrow.default_memory_pool().backend_name, "
+            "os.environ['ARROW_DEFAULT_MEMORY_POOL'])")
+    env = {k: v for k, v in os.environ.items() if k != "ARROW_DEFAULT_MEMORY_POOL"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    assert out == ["system", "system"]
+    import pyarrow as pa
+
+    other = next((b for b in pa.supported_memory_backends() if b != "system"), None)
+    if other is not None:
+        env["ARROW_DEFAULT_MEMORY_POOL"] = other
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, timeout=120, check=True).stdout.split()
+        assert out == [other, other]
