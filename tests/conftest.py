@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_module
@@ -52,3 +55,21 @@ def make_backend(backend_cfg, robot):
     yield make
     for be in made:
         be.shutdown()
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A real 3 MB tmpfs, for the full-disk tests (root only; skipped where mounting is
+    not allowed)."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)

@@ -328,31 +328,14 @@ def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
     assert len(t) == rows and np.all(np.diff(t) > 0)
 
 
-@pytest.fixture
-def tiny_disk(tmp_path):
-    """A real 3 MB tmpfs (root only; skipped where mounting is not allowed)."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
-
-
-def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_disk):
+def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_tmpfs):
     """Issue 16 item 2, the repro: a trial on a 3 MB tmpfs stopped with a raw ENOSPC
     traceback, no summary, the last rows gone, and `recover` said "killed or crashed"."""
     cal = subprocess.run([EXE, "run", "trial=calibration", f"results_dir={tmp_path / 'cal'}"],
                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert cal.returncode == 0, cal.stderr
     (record,) = (tmp_path / "cal" / "calibrations").glob("2*.json")
-    runs = tiny_disk / "runs"
+    runs = tiny_tmpfs / "runs"
     r = subprocess.run([EXE, "run", "trial=continuous_hop", "trial.hops=6",
                         f"results_dir={runs}", f"calibration={record}"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -361,7 +344,7 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
     (run,) = [d for d in runs.iterdir() if d.name.endswith("continuous_hop-s0")]
-    assert lines[0].startswith(f"ramiel-lab: error: disk full: no space left on {tiny_disk} "
+    assert lines[0].startswith(f"ramiel-lab: error: disk full: no space left on {tiny_tmpfs} "
                                f"(tmpfs) while recording {run}"), lines[0]
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]  # it fitted: the reserve
     assert s["status"] == "fault" and "disk" in s["status_reason"]
@@ -371,7 +354,7 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
         sum(pq.read_metadata(p).num_rows for p in (run / "timeseries.parts").iterdir()
             if p.name.startswith("part-"))
     assert on_disk + s["data_gap_rows"] == info["rows_logged"]  # every row, or counted
-    subprocess.run(["mount", "-o", "remount,size=16m", str(tiny_disk)], check=True)
+    subprocess.run(["mount", "-o", "remount,size=16m", str(tiny_tmpfs)], check=True)
     rec = subprocess.run([EXE, "recover", str(run)], capture_output=True, text=True,
                          timeout=300)
     assert rec.returncode == 0, rec.stderr

@@ -742,25 +742,6 @@ def test_recover_on_a_full_disk_is_one_line_and_changes_nothing(tmp_path, monkey
     assert _rows_in_parts(run) == 1
 
 
-@pytest.fixture
-def tiny_tmpfs(tmp_path):
-    """A real 3 MB tmpfs (root only; skipped where mounting is not allowed)."""
-    import subprocess
-
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
-
-
 def test_a_real_full_tmpfs_keeps_or_counts_every_row(tiny_tmpfs):
     run = tiny_tmpfs / "run"
     rec = _rec(run)
