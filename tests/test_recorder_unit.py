@@ -767,3 +767,32 @@ def test_a_disk_too_full_to_start_on_is_one_line_and_leaves_no_trial(tmp_path, m
     assert "\n" not in str(e.value) and str(run) in str(e.value)
     assert e.value.exit_code == 1
     assert not is_trial_dir(run) and sorted(p.name for p in run.iterdir()) == []
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_full_disk_is_retried_once_a_period_not_every_tick(tmp_path, monkeypatch,
+                                                            background):
+    """After the disk filled, the rows held back are >= flush_rows, so every log() (inline)
+    or every tick's wake-up of the writer thread tried to write the whole, growing buffer
+    again: measured 300 failed part writes in 300 ticks (4.5 ms a tick) inline, 50 with
+    the writer thread. The retries are paced by the flush period instead."""
+    disk = SmallDisk(tmp_path, capacity=400_000)
+    monkeypatch.setattr(recorder, "write_file", disk)
+    rec = _rec(tmp_path / "run", background=background, flush_rows=200, flush_interval_s=1.0)
+    rng = np.random.default_rng(5)
+    k = 0
+    with pytest.raises(recorder.DiskFullError):
+        while k < 100_000:
+            rec.log(_wide_row(k, rng))
+            k += 1
+            if background:
+                time.sleep(0.0002)
+    refused, t0 = disk.refused, time.monotonic()
+    for j in range(300):
+        rec.log(_wide_row(k + 1 + j, rng))
+        if background:
+            time.sleep(0.0005)
+    # the period is >= 0.2 x flush_interval_s (0.2 s here); slack for a loaded machine
+    assert disk.refused - refused <= (time.monotonic() - t0) / 0.2 + 2
+    with pytest.raises(recorder.DiskFullError):
+        rec.finish({"status": "fault"})

@@ -445,12 +445,15 @@ class TrialRecorder:
         self._n_logged += 1
         if self._error is not None:
             self._raise_writer_error()
+        # on a full disk the rows held back are >= flush_rows: the count would retry the
+        # write every tick; the flush period (and the overdue mark) paces the retries
+        due = len(buf) >= self._flush_rows and self._disk_full is None
         if self._background:
-            if len(buf) >= self._flush_rows:
+            if due:
                 self._wake.set()
             elif time.monotonic() - self._taken_at > self._overdue_s:
                 self._flush_overdue()
-        elif len(buf) >= self._flush_rows or time.monotonic() >= self._next_flush:
+        elif due or time.monotonic() >= self._next_flush:
             self._flush_once()  # (not flush(): a full disk is said once, not every row)
             self._raise_writer_error()
 
