@@ -238,6 +238,21 @@ class Backend(ABC):
         """Key facts for the result metadata (rates, model hash, bus, ...)."""
         return {"backend": self.name}
 
+    # ---- optional hooks the runner calls (defaults: nothing) --------------------------
+    @classmethod
+    def auto_calibrates(cls, backend_cfg: Any) -> bool:
+        """Whether ``run`` may calibrate this robot itself before a first trial (the jig
+        applied programmatically: a simulation, or an emulator of the hardware)."""
+        return cls.is_simulation
+
+    def attach_trial(self, run_dir: Any, calibration: Any = None) -> None:  # noqa: B027
+        """The trial folder exists (e.g. for a hardware frame log) and the calibration
+        the trial uses is known. Called once, before ``enable()``."""
+
+    def summary_fields(self) -> dict[str, Any]:
+        """Extra summary columns the backend measured (e.g. loop timing)."""
+        return {}
+
     # ---- hooks -----------------------------------------------------------------
     @abstractmethod
     def _connect(self) -> None: ...

@@ -172,7 +172,7 @@ def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
     if latest is not None:
         latest.check_robot(kin, where=f"the latest for {key}")
         return latest
-    if not backend_cls.is_simulation:
+    if not backend_cls.auto_calibrates(cfg.backend):
         raise CalibrationError(
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
@@ -366,6 +366,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                                    rng=rng, run_dir=run_dir, calibration=cal, log=log,
                                    echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
                 trial = trial_cls(cfg.trial, ctx)
+                be.attach_trial(run_dir, cal)
                 be.enable()
                 outcome = trial.run()
             except KeyboardInterrupt:
@@ -419,6 +420,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                 if events is None:
                     events = partial_events
             summary.update(outcome.summary)
+            summary.update(_backend_summary(be))
             if events is not None:
                 rec.write_events(events)
             rec.finish(summary)
@@ -441,6 +443,15 @@ def _shutdown(be: Any) -> None:
         be.shutdown()
     except BaseException as e:  # noqa: BLE001 - already on an error path
         log.error("shutting the backend down failed: %s", e)
+
+
+def _backend_summary(be: Any) -> dict[str, Any]:
+    """The backend's own summary columns (loop timing, ...); never raises."""
+    try:
+        return dict(be.summary_fields())
+    except Exception as e:  # noqa: BLE001 - a bonus column must not lose the record
+        log.warning("backend summary fields failed: %s", e)
+        return {}
 
 
 def _limp(be: Any) -> str:
