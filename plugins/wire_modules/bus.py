@@ -73,14 +73,14 @@ class FrameLog:
         shutil.copyfile(protocol.DBC_PATH, directory / self.DBC)
 
     def write(self, bus_index: int, msg: can.Message, t_s: float, rx: bool) -> None:
+        """Log ``msg`` (re-stamped in place: the caller's own copy, already sent)."""
         w = self._writer
         if w is None:
             return
-        m = can.Message(timestamp=self.epoch_s + t_s, arbitration_id=msg.arbitration_id,
-                        is_extended_id=msg.is_extended_id, data=msg.data, dlc=msg.dlc,
-                        is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
-                        bitrate_switch=msg.bitrate_switch, channel=bus_index, is_rx=rx)
-        w.on_message_received(m)
+        msg.timestamp = self.epoch_s + t_s
+        msg.channel = bus_index
+        msg.is_rx = rx
+        w.on_message_received(msg)
 
     def close(self) -> None:
         w, self._writer = self._writer, None
@@ -92,7 +92,8 @@ class CanBuses:
     """The configured buses, opened; frames in and out (and into the log)."""
 
     def __init__(self, interface: str, buses: Sequence[BusConfig], *,
-                 channel_suffix: str = "", extra: dict[str, Any] | None = None) -> None:
+                 channel_suffix: str = "", extra: dict[str, Any] | None = None,
+                 record: bool = True) -> None:
         self.cfgs = list(buses)
         self.interfaces = [b.interface or interface for b in self.cfgs]
         self.channels = [f"{b.channel}{channel_suffix}" if itf == "virtual" else b.channel
@@ -102,6 +103,7 @@ class CanBuses:
         # frames before the trial folder exists (connect, configure): kept, then logged
         self._early: list[tuple[int, can.Message, float, bool]] = []
         self.clock: Any = None  # set by the owner: now() for the log's timestamps
+        self.record = record  # False: no frame log at all (the emulator's side)
         try:
             for b, itf, ch in zip(self.cfgs, self.interfaces, self.channels, strict=True):
                 self.buses.append(open_bus(itf, b, ch, extra))
@@ -125,6 +127,8 @@ class CanBuses:
         return self.log
 
     def _record(self, i: int, msg: can.Message, rx: bool) -> None:
+        if not self.record:
+            return
         if self.log is not None:
             self.log.write(i, msg, self._now(), rx)
         elif len(self._early) < _MAX_EARLY_FRAMES:

@@ -113,7 +113,7 @@ class Emulator:
     def start(self) -> None:
         """Power on: the plant (at its seated start pose), the buses, the nodes' boot.
         The first heartbeats and feedback go out at once (state IDLE)."""
-        self.buses = CanBuses(self._interface, self._bus_cfgs)
+        self.buses = CanBuses(self._interface, self._bus_cfgs, record=False)
         self.inner.connect()
         self.inner.enable()  # the plant follows the modules' currents; they gate it
         for mod in self.modules.values():
