@@ -12,14 +12,14 @@ import cantools
 import numpy as np
 import pandas as pd
 import pytest
-
-from ramiel_lab.robot import robot_params
-from ramiel_lab.runner import compose_config, run_trial
-from ramiel_lab.schemas import as_dataclass
 from ramiel_lab_plugins.wire_modules import protocol
 from ramiel_lab_plugins.wire_modules.clock import LockstepClock
 from ramiel_lab_plugins.wire_modules.config import WireModulesBackendConfig
 from ramiel_lab_plugins.wire_modules.emulator import Emulator
+
+from ramiel_lab.robot import robot_params
+from ramiel_lab.runner import compose_config, run_trial
+from ramiel_lab.schemas import as_dataclass
 
 MODULES = (1, 2, 3)
 

@@ -58,9 +58,11 @@ def feedback_age(now_s: float, rx_t: np.ndarray, echo_sent_t: np.ndarray,
     worst = np.fmax(age, age_echo)
     if np.any(worst > lim.max_feedback_age_s + 1e-9):
         w = int(np.nanargmax(worst))
-        how = "stale sequence echo" if age_echo[w] > age[w] else "no frame"
+        echo = "" if np.isnan(age_echo[w]) else \
+            f", echoing the COMMAND of {age_echo[w] * 1e3:.1f} ms ago"
         return (f"feedback of wire {w} (module {w // 2 + 1}) is {worst[w] * 1e3:.1f} ms old "
-                f"({how}) > backend.max_feedback_age_ms={lim.max_feedback_age_s * 1e3:g}")
+                f"(last frame {age[w] * 1e3:.1f} ms ago{echo}) > "
+                f"backend.max_feedback_age_ms={lim.max_feedback_age_s * 1e3:g}")
     return None
 
 
