@@ -48,7 +48,10 @@ def _frames(run_dir):
         if msg.is_error_frame:
             out.append((k, "ERROR", msg.is_rx, {}))
             continue
-        m = db.get_message_by_frame_id(msg.arbitration_id)
+        try:
+            m = db.get_message_by_frame_id(msg.arbitration_id)
+        except KeyError:  # the garbage: an id the DBC does not define
+            m = None
         if m is None or len(msg.data) != m.length:
             out.append((k, "?", msg.is_rx, {}))
             continue
