@@ -382,6 +382,30 @@ def backends() -> None:
             click.echo(f"  {'':<14} from {p.location}")
 
 
+@cli.command(context_settings={"ignore_unknown_options": True})
+@click.argument("overrides", nargs=-1, type=click.UNPROCESSED)
+def check(overrides: tuple[str, ...]) -> None:
+    """Pre-flight go/no-go table of a hardware backend; exit 0 go, 1 no-go.
+
+    \b
+    Example:
+      ramiel-lab check backend=wire_modules backend.interface=pcan
+      ramiel-lab check backend=wire_modules backend.interface=virtual   # the emulator
+    """
+    from .registry import load_backend
+
+    cfg = _validate(list(overrides), check_results=False, check_ranges=False)
+    backend_cls = load_backend(cfg.backend.name)
+    preflight = getattr(backend_cls, "preflight_check", None)
+    if preflight is None:
+        fail(f"backend {cfg.backend.name!r} has no pre-flight check")
+    try:
+        go = preflight(cfg, echo=click.echo)
+    except RamielError as e:
+        fail(str(e), e.exit_code)
+    sys.exit(0 if go else 1)
+
+
 @cli.group()
 def model() -> None:
     """The robot model (MuJoCo)."""

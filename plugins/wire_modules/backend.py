@@ -95,6 +95,8 @@ class WireModulesBackend(Backend):
     name = "wire_modules"
     config_schema = WireModulesBackendConfig
     is_simulation = False  # truth is None, even on the emulator
+    #: connect() refuses a no-go (``ramiel-lab check`` clears it to report the table)
+    raise_on_no_go = True
 
     def __init__(self, cfg: Any, robot: RobotParams, *, control_rate_hz: float,
                  rng: np.random.Generator, plant: Any = None, clock: Any = None) -> None:
@@ -198,6 +200,13 @@ class WireModulesBackend(Backend):
                               "on the robot use backend.pose_source=realsense")
 
     @classmethod
+    def preflight_check(cls, cfg: Any, echo: Any = print) -> bool:
+        """``ramiel-lab check``: print the go/no-go table; True on go."""
+        from .check import preflight_rows, print_table
+
+        return print_table(preflight_rows(cfg), echo)
+
+    @classmethod
     def auto_calibrates(cls, backend_cfg: Any) -> bool:
         """On the emulator the jig is applied by the emulator: calibrate automatically."""
         return str(backend_cfg.get("interface", "")) == "virtual" \
@@ -205,6 +214,13 @@ class WireModulesBackend(Backend):
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _connect(self) -> None:
+        try:
+            self._configure()
+        except BaseException:  # connect() failed: the base class will not call _shutdown
+            self._shutdown()
+            raise
+
+    def _configure(self) -> None:
         c = self.cfg
         suffix = f"-{id(self):x}" if self.virtual else ""
         self.buses = CanBuses(c.interface, c.buses, channel_suffix=suffix, extra=c.bus_kwargs)
@@ -226,9 +242,8 @@ class WireModulesBackend(Backend):
         else:
             self.pose = NoPoseSource()
         self._wait_for_nodes(float(c.configure_timeout_s))
-        problems = [f"{row[0]}: {row[2]}" for row in self.go_no_go() if not row[1]
-                    and row[0] != "calibration"]
-        if problems:
+        problems = [f"{row[0]}: {row[2]}" for row in self.go_no_go() if not row[1]]
+        if problems and self.raise_on_no_go:
             raise BackendFault(f"{self.name}: configure failed (no-go): {'; '.join(problems)}")
         self._reading = self._make_reading()
 
@@ -270,6 +285,8 @@ class WireModulesBackend(Backend):
                 self.pose.close()
             if self.emulator is not None:
                 self.emulator.shutdown()
+                self.emulator = None
+            self.buses = None
 
     # ------------------------------------------------------------------ trial hooks
     def attach_trial(self, run_dir: Path, calibration: Any = None) -> None:
@@ -569,7 +586,8 @@ class WireModulesBackend(Backend):
         rows: list[tuple[str, bool, str]] = []
         assert self.buses is not None
         loads = bus_loads(self.cfg, self.control_rate_hz)
-        for ch, st, load in zip(self.buses.channels, self.buses.states(), loads, strict=True):
+        names = [b.channel for b in self.cfg.buses]
+        for ch, st, load in zip(names, self.buses.states(), loads, strict=True):
             ok = st is can.BusState.ACTIVE and load <= self.cfg.bus_load_budget
             rows.append((f"bus {ch}", ok, f"{st.name.lower()}, load {load * 100:.0f} % "
                          f"(budget {self.cfg.bus_load_budget * 100:.0f} %)"))

@@ -119,6 +119,8 @@ class Emulator:
         for mod in self.modules.values():
             mod.state = p.State.IDLE
         self.body_state = p.State.IDLE
+        if self.ecfg.inject != "none" and float(self.ecfg.inject_at_s) <= self.clock.now():
+            self._inject_once()  # broken from power-on (a pre-flight check's subject)
         self._publish(self.inner.read(), self.clock.now())
 
     def shutdown(self) -> None:
