@@ -9,11 +9,11 @@ figure, and its contact-timed figure is checked too."""
 from __future__ import annotations
 
 import pytest
+from ramiel_lab_trials.hop import ContinuousHopTrial, HighJumpTrial
 
 from ramiel_lab.results import read_provenance, read_timeseries
 from ramiel_lab.results.readers import call_summarizer
 from ramiel_lab.runner import compose_config, run_trial, trial_summarizer
-from ramiel_lab_trials.hop import ContinuousHopTrial, HighJumpTrial
 
 pytestmark = pytest.mark.slow
 

@@ -71,7 +71,9 @@ class CalibrationTrial(Trial):
         be, kin = ctx.backend, ctx.kin
         q_jig = np.asarray(c.jig_pose, float)
         q_chk = np.asarray(c.check_pose, float)
-        can_move_jig = type(be).move_jig is not Backend.move_jig
+        can_move_jig = bool(getattr(be, "jig_movable", type(be).move_jig is not Backend.move_jig))
+        # hardware: the operator confirms every step (the backend prompts)
+        operator = bool(getattr(be, "operator_prompts", False))
         be.attach_jig(q_jig)
         ctx.echo(f"calibration: jig at roll={q_jig[0]:+.3f} rad pitch={q_jig[1]:+.3f} rad "
                  f"slide={q_jig[2]:.3f} m; winding every wire at {c.winding_tension_n} N")
@@ -103,6 +105,9 @@ class CalibrationTrial(Trial):
             ctx.log_tick(reading, applied, phase="wind", tension_cmd_n=wind.values,
                          extra={f"taut_{i}": bool(taut[i]) for i in range(N_WIRES)})
         t_wind = reading.t_s - t0
+        if operator:
+            for i in range(N_WIRES):
+                ctx.echo(f"calibration: wire {i} taut at winding {initial[i]:+.4f} m")
         g_jig = kin.lengths(q_jig)
         truth_fn = getattr(be, "truth_initial_winding_m", None)
         truth_err = (initial - truth_fn(q_jig)) if truth_fn is not None else None
@@ -124,6 +129,9 @@ class CalibrationTrial(Trial):
         if not can_move_jig:  # a real jig holds one pose: record, say so, no check
             be.disable()
             be.release_jig()
+            if operator and not be.confirm(f"save calibration {cal.calibration_id}?"):
+                return TrialOutcome("fault", "the operator declined: calibration NOT stored",
+                                    {"calibration_id": cal.calibration_id})
             with stops_deferred() as came:  # a stored record is a completed calibration
                 path = calib.save(cal, ctx.cfg.results_dir)
                 (ctx.run_dir / "calibration.json").write_text(cal.to_json())
@@ -170,6 +178,11 @@ class CalibrationTrial(Trial):
             return TrialOutcome("fault", f"check pose not recovered: error {err_rad:.4f} rad, "
                                 f"{err_m * 1e3:.2f} mm, residual {rms * 1e3:.2f} mm RMS; "
                                 "calibration NOT stored", summary)
+        if operator and not be.confirm(
+                f"check pose error {err_rad:.2e} rad / {err_m * 1e3:.3f} mm: save calibration "
+                f"{cal.calibration_id}?"):
+            return TrialOutcome("fault", "the operator declined: calibration NOT stored",
+                                summary)
         with stops_deferred() as came:  # a stored record is a completed calibration
             path = calib.save(cal, ctx.cfg.results_dir)
             ctx.echo(f"calibration {cal.calibration_id}: wound in {t_wind:.2f} s; check pose "

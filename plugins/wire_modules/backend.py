@@ -311,35 +311,66 @@ class WireModulesBackend(Backend):
                 "safety_trip": self.trip_reason or None}
 
     # ------------------------------------------------------------------ jig (calibration)
+    @property
+    def jig_movable(self) -> bool:
+        """The calibration's check pose: the emulator moves its jig; a real jig holds one
+        pose (trials/calibration.py then records without a check pose)."""
+        return self.emulator is not None
+
+    @property
+    def operator_prompts(self) -> bool:
+        """The operator confirms each calibration step (always on the robot; on the
+        emulator unless ``backend.emulator.operator_answers``)."""
+        return self.emulator is None or not bool(self.cfg.emulator.operator_answers)
+
     def attach_jig(self, q_jig: np.ndarray) -> None:
-        """Emulator: the emulator fits the jig. Robot: the operator does and confirms."""
+        """Robot: the operator fits the jig and confirms. Emulator: it fits it."""
+        if self.operator_prompts:
+            self.confirm(f"fit the calibration jig (roll={q_jig[0]:+.3f} rad, pitch="
+                         f"{q_jig[1]:+.3f} rad, slide={q_jig[2]:.3f} m) and confirm", abort=True)
         if self.emulator is not None:
             self.emulator.attach_jig(q_jig)
             self._receive()
             self._reading = self._make_reading(restart=True)
-            return
-        self._operator(f"fit the calibration jig at roll={q_jig[0]:+.3f} rad pitch="
-                       f"{q_jig[1]:+.3f} rad slide={q_jig[2]:.3f} m, then confirm")
 
     def move_jig(self, q_jig: np.ndarray) -> None:
-        if self.emulator is not None:
-            self.emulator.move_jig(q_jig)
-            return
-        raise NotImplementedError("a real jig holds one pose")  # pragma: no cover
+        if self.emulator is None:
+            raise NotImplementedError("a real jig holds one pose")
+        self.emulator.move_jig(q_jig)
 
     def release_jig(self) -> None:
+        if self.operator_prompts:
+            self.confirm("remove the jig and seat the robot on its landing legs, then "
+                         "confirm", abort=False)
         if self.emulator is not None:
             self.emulator.release_jig()
             self._receive()
             self._reading = self._make_reading(restart=True)
-            return
-        self._operator("remove the jig and seat the robot on its landing legs, then confirm")
 
-    def _operator(self, what: str) -> None:
+    def confirm(self, what: str, *, abort: bool = False) -> bool:
+        """Ask the operator (``[y/N]`` on the terminal) with the drives idle meanwhile (a
+        prompt outlasts the modules' 20 ms watchdog): torque comes back after the answer.
+        ``abort``: a "no" raises BackendFault (the trial ends, nothing stored)."""
         import click
 
-        if not click.confirm(f"operator: {what}", default=False):
+        was_on = self.enabled and self.buses is not None
+        if was_on:
+            self._send_commands(np.zeros(N_WIRES), enable=False)
+            self._send_all(p.Cmd.SET_STATE, (int(p.State.IDLE),))
+        try:
+            ok = bool(click.confirm(f"operator: {what}", default=False))
+        except click.Abort:
+            ok = False
+        if was_on:  # the idle pause must not read as stale feedback or a missed deadline
+            self._send_all(p.Cmd.SET_STATE, (int(p.State.CLOSED_LOOP),))
+            self._ticks_enabled = 0
+            self._sent_t[:] = np.nan
+            self._commanding = False
+            self._deadline = self.clock.now()
+            self._receive()
+        if not ok and abort:
             raise BackendFault(f"{self.name}: the operator did not confirm: {what}")
+        return ok
 
     # ------------------------------------------------------------------ frames
     def _build_handlers(self) -> None:
