@@ -406,6 +406,32 @@ def check(overrides: tuple[str, ...]) -> None:
     sys.exit(0 if go else 1)
 
 
+@cli.command(context_settings={"ignore_unknown_options": True})
+@click.option("--duration", "duration_s", type=float, default=None,
+              help="Stop after this many seconds (default: until Ctrl-C).")
+@click.argument("overrides", nargs=-1, type=click.UNPROCESSED)
+def emulate(duration_s: float | None, overrides: tuple[str, ...]) -> None:
+    """Serve a hardware backend's emulator to another process over a python-can interface.
+
+    \b
+    Example (two terminals, one machine):
+      ramiel-lab emulate backend=wire_modules backend.interface=udp_multicast
+      ramiel-lab check   backend=wire_modules backend.interface=udp_multicast \\
+          backend.pose_source=none
+    """
+    from .registry import load_backend
+
+    cfg = _validate(list(overrides), check_results=False, check_ranges=False)
+    backend_cls = load_backend(cfg.backend.name)
+    serve = getattr(backend_cls, "emulate", None)
+    if serve is None:
+        fail(f"backend {cfg.backend.name!r} has no emulator")
+    try:
+        serve(cfg, echo=click.echo, duration_s=duration_s)
+    except RamielError as e:
+        fail(str(e), e.exit_code)
+
+
 @cli.group()
 def model() -> None:
     """The robot model (MuJoCo)."""

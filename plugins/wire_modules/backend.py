@@ -207,6 +207,14 @@ class WireModulesBackend(Backend):
         return print_table(preflight_rows(cfg), echo)
 
     @classmethod
+    def emulate(cls, cfg: Any, echo: Any = print, duration_s: float | None = None) -> None:
+        """``ramiel-lab emulate``: serve the emulated modules on ``backend.interface`` /
+        ``backend.buses`` to another process, on the real clock, until Ctrl-C."""
+        from .emulator import serve
+
+        serve(cfg, echo=echo, duration_s=duration_s)
+
+    @classmethod
     def auto_calibrates(cls, backend_cfg: Any) -> bool:
         """On the emulator the jig is applied by the emulator: calibrate automatically."""
         return str(backend_cfg.get("interface", "")) == "virtual" \
@@ -225,6 +233,9 @@ class WireModulesBackend(Backend):
         suffix = f"-{id(self):x}" if self.virtual else ""
         self.buses = CanBuses(c.interface, c.buses, channel_suffix=suffix, extra=c.bus_kwargs)
         self.buses.clock = self.clock
+        self.buses.drop_ids = frozenset(
+            [0] + [p.can_id(n, c) for n in p.MODULE_NODES
+                   for c in (p.Cmd.COMMAND, p.Cmd.SET_STATE, p.Cmd.CLEAR_ERRORS)])
         if self.virtual:
             from .emulator import Emulator
 

@@ -36,7 +36,7 @@ def open_bus(interface: str, bus_cfg: BusConfig, channel: str,
              extra: dict[str, Any] | None = None) -> can.BusABC:
     """One python-can bus. A missing interface/driver/channel is a ConfigError (one
     line), since it is the configuration that names it."""
-    kwargs: dict[str, Any] = dict(extra or {})
+    kwargs: dict[str, Any] = {**(extra or {}), **dict(bus_cfg.kwargs or {})}
     if interface == "virtual":
         kwargs.setdefault("receive_own_messages", False)
         kwargs.setdefault("preserve_timestamps", True)  # the sender's clock, as a log wants
@@ -98,6 +98,9 @@ class CanBuses:
         self.interfaces = [b.interface or interface for b in self.cfgs]
         self.channels = [f"{b.channel}{channel_suffix}" if itf == "virtual" else b.channel
                          for b, itf in zip(self.cfgs, self.interfaces, strict=True)]
+        # python-can's udp_multicast (a loopback bridge between processes) hears its own
+        # frames: they are dropped here, by sender id (a real controller does not echo)
+        self.drop_ids: frozenset[int] = frozenset()
         self.buses: list[can.BusABC] = []
         self.log: FrameLog | None = None
         # frames before the trial folder exists (connect, configure): kept, then logged
@@ -154,6 +157,8 @@ class CanBuses:
                 msg = bus.recv(0.0)
                 if msg is None:
                     break
+                if msg.arbitration_id in self.drop_ids and self.interfaces[i] == "udp_multicast":
+                    continue
                 self._record(i, msg, rx=True)
                 yield i, msg
 

@@ -30,6 +30,7 @@ class BusConfig:
     modules: list[int] = field(default_factory=lambda: [1])  # wire-module node ids (1..3)
     body: bool = False  # the body node (IMU) is on this bus
     interface: str | None = None  # None: backend.interface
+    kwargs: dict[str, Any] = field(default_factory=dict)  # extra python-can args of this bus
 
 
 @dataclass
@@ -65,7 +66,8 @@ class WireModulesBackendConfig(BackendConfig):
     heartbeat_missed_periods: int = 3  # missed heartbeats -> fault
     hold_tension_n: float = 0.0  # the safe state's tension (0: limp, drives idle, e-stop)
     max_overruns: int = 5  # consecutive missed deadlines (real clock) -> fault
-    max_tension_est_n: float = 400.0  # estimated rope force above this -> fault
+    max_tension_est_n: float = 600.0  # estimated rope force above this for 3 periods -> fault
+    # (a hard landing reads ~400 N for a few periods; the model's wire breaks at 1000 N)
     joint_margin: float = 0.15  # joint estimate beyond its range by this (rad / m) -> fault
     configure_timeout_s: float = 0.5  # heartbeats of every node within this at connect
     pacing: str = "auto"  # auto (virtual: lockstep, else realtime) | lockstep | realtime

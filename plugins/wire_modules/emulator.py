@@ -325,3 +325,50 @@ class Emulator:
 
 def _clip(x: float, hi: float) -> float:
     return min(max(float(x), -hi), hi)
+
+
+def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None) -> None:
+    """Run the emulator on ``cfg.backend.interface`` (not virtual: another process is the
+    host) and ``cfg.backend.buses``, paced at ``control_rate_hz`` on the real clock, until
+    Ctrl-C (or ``duration_s``). The T265 is not served (USB, not CAN): the host uses
+    ``backend.pose_source=none`` or a real camera."""
+    from ramiel_lab.errors import ConfigError
+    from ramiel_lab.robot import robot_params
+    from ramiel_lab.schemas import as_dataclass
+
+    from .backend import check_bus_budget, topology
+    from .clock import RealClock
+
+    c = as_dataclass(cfg.backend, WireModulesBackendConfig)
+    if c.interface == "virtual":
+        raise ConfigError("ramiel-lab emulate serves another process: python-can's virtual "
+                          "bus is in-process only; use backend.interface=socketcan (vcan) "
+                          "or udp_multicast (a loopback bridge)")
+    rate = float(cfg.control_rate_hz)
+    topology(c)
+    check_bus_budget(c, rate)
+    clock = RealClock()
+    emu = Emulator(c, robot_params(cfg.robot), control_rate_hz=rate,
+                   rng=np.random.default_rng(int(cfg.seed)), plant=cfg.get("plant"),
+                   channels=[b.channel for b in c.buses], clock=clock, interface=c.interface)
+    emu.start()
+    assert emu.buses is not None
+    emu.buses.drop_ids = frozenset(p.can_id(n, cmd) for n in p.MODULE_NODES
+                                   for cmd in (p.Cmd.FEEDBACK_A, p.Cmd.FEEDBACK_B,
+                                               p.Cmd.HEARTBEAT)) | frozenset(
+        p.can_id(p.BODY_NODE, cmd) for cmd in (p.Cmd.IMU_ACC, p.Cmd.IMU_GYRO, p.Cmd.HEARTBEAT))
+    echo(f"emulating modules {sorted(emu.modules)} and the body node on {c.interface} "
+         f"{', '.join(b.channel for b in c.buses)} at {rate:g} Hz; Ctrl-C stops")
+    dt = 1.0 / rate
+    deadline = clock.now()
+    try:
+        while duration_s is None or clock.now() < duration_s:
+            emu.service()
+            deadline += dt
+            if clock.now() > deadline:
+                deadline = clock.now()  # behind: no burst of catch-up periods
+            clock.sleep_until(deadline)
+    except KeyboardInterrupt:
+        echo("emulator stopped")
+    finally:
+        emu.shutdown()
