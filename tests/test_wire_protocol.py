@@ -115,8 +115,8 @@ def test_run_refuses_a_topology_over_budget_in_one_line():
 
 
 def test_topology_errors_name_the_key():
-    from ramiel_lab_plugins.wire_modules.backend import topology
     from ramiel_lab_plugins.wire_modules.config import BusConfig, WireModulesBackendConfig
+    from ramiel_lab_plugins.wire_modules.topology import topology
 
     from ramiel_lab.errors import ConfigError
 

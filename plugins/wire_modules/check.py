@@ -18,15 +18,16 @@ from ramiel_lab.errors import BackendFault, RamielError
 Row = tuple[str, bool, str]
 
 
-def preflight_rows(cfg: Any) -> list[Row]:
-    """The go/no-go rows for the composed config ``cfg`` (connects, steps ~20 idle
-    periods with the drives off, disconnects)."""
+def preflight_rows(cfg: Any, backend_cls: Any) -> list[Row]:
+    """The go/no-go rows for the composed config ``cfg`` (``backend_cls``: the
+    WireModulesBackend; connects, steps ~20 idle periods with the drives off,
+    disconnects)."""
     from ramiel_lab.robot import robot_params
     from ramiel_lab.runner import find_calibration
     from ramiel_lab.schemas import as_dataclass
 
-    from .backend import WireModulesBackend, bus_loads, topology
     from .config import WireModulesBackendConfig
+    from .topology import bus_loads, topology
 
     c = as_dataclass(cfg.backend, WireModulesBackendConfig)
     rate = float(cfg.control_rate_hz)
@@ -38,7 +39,7 @@ def preflight_rows(cfg: Any) -> list[Row]:
                  f"load {ld * 100:.0f} % at {rate:g} Hz (budget {c.bus_load_budget * 100:.0f} %)")
                 for b, ld in zip(c.buses, loads, strict=True)]
     robot = robot_params(cfg.robot)
-    be = WireModulesBackend(cfg.backend, robot, control_rate_hz=rate,
+    be = backend_cls(cfg.backend, robot, control_rate_hz=rate,
                             rng=np.random.default_rng(int(cfg.seed)), plant=cfg.get("plant"))
     be.raise_on_no_go = False
     rows: list[Row] = []
@@ -55,7 +56,7 @@ def preflight_rows(cfg: Any) -> list[Row]:
     finally:
         be.shutdown()
     try:
-        cal = find_calibration(cfg, WireModulesBackend, robot, echo=lambda s: None)
+        cal = find_calibration(cfg, backend_cls, robot, echo=lambda s: None)
         if cal is None:
             rows.append(("calibration", True, "none yet: the emulator calibrates "
                                               "automatically before the first trial"))

@@ -336,8 +336,8 @@ def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None) -> No
     from ramiel_lab.robot import robot_params
     from ramiel_lab.schemas import as_dataclass
 
-    from .backend import check_bus_budget, topology
     from .clock import RealClock
+    from .topology import check_bus_budget, topology
 
     c = as_dataclass(cfg.backend, WireModulesBackendConfig)
     if c.interface == "virtual":
