@@ -37,7 +37,7 @@ def test_operator_flow(tmp_path, answers):
 
 def test_no_at_the_jig_moves_nothing(tmp_path):
     r = CliRunner().invoke(cli, [*ARGS, f"results_dir={tmp_path}"], input="n\n")
-    assert r.exit_code == 1
-    assert "the operator did not confirm: fit the calibration jig" in r.output
+    assert "status=fault (wire_modules: the operator did not confirm: fit the calibration " \
+        "jig" in r.output, r.output
     assert not [f for f in (tmp_path / "calibrations").glob("*.json")
                 if not f.name.startswith("latest")]

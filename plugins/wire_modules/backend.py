@@ -597,10 +597,10 @@ class WireModulesBackend(Backend):
                 rows.append((f"{name} heartbeat", False, "none received"))
                 continue
             fw = ".".join(str(x) for x in self.firmware.get(node, ()))
-            st = p.State(self.hb_state[node]).name
-            rows.append((f"{name} heartbeat", True, f"state {st}, firmware {fw}"))
+            state = p.State(self.hb_state[node]).name
+            rows.append((f"{name} heartbeat", True, f"state {state}, firmware {fw}"))
             err = self.hb_error.get(node, 0)
-            rows.append((f"{name} faults", err == 0 and st != "FAULT",
+            rows.append((f"{name} faults", err == 0 and state != "FAULT",
                          f"error word 0x{err:08x} ({safety.error_names(err)})"))
         for w in range(N_WIRES):
             rows.append((f"encoder {w}", bool(self._seen[w]),

@@ -165,8 +165,8 @@ class Emulator:
             return
         node, cmd = p.split_id(msg.arbitration_id)
         if msg.arbitration_id == 0:  # e-stop: every node, whatever the length
-            for mod in self.modules.values():
-                mod.fault(p.ErrorBit.ESTOP)
+            for m in self.modules.values():
+                m.fault(p.ErrorBit.ESTOP)
             return
         mod = self.modules.get(node)
         if mod is None or mod.bus != bus:

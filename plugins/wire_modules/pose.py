@@ -75,7 +75,7 @@ class RealSensePoseSource:
     def __init__(self, pipeline: Any = None) -> None:
         if pipeline is None:
             try:
-                import pyrealsense2 as rs  # type: ignore[import-not-found]
+                import pyrealsense2 as rs
             except ImportError:
                 raise ConfigError("backend.pose_source=realsense needs pyrealsense2 "
                                   "(pip install pyrealsense2), which is not installed") from None
