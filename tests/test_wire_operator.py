@@ -1,5 +1,5 @@
 """``trial=calibration backend=wire_modules``'s operator flow: fit the jig and confirm,
-each wire's result, remove the jig, confirm saving (the emulator with
+each wire's result, set the check pose, remove the jig, confirm saving (the emulator with
 ``operator_answers=false`` asks on the terminal as the robot does)."""
 
 from __future__ import annotations
@@ -15,12 +15,14 @@ ARGS = ["run", "trial=calibration", "backend=wire_modules", "backend.interface=v
         "backend.emulator.operator_answers=false"]
 
 
-@pytest.mark.parametrize("answers", ["y\ny\ny\n", "y\ny\nn\n"], ids=["saved", "declined"])
+@pytest.mark.parametrize("answers", ["y\ny\ny\ny\n", "y\ny\ny\nn\n"],
+                         ids=["saved", "declined"])
 def test_operator_flow(tmp_path, answers):
     r = CliRunner().invoke(cli, [*ARGS, f"results_dir={tmp_path}"], input=answers)
     out = r.output
     assert "operator: fit the calibration jig (roll=+0.000 rad" in out
     assert all(f"calibration: wire {i} taut at winding" in out for i in range(6))
+    assert "operator: set the jig to the calibration check pose" in out
     assert "operator: remove the jig" in out and "save calibration" in out
     saved = [f for f in (tmp_path / "calibrations").glob("*.json")
              if not f.name.startswith("latest")]

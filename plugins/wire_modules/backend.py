@@ -123,6 +123,7 @@ class WireModulesBackend(Backend):
         self.trip_tick: int | None = None
         self._over_tension = safety.OverTension(self.limits)
         self._overruns = safety.Overruns(self.limits)
+        self._jig_moved = False  # robot: the operator has set the check pose
         self._calibration: Any = None
         self._kin: Any = None
         self._q_est: np.ndarray | None = None
@@ -282,9 +283,9 @@ class WireModulesBackend(Backend):
     # ------------------------------------------------------------------ jig (calibration)
     @property
     def jig_movable(self) -> bool:
-        """The calibration's check pose: the emulator moves its jig; a real jig holds one
-        pose (trials/calibration.py then records without a check pose)."""
-        return self.emulator is not None
+        """The calibration's check pose: the emulator moves its jig; on the robot the
+        operator sets the jig to the check pose when asked (:meth:`move_jig`)."""
+        return True
 
     @property
     def operator_prompts(self) -> bool:
@@ -294,6 +295,7 @@ class WireModulesBackend(Backend):
 
     def attach_jig(self, q_jig: np.ndarray) -> None:
         """Robot: the operator fits the jig and confirms. Emulator: it fits it."""
+        self._jig_moved = False
         if self.operator_prompts:
             self.confirm(f"fit the calibration jig (roll={q_jig[0]:+.3f} rad, pitch="
                          f"{q_jig[1]:+.3f} rad, slide={q_jig[2]:.3f} m) and confirm", abort=True)
@@ -303,9 +305,16 @@ class WireModulesBackend(Backend):
             self._reading = self._make_reading(restart=True)
 
     def move_jig(self, q_jig: np.ndarray) -> None:
-        if self.emulator is None:
-            raise NotImplementedError("a real jig holds one pose")
-        self.emulator.move_jig(q_jig)
+        """Emulator: the jig follows ``q_jig``. Robot: the first call after
+        :meth:`attach_jig` asks the operator to set the jig to the calibration's check
+        pose (``trial.check_pose``) and confirm; the later calls of the smooth move are
+        ticks at the winding tension that take the slack up again."""
+        if self.operator_prompts and not self._jig_moved:
+            self._jig_moved = True
+            self.confirm("set the jig to the calibration check pose (trial.check_pose) and "
+                         "confirm", abort=True)
+        if self.emulator is not None:  # (with prompts: the emulator's hands move it)
+            self.emulator.move_jig(q_jig)
 
     def release_jig(self) -> None:
         if self.operator_prompts:
