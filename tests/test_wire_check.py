@@ -55,3 +55,13 @@ def test_run_refuses_to_start_on_a_no_go(tmp_path):
     assert r.exit_code == 1
     assert "configure failed (no-go): module 1 faults" in r.output
     assert not list(tmp_path.glob("*-stand-*"))  # nothing recorded, nothing moved
+
+
+def test_no_can_adapter_is_no_go(tmp_path):
+    """The robot's default (socketcan can0..2) on a machine without them: bus not up."""
+    r = CliRunner().invoke(cli, ["check", "backend=wire_modules", "backend.interface=slcan",
+                                 "backend.buses=[{channel: /dev/nonexistent-ramiel, "
+                                 "modules: [1,2,3], body: true, fd: true}]",
+                                 f"results_dir={tmp_path}"])
+    assert r.exit_code == 1, r.output
+    assert "buses up" in r.output and "NO-GO" in r.output and "Traceback" not in r.output

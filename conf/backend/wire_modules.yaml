@@ -15,7 +15,7 @@ max_tension_n: 230.0           # bring-up on a stand: backend.max_tension_n=30
 max_feedback_age_ms: 3.0
 hold_tension_n: 0.0
 max_overruns: 5
-pose_source: emulated          # realsense on the robot (pip install pyrealsense2)
+pose_source: auto              # virtual: emulated; else realsense (pip install pyrealsense2)
 emulator:
   watchdog_ms: 20.0
   inject: none                 # drop|delay|freeze|garbage|bus_off|stop_heartbeat|snap|drive_fault|wrong_node|bad_dlc

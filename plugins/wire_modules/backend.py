@@ -202,12 +202,14 @@ class WireModulesBackend(Backend):
                                      rng=self.rng, plant=self.plant_cfg,
                                      channels=self.buses.channels, clock=self.clock)
             self.emulator.start()
-        if c.pose_source == "emulated":
+        source = c.pose_source if c.pose_source != "auto" else (
+            "emulated" if self.emulator is not None else "realsense")
+        if source == "emulated":
             if self.emulator is None:
                 raise ConfigError("backend.pose_source=emulated needs backend.interface="
                                   "virtual")
             self.pose = EmulatedPoseSource(self.emulator)
-        elif c.pose_source == "realsense":
+        elif source == "realsense":
             self.pose = RealSensePoseSource()
         else:
             self.pose = NoPoseSource()

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ramiel_lab.errors import BackendFault, RamielError
+from ramiel_lab.errors import BackendFault, ConfigError, RamielError
 
 Row = tuple[str, bool, str]
 
@@ -44,7 +44,10 @@ def preflight_rows(cfg: Any, backend_cls: Any) -> list[Row]:
     be.raise_on_no_go = False
     rows: list[Row] = []
     try:
-        be.connect()
+        try:
+            be.connect()
+        except ConfigError as e:  # an adapter or channel that is not there: bus not up
+            return [("buses up", False, str(e))]
         rows += be.go_no_go()
         rows = [r for r in rows if not r[0].startswith("encoder ")]
         try:

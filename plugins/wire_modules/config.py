@@ -15,7 +15,7 @@ from ramiel_lab.schemas import BackendConfig
 
 INJECTIONS = ("none", "drop", "delay", "freeze", "garbage", "bus_off", "stop_heartbeat",
               "snap", "drive_fault", "wrong_node", "bad_dlc")
-POSE_SOURCES = ("emulated", "realsense", "none")
+POSE_SOURCES = ("auto", "emulated", "realsense", "none")
 PACINGS = ("auto", "lockstep", "realtime")
 
 
@@ -71,6 +71,7 @@ class WireModulesBackendConfig(BackendConfig):
     joint_margin: float = 0.15  # joint estimate beyond its range by this (rad / m) -> fault
     configure_timeout_s: float = 0.5  # heartbeats of every node within this at connect
     pacing: str = "auto"  # auto (virtual: lockstep, else realtime) | lockstep | realtime
-    pose_source: str = "emulated"  # T265: emulated | realsense | none
+    # T265: auto (virtual: emulated, else realsense) | emulated | realsense | none
+    pose_source: str = "auto"
     log_frames: bool = True  # every frame into <trial>/frames.blf
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
