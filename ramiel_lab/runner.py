@@ -172,11 +172,18 @@ def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
     if latest is not None:
         latest.check_robot(kin, where=f"the latest for {key}")
         return latest
-    if not backend_cls.auto_calibrates(cfg.backend):
+    if not _auto_calibrates(backend_cls, cfg.backend):
         raise CalibrationError(
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
     return None
+
+
+def _auto_calibrates(backend_cls: Any, backend_cfg: Any) -> bool:
+    """Whether ``run`` may calibrate this backend's robot itself (a simulation, or an
+    emulator of the hardware: :meth:`Backend.auto_calibrates`)."""
+    auto = getattr(backend_cls, "auto_calibrates", None)
+    return bool(auto(backend_cfg)) if auto is not None else bool(backend_cls.is_simulation)
 
 
 def resolve_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
