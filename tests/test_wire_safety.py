@@ -244,3 +244,21 @@ def test_ctrl_c_stops_safely_with_aborted(results, tmp_path):
     idle = [v for k, name, rx, v in frames if name == "M1_SET_STATE" and not rx]
     assert idle[-1]["requested_state"] == p.State.IDLE
 
+
+
+def test_hold_tension_instead_of_limp(results):
+    """backend.hold_tension_n > 0: the safe state holds that tension on every wire (no
+    e-stop: the drives stay in CLOSED_LOOP), the trial still ends status=fault."""
+    cfg = compose_config(["trial=stand", *BASE, f"results_dir={results}",
+                          "backend.hold_tension_n=5", "backend.emulator.inject=drive_fault",
+                          f"backend.emulator.inject_at_s={INJECT_AT_S}"])
+    res = run_trial(cfg, echo=lambda s: None)
+    assert res.status == "fault" and "DRIVE_FAULT" in res.summary["status_reason"]
+    frames = _frames(res.run_dir)
+    assert not [k for k, name, rx, _ in frames if name == "ESTOP"]
+    k_trip = min(k for k, name, rx, v in frames if name == "M1_FEEDBACK_A" and rx and v["fault"])
+    hold = [v for k, name, rx, v in frames if name == "M2_COMMAND" and not rx and k > k_trip]
+    assert hold
+    k_f = robot_params(cfg.robot).wire_force_per_amp_n
+    for v in hold[:-2]:  # (the last ones: the runner's disable after the trial, zero)
+        assert v["current_a_sp"] == pytest.approx(5 / k_f, abs=0.002) and v["enable_a"] == 1
