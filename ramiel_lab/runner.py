@@ -373,7 +373,9 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                                    rng=rng, run_dir=run_dir, calibration=cal, log=log,
                                    echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
                 trial = trial_cls(cfg.trial, ctx)
-                be.attach_trial(run_dir, cal)
+                attach = getattr(be, "attach_trial", None)  # (Backend's hook; not on fakes)
+                if attach is not None:
+                    attach(run_dir, cal)
                 be.enable()
                 outcome = trial.run()
             except KeyboardInterrupt:
@@ -454,8 +456,11 @@ def _shutdown(be: Any) -> None:
 
 def _backend_summary(be: Any) -> dict[str, Any]:
     """The backend's own summary columns (loop timing, ...); never raises."""
+    fields = getattr(be, "summary_fields", None)
+    if fields is None:
+        return {}
     try:
-        return dict(be.summary_fields())
+        return dict(fields())
     except Exception as e:  # noqa: BLE001 - a bonus column must not lose the record
         log.warning("backend summary fields failed: %s", e)
         return {}
