@@ -50,6 +50,8 @@ _ENABLE_GRACE_TICKS = 3  # periods a module may take to report CLOSED_LOOP after
 
 
 class WireModulesBackend(Backend):
+    """The real robot over CAN (python-can); backend.interface=virtual: its emulator."""
+
     name = "wire_modules"
     config_schema = WireModulesBackendConfig
     is_simulation = False  # truth is None, even on the emulator
