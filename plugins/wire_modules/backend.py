@@ -116,6 +116,7 @@ class WireModulesBackend(Backend):
         self.seq = 0
         self._sent_t = np.full(16, np.nan)  # when the COMMAND with seq k went out
         self._commanding = False
+        self._arm_pending = False  # enable()d: CLOSED_LOOP is sent with the first COMMAND
         self._ticks_enabled = 0
         self._tick = 0
         self._reading: SensorReading | None = None
@@ -235,10 +236,13 @@ class WireModulesBackend(Backend):
             time.sleep(0.001)
 
     def _enable(self) -> None:
-        self._send_all(p.Cmd.SET_STATE, (int(p.State.CLOSED_LOOP),))
+        # armed: CLOSED_LOOP goes out with the first COMMAND, not now — the trial may take
+        # longer than the modules' 20 ms watchdog before it sends one
+        self._arm_pending = True
         self._ticks_enabled = 0
 
     def _disable(self) -> None:
+        self._arm_pending = False
         if self.buses is None:
             return
         self._send_commands(np.zeros(N_WIRES), enable=False)
@@ -344,8 +348,7 @@ class WireModulesBackend(Backend):
         except click.Abort:
             ok = False
         if was_on:  # the idle pause must not read as stale feedback or a missed deadline
-            self._send_all(p.Cmd.SET_STATE, (int(p.State.CLOSED_LOOP),))
-            self._ticks_enabled = 0
+            self._arm_pending = True  # CLOSED_LOOP again with the next COMMAND
             self._sent_t[:] = np.nan
             self._commanding = False
             self._deadline = self.clock.now()
@@ -464,6 +467,10 @@ class WireModulesBackend(Backend):
         req = vals / self.k_f if tension else vals.copy()
         cap = min(float(self.cfg.max_current_a), float(self.cfg.max_tension_n) / self.k_f)
         cur = _quantise(np.clip(req, -cap, cap))
+        if self._arm_pending:  # activate: the modules go CLOSED_LOOP with this COMMAND
+            self._arm_pending = False
+            self._send_all(p.Cmd.SET_STATE, (int(p.State.CLOSED_LOOP),))
+            self._ticks_enabled = 0
         self._send_commands(cur)
         self._commanding = True
         return AppliedCommand(cur, cur * self.k_f, np.abs(cur - req) > _CURRENT_LSB_A)
