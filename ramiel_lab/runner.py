@@ -180,11 +180,18 @@ def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
     if latest is not None:
         latest.check_robot(kin, where=f"the latest for {key}")
         return latest
-    if not backend_cls.is_simulation:
+    if not _auto_calibrates(backend_cls, cfg.backend):
         raise CalibrationError(
             f"no calibration for {key} under {results_dir}/calibrations: mount the jig and run "
             f"`ramiel-lab run trial=calibration backend={backend_cls.name}` first")
     return None
+
+
+def _auto_calibrates(backend_cls: Any, backend_cfg: Any) -> bool:
+    """Whether ``run`` may calibrate this backend's robot itself (a simulation, or an
+    emulator of the hardware: :meth:`Backend.auto_calibrates`)."""
+    auto = getattr(backend_cls, "auto_calibrates", None)
+    return bool(auto(backend_cfg)) if auto is not None else bool(backend_cls.is_simulation)
 
 
 def resolve_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
@@ -393,6 +400,9 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                                    rng=rng, run_dir=run_dir, calibration=cal, log=log,
                                    echo=echo, max_duration_s=float(cfg.trial.max_duration_s))
                 trial = trial_cls(cfg.trial, ctx)
+                attach = getattr(be, "attach_trial", None)  # (Backend's hook; not on fakes)
+                if attach is not None:
+                    attach(run_dir, cal)
                 be.enable()
                 outcome = trial.run()
             except KeyboardInterrupt:
@@ -450,6 +460,7 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
                 if events is None:
                     events = partial_events
             summary.update(outcome.summary)
+            summary.update(_backend_summary(be))
             if events is not None:
                 rec.write_events(events)
             rec.finish(summary)
@@ -472,6 +483,18 @@ def _shutdown(be: Any) -> None:
         be.shutdown()
     except BaseException as e:  # noqa: BLE001 - already on an error path
         log.error("shutting the backend down failed: %s", e)
+
+
+def _backend_summary(be: Any) -> dict[str, Any]:
+    """The backend's own summary columns (loop timing, ...); never raises."""
+    fields = getattr(be, "summary_fields", None)
+    if fields is None:
+        return {}
+    try:
+        return dict(fields())
+    except Exception as e:  # noqa: BLE001 - a bonus column must not lose the record
+        log.warning("backend summary fields failed: %s", e)
+        return {}
 
 
 def _limp(be: Any) -> str:
