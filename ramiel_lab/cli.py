@@ -467,7 +467,7 @@ def check(overrides: tuple[str, ...]) -> None:
     """
     from .registry import load_backend
 
-    cfg = _validate(list(overrides), check_results=False, check_ranges=False)
+    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
     backend_cls = load_backend(cfg.backend.name)
     preflight = getattr(backend_cls, "preflight_check", None)
     if preflight is None:
@@ -494,7 +494,7 @@ def emulate(duration_s: float | None, overrides: tuple[str, ...]) -> None:
     """
     from .registry import load_backend
 
-    cfg = _validate(list(overrides), check_results=False, check_ranges=False)
+    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
     backend_cls = load_backend(cfg.backend.name)
     serve = getattr(backend_cls, "emulate", None)
     if serve is None:
