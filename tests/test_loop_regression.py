@@ -2,7 +2,10 @@
 
 ``tests/data/loop_summaries.json`` holds the summaries of five fixed-seed trials under
 ``plant=ideal`` and ``plant=lab`` (continuous hop, high jump, stand) as main's code gave
-them before the loop was optimised (recorded with ``tests/data/make_loop_summaries.py``).
+them before the loop was optimised (recorded with ``tests/data/make_loop_summaries.py``
+from commit 2845857: main with issue 16's hardening merged, which calibrates a
+``plant=lab`` trial on the lab plant itself and so changes the lab cases, and without the
+speed work; the first recording, from 76ec88b, differed from it only in those lab cases).
 The same trials must give the same status, status reason, hop count and tick count;
 every height, duration and last-tick estimate or truth within ``ABS_TOL`` (1e-4 m,
 1e-4 rad, 1e-4 s) and every tension within ``TENSION_ABS_TOL_N`` (0.01 N). The rewrites
