@@ -346,14 +346,21 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     (run,) = [d for d in runs.iterdir() if d.name.endswith("continuous_hop-s0")]
     assert lines[0].startswith(f"ramiel-lab: error: disk full: no space left on {tiny_tmpfs} "
                                f"(tmpfs) while recording {run}"), lines[0]
-    s = pq.read_table(run / "summary.parquet").to_pylist()[0]  # it fitted: the reserve
-    assert s["status"] == "fault" and "disk" in s["status_reason"]
     info = json.loads((run / ".ramiel_lab.disk_full.json").read_text())
     on_disk = len(pd.read_parquet(run / "timeseries.parquet")) \
         if (run / "timeseries.parquet").exists() else \
         sum(pq.read_metadata(p).num_rows for p in (run / "timeseries.parts").iterdir()
             if p.name.startswith("part-"))
-    assert on_disk + s["data_gap_rows"] == info["rows_logged"]  # every row, or counted
+    # Which ending depends on how many rows the freed reserve had to take first (the
+    # writer's timing): the summary fitted, or the line says how to finish the folder.
+    summary_fitted = (run / "summary.parquet").exists()
+    if summary_fitted:
+        s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+        assert s["status"] == "fault" and "disk" in s["status_reason"]
+        assert on_disk + s["data_gap_rows"] == info["rows_logged"]  # every row, or counted
+    else:
+        assert "the summary could not be written" in lines[0], lines[0]
+        assert f"run `ramiel-lab recover {run}`" in lines[0], lines[0]
     subprocess.run(["mount", "-o", "remount,size=16m", str(tiny_tmpfs)], check=True)
     rec = subprocess.run([EXE, "recover", str(run)], capture_output=True, text=True,
                          timeout=300)
@@ -361,3 +368,7 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     assert "the recording had stopped on a full disk" in rec.stdout
     assert "killed or crashed" not in rec.stdout
     assert len(pd.read_parquet(run / "timeseries.parquet")) == on_disk
+    if not summary_fitted:  # recover wrote it, with the rows the disk never took counted
+        s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+        assert s["status"] == "fault" and "disk" in s["status_reason"]
+        assert on_disk + s["data_gap_rows"] == info["rows_logged"]
