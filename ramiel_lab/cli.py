@@ -455,6 +455,18 @@ def backends() -> None:
             click.echo(f"  {'':<14} from {p.location}")
 
 
+def _backend_hook(overrides: tuple[str, ...], attr: str, what: str) -> tuple[Any, Any]:
+    """The composed config and the chosen backend's optional class hook ``attr`` (one line,
+    exit 2, if that backend has none)."""
+    from .registry import load_backend
+
+    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
+    hook = getattr(load_backend(cfg.backend.name), attr, None)
+    if hook is None:
+        fail(f"backend {cfg.backend.name!r} has no {what}")
+    return cfg, hook
+
+
 @cli.command(context_settings={"ignore_unknown_options": True})
 @click.argument("overrides", nargs=-1, type=click.UNPROCESSED)
 def check(overrides: tuple[str, ...]) -> None:
@@ -465,13 +477,7 @@ def check(overrides: tuple[str, ...]) -> None:
       ramiel-lab check backend=wire_modules backend.interface=pcan
       ramiel-lab check backend=wire_modules backend.interface=virtual   # the emulator
     """
-    from .registry import load_backend
-
-    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
-    backend_cls = load_backend(cfg.backend.name)
-    preflight = getattr(backend_cls, "preflight_check", None)
-    if preflight is None:
-        fail(f"backend {cfg.backend.name!r} has no pre-flight check")
+    cfg, preflight = _backend_hook(overrides, "preflight_check", "pre-flight check")
     try:
         go = preflight(cfg, echo=click.echo)
     except RamielError as e:
@@ -492,13 +498,7 @@ def emulate(duration_s: float | None, overrides: tuple[str, ...]) -> None:
       ramiel-lab check   backend=wire_modules backend.interface=udp_multicast \\
           backend.pose_source=none
     """
-    from .registry import load_backend
-
-    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
-    backend_cls = load_backend(cfg.backend.name)
-    serve = getattr(backend_cls, "emulate", None)
-    if serve is None:
-        fail(f"backend {cfg.backend.name!r} has no emulator")
+    cfg, serve = _backend_hook(overrides, "emulate", "emulator")
     try:
         serve(cfg, echo=click.echo, duration_s=duration_s)
     except RamielError as e:
