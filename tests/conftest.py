@@ -73,3 +73,14 @@ def tiny_tmpfs(tmp_path):
         yield mnt
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def one_error_line(r: subprocess.CompletedProcess) -> str:
+    """The CLI's user-error contract: exit 2, no traceback, one stderr line
+    ``ramiel-lab: error: …`` (returned)."""
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr + r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("ramiel-lab: error: "), lines[0]
+    return lines[0]

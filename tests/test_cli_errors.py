@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from conftest import one_error_line
 
 EXE = shutil.which("ramiel-lab", path=str(Path(sys.executable).parent)) or "ramiel-lab"
 
@@ -21,15 +22,6 @@ def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProc
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     return subprocess.run([EXE, *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env=env)
-
-
-def one_error_line(r: subprocess.CompletedProcess) -> str:
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr + r.stdout
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("ramiel-lab: error: "), lines[0]
-    return lines[0]
 
 
 # --------------------------------------------------------------------------- bad values

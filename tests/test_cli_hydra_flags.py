@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import one_error_line
 
 EXE = str(Path(sys.executable).parent / "ramiel-lab")
 TINY = "trial.max_duration_s=0.001"  # a trial that ends at its first tick
@@ -23,15 +24,6 @@ def cli(*args: str, cwd: Path, env: dict | None = None) -> subprocess.CompletedP
     e.update(env or {})
     return subprocess.run([EXE, *args], cwd=cwd, capture_output=True, text=True,
                           timeout=300, env=e)
-
-
-def one_error_line(r: subprocess.CompletedProcess) -> str:
-    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr + r.stdout
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("ramiel-lab: error: "), lines[0]
-    return lines[0]
 
 
 def nothing_written(tmp_path: Path) -> None:

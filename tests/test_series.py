@@ -292,6 +292,27 @@ def _wait_running(runs: Path, n: int, p: subprocess.Popen, timeout: float = 120)
     raise AssertionError(f"{n} trials never ran at once")
 
 
+def _stop_series(tmp_path: Path, args: list[str], running: int,
+                 sig: str) -> tuple[Path, dict, str, str]:
+    """Start a series, wait until ``running`` trials run, stop it as a terminal's Ctrl-C
+    (SIGINT to the process group) or a scheduler's SIGTERM (to the CLI alone) does, and
+    check the common ending: exit 130, no traceback, series.json ``stopped``."""
+    p = _start(tmp_path, *args)
+    _wait_running(tmp_path / "runs", running, p)
+    time.sleep(0.3)
+    if sig == "SIGINT":
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        os.kill(p.pid, signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, (out, err)
+    assert "Traceback" not in err + out
+    (series,) = series_dirs(tmp_path / "runs")
+    rec = record(series)
+    assert rec["state"] == "stopped", rec
+    return series, rec, out, err
+
+
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm-cli"])
 def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
     """Ctrl-C in a terminal: SIGINT to the whole process group — the CLI and all its
@@ -304,19 +325,8 @@ def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
         args = ["-m", "hydra.launcher.n_jobs=3", *LONG, "seed=0,1"]
     else:
         args = ["-m", TWO, *LONG, "seed=0,1,2"]
-    p = _start(tmp_path, *args)
-    _wait_running(tmp_path / "runs", 2, p)
-    time.sleep(0.3)
-    if how == "ctrl-c":
-        os.killpg(p.pid, signal.SIGINT)
-    else:
-        os.kill(p.pid, signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
-    assert p.returncode == 130, (out, err)
-    assert "Traceback" not in err + out
-    (series,) = series_dirs(tmp_path / "runs")
-    rec = record(series)
-    assert rec["state"] == "stopped"
+    series, rec, out, _err = _stop_series(tmp_path, args, 2,
+                                         "SIGINT" if how == "ctrl-c" else "SIGTERM")
     assert counts(rec) == ({"aborted": 2} if how == "ctrl-c" else {"aborted": 2, "not_run": 1})
     dirs = trial_dirs(series)
     assert len(dirs) == 2
@@ -354,19 +364,8 @@ def test_a_stop_ends_the_series_in_every_launcher_mode(tmp_path, mode, sig):
     records, series.json says stopped, exit 130. With n_jobs=1 joblib runs the jobs in
     the CLI's own process (the SIGTERM used to stop only the running trial)."""
     launcher, seeds, running = MODES[mode]
-    p = _start(tmp_path, "-m", *launcher, *LONG, f"seed={seeds}")
-    _wait_running(tmp_path / "runs", running, p)
-    time.sleep(0.3)
-    if sig == "SIGINT":
-        os.killpg(p.pid, signal.SIGINT)
-    else:
-        os.kill(p.pid, signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
-    assert p.returncode == 130, (out, err)
-    assert "Traceback" not in err + out
-    (series,) = series_dirs(tmp_path / "runs")
-    rec = record(series)
-    assert rec["state"] == "stopped", rec
+    series, rec, out, err = _stop_series(tmp_path, ["-m", *launcher, *LONG, f"seed={seeds}"],
+                                         running, sig)
     n_jobs = len(seeds.split(","))
     expected = {"aborted": running} | ({"not_run": n_jobs - running} if n_jobs > running
                                        else {})
