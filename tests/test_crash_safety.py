@@ -347,10 +347,9 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     assert lines[0].startswith(f"ramiel-lab: error: disk full: no space left on {tiny_tmpfs} "
                                f"(tmpfs) while recording {run}"), lines[0]
     marker = (run / ".ramiel_lab.disk_full.json").read_text()
-    # KNOWN GAP (issue 16 stays open): when the freed reserve is used up by held rows
-    # before the marker's few bytes fit, the marker is left empty and the row count is
-    # lost with it; the ending is still known. Seen once in a full run.
-    info = json.loads(marker) if marker.strip() else None
+    # written before the held rows get the freed reserve, so it always fits (it was once
+    # left empty when they had taken the room first, and the count was lost with it)
+    info = json.loads(marker)
     on_disk = len(pd.read_parquet(run / "timeseries.parquet")) \
         if (run / "timeseries.parquet").exists() else \
         sum(pq.read_metadata(p).num_rows for p in (run / "timeseries.parts").iterdir()
@@ -361,8 +360,7 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     if summary_fitted:
         s = pq.read_table(run / "summary.parquet").to_pylist()[0]
         assert s["status"] == "fault" and "disk" in s["status_reason"]
-        if info is not None:
-            assert on_disk + s["data_gap_rows"] == info["rows_logged"]  # every row, or counted
+        assert on_disk + s["data_gap_rows"] == info["rows_logged"]  # every row, or counted
     else:
         assert "the summary could not be written" in lines[0], lines[0]
         assert f"run `ramiel-lab recover {run}`" in lines[0], lines[0]
@@ -376,5 +374,4 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     if not summary_fitted:  # recover wrote it, with the rows the disk never took counted
         s = pq.read_table(run / "summary.parquet").to_pylist()[0]
         assert s["status"] == "fault" and "disk" in s["status_reason"]
-        if info is not None:
-            assert on_disk + s["data_gap_rows"] == info["rows_logged"]
+        assert on_disk + s["data_gap_rows"] == info["rows_logged"]

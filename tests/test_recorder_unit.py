@@ -796,3 +796,37 @@ def test_a_full_disk_is_retried_once_a_period_not_every_tick(tmp_path, monkeypat
     assert disk.refused - refused <= (time.monotonic() - t0) / 0.2 + 2
     with pytest.raises(recorder.DiskFullError):
         rec.finish({"status": "fault"})
+
+
+def test_held_rows_that_take_the_freed_room_leave_the_count_for_recover(tmp_path,
+                                                                       monkeypatch):
+    """Seen on the real tmpfs: the rows held back filled the freed reserve, so neither the
+    summary nor the marker's bytes fitted after them and the marker was left empty (the
+    count of lost rows gone with it). The marker is written before the held rows."""
+    disk = SmallDisk(tmp_path, capacity=400_000)
+    monkeypatch.setattr(recorder, "write_file", disk)
+    run = tmp_path / "run"
+    rec = _rec(run)
+    logged, _ = _fill(rec, np.random.default_rng(4), after_full=30)
+    write = disk.__call__
+
+    def part_takes_the_rest(path: Path, data, *, fsync: bool) -> None:
+        write(path, data, fsync=fsync)
+        if path.parent.name == "timeseries.parts":  # the held rows went in: nothing left
+            disk.capacity = disk.used()
+
+    monkeypatch.setattr(recorder, "write_file", part_takes_the_rest)
+    with pytest.raises(recorder.DiskFullError, match="the summary could not be written"):
+        rec.finish({"status": "completed"})
+    assert not (run / "summary.parquet").exists()
+    on_disk = _rows_in_parts(run)
+    assert on_disk == logged  # the held rows are on disk ...
+    info = json.loads((run / ".ramiel_lab.disk_full.json").read_text())  # ... and counted
+    assert info["rows_logged"] == logged and info["summary_written"] is False
+    assert info["rows_lost"] >= 30  # the marker predates the part that took the room
+    disk.capacity = 10**9
+    report = recover(run)
+    assert "the recording had stopped on a full disk" in str(report)
+    s = pq.read_table(run / "summary.parquet").to_pylist()[0]
+    assert s["data_gap_rows"] == 0  # from rows_logged and the parts, not the stale count
+    assert pq.read_table(run / "timeseries.parquet").num_rows == logged

@@ -724,11 +724,15 @@ class TrialRecorder:
             self.flush()  # after this, _last_t is the last logged t
         defaults = {"duration_s": self._last_t, "wall_time_s": wall}
         table = summary_table(summary, self.provenance, md, defaults=defaults)  # validates
+        self._stop_writer()  # from here only this thread writes parts
         if self._disk_full is not None:
             self._free_reserve()  # room for the rows held back and the summary
+            # the marker first, while the freed room is certain to hold its few bytes: it
+            # keeps rows_logged, so recover can count the rows lost whatever fits after it
+            self._write_disk_full_marker(summary_ok=False)
             with contextlib.suppress(DiskFullError):
                 self.flush()
-        self._stop_writer()  # from here the buffer holds exactly the rows not on disk
+        # from here the buffer holds exactly the rows not on disk
         if self._disk_full is not None:
             table = self._disk_full_summary(summary, md, defaults)
         # order matters for crash safety: the summary (the real status) first, then the
@@ -747,7 +751,7 @@ class TrialRecorder:
         with contextlib.suppress(OSError):  # a finished folder needs no liveness marker
             (self.run_dir / LOCK_FILE).unlink()
         if self._disk_full is not None:
-            self._write_disk_full_marker(summary_ok)
+            self._write_disk_full_marker(summary_ok)  # the final word, if it fits
         self._release()
         if self._disk_full is not None:
             status = table.column("status")[0].as_py()
@@ -796,11 +800,13 @@ class TrialRecorder:
                 "rows_logged": self._n_logged, "rows_lost": lost,
                 "lost_s": seconds if math.isfinite(seconds) else None,
                 "t_before": t_before, "summary_written": summary_ok}
+        path = self.run_dir / DISK_FULL_FILE
         try:
-            atomic_write_text(json.dumps(info) + "\n", self.run_dir / DISK_FULL_FILE)
-        except OSError:  # an empty file needs no data block: the ending is still known
-            with contextlib.suppress(OSError):
-                write_file(self.run_dir / DISK_FULL_FILE, b"", fsync=False)
+            atomic_write_text(json.dumps(info) + "\n", path)
+        except OSError:  # an earlier marker stays (atomic); else an empty one still says
+            if not path.exists():  # how the recording ended (it needs no data block)
+                with contextlib.suppress(OSError):
+                    write_file(path, b"", fsync=False)
 
     def _disk_full_report(self, summary_ok: bool, merged: bool, status: str) -> str:
         lost = len(self._buf)
