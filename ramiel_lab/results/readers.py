@@ -418,8 +418,8 @@ def disk_full_gap(info: Mapping[str, Any], view: PartsView | None = None) -> Dat
     rows, secs, before = _count(info.get("rows_lost")), info.get("lost_s"), info.get("t_before")
     logged = _count(info.get("rows_logged"))
     last = view.good[-1] if view is not None and view.good else None
-    if logged is not None and last is not None and last.first_row is not None \
-            and not view.final_is_current:
+    if view is not None and logged is not None and last is not None \
+            and last.first_row is not None and not view.final_is_current:
         tail = max(0, logged - (last.first_row + last.rows))
         if tail != rows:  # the marker predates rows that fitted: count from the parts
             dt = _typical_dt(view.good)
