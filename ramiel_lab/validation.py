@@ -448,6 +448,7 @@ def validate_estimator(cfg: Any) -> None:
     numbers(cfg, f"{e}.initial_std_qd_radps_radps_mps", 3, gt=0, unit="")
     number(cfg, f"{e}.madgwick_beta", ge=0, unit="1/s")
     number(cfg, f"{e}.t265_latency_s", ge=0, lt=1)
+    number(cfg, f"{e}.t265_origin_height_m", ge=0, lt=2)
 
 
 def validate_plant(cfg: Any) -> None:

@@ -18,5 +18,6 @@ initial_std_q_rad_rad_m: [0.05, 0.05, 0.02]
 initial_std_qd_radps_radps_mps: [0.5, 0.5, 0.5]
 
 attitude_implementation: lean         # "lean" (tested equal to ahrs' Madgwick.updateIMU) or "ahrs"
-t265_latency_s: 0.0              # compensate the T265 pose by this lag (0: as it comes, as in the paper)
+t265_origin_height_m: 0.336           # the T265's odometry origin: the seated gimbal height (schema: how measured)
+t265_latency_s: 0.0                   # pose age beyond its stamp (the pose is extrapolated by its stamped age anyway)
 madgwick_beta: 0.04                   # gradient step gain [1/s]

@@ -1,5 +1,5 @@
 # The lab's RAMIEL as the paper reports it: transit-point friction, a compliant rope,
-# the power cable hung from 2 m, sensor biases, latency and drift. Each value below is
+# the power cable hung from 2 m, sensor biases, the T265's latency and drift. Each value below is
 # marked FITTED (analysis/fit_lab_plant.py against the paper's Sec. V; result and rerun
 # command in docs/plant.md "Fit", output in docs/fit/), DATA SHEET or ASSUMED.
 defaults:
@@ -18,10 +18,12 @@ sensors:
   imu_acc_bias_std_mps2: 0.05
   imu_gyro_bias_std_radps: 0.005
   t265_rate_hz: 200.0
-  # FITTED (2 m jump's sensed take-off 0.57 m and CoG jump 1.59 m, measured by the paper
-  # with the T265): an effective lag of the T265 pose in a 6 g push-off (the estimator
-  # does not compensate it: estimator.t265_latency_s=0, as the paper's robot did not)
-  t265_latency_s: 0.075
+  # DATA SHEET / published: pose latency ~6 ms (realsenseai/librealsense#6840, measured
+  # "generally stable, at around 6 ms"; Intel in #5439: not ~100 ms), at the fixed 200 Hz
+  # pose rate (#4592). The pose is in the T265's odometry frame (origin: the seated start,
+  # plugins/mujoco/sensors.py); the estimator adds the seated gimbal height back and
+  # extrapolates the stamped pose to the tick (estimator.t265_origin_height_m).
+  t265_latency_s: 0.006
   t265_pos_noise_std_m: 0.002
   t265_vel_noise_std_mps: 0.02
   t265_vel_bias_std_mps: 0.01

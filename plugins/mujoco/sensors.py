@@ -8,10 +8,24 @@ sets, drawn from the trial rng:
 
 - IMU: sampled at ``imu_rate_hz`` and held between samples; white noise; a constant bias
   per trial (drawn at connect).
-- T265: a sample every 1/``t265_rate_hz`` (200 Hz), delivered ``t265_latency_s`` later;
-  position with white noise, a per-trial velocity bias and a random-walk drift (the
-  odometry's scale/drift error; the drift's velocity is the velocity bias), attitude with
-  white noise.
+- T265: a sample every 1/``t265_rate_hz`` (200 Hz), delivered ``t265_latency_s`` later
+  and stamped with the time it was taken (``T265Sample.t_s``, as the device stamps its
+  pose frames); position with white noise, a per-trial velocity bias and a random-walk
+  drift (the odometry's scale/drift error; the drift's velocity is the velocity bias),
+  attitude with white noise. Pose and velocity are in the T265's own **odometry frame**:
+  origin where the camera was when tracking started (:meth:`SensorModel.restart`: the
+  seated start pose of a trial), heading the start-up heading, z up (gravity). A seated
+  start therefore reads ~0 m height: the seated gimbal height (0.336 m in this model) is
+  the offset between the T265's heights and the world's, which the estimator adds back
+  from what the robot knows of itself (``estimator.t265_origin_height_m``).
+
+  Published figures (librealsense, the T265's SDK): the pose stream runs at a fixed
+  200 Hz (realsenseai/librealsense#4592, Intel: "the Pose output data rate is fixed");
+  pose latency "generally stable, at around 6 ms" (#6840, measured by a user) and "not on
+  the order of 100 ms" (#5439, Intel, who recommend extrapolating the pose with its
+  velocity, as the estimator does with the sample's stamp). The odometry origin is the
+  device's pose at the start of tracking (librealsense's pose frame: translation relative
+  to the start-up pose, y up against gravity).
 - currents: the drive's applied current plus white noise. Encoders: quantised plus noise.
 
 The exact values stay in :class:`ramiel_lab.backend.SimTruth`.
@@ -69,6 +83,10 @@ class SensorModel:
         self._t265_queue: collections.deque[T265Sample] = collections.deque()
         self._t265: T265Sample | None = None
         self._drift_m = np.zeros(3)
+        # the odometry frame (restart): world = origin + R_yaw0 · odometry
+        self._origin_m = np.zeros(3)
+        self._yaw0_rot = np.eye(3)  # R_yaw0ᵀ: world → odometry
+        self._yaw0_conj = np.array([1.0, 0.0, 0.0, 0.0])  # q_yaw0⁻¹
 
     def draw_biases(self) -> None:
         """The per-trial constant biases (at connect)."""
@@ -80,16 +98,30 @@ class SensorModel:
 
     def restart(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
                 vel_mps: np.ndarray) -> None:
-        """The sensors (re)start at a still state (reset, jig, reseat): the T265's history
-        is that state, its drift zero; the IMU takes a fresh sample."""
+        """The sensors (re)start at a still state (reset, jig, reseat): the T265 starts
+        tracking here — its odometry origin is this pose (position, heading), its history
+        this state, its drift zero; the IMU takes a fresh sample. (The simulation moves the
+        robot by hand only at these points; a real T265 starts once, at power-up, with
+        the robot seated.)"""
         self._imu = None
         self._imu_next_t = t_s
         self._drift_m = np.zeros(3)
-        s0 = T265Sample(t_s, np.array(pos_m, float), np.array(quat, float),
-                        np.array(vel_mps, float))
+        w, x, y, z = (float(v) for v in quat)
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        c, s = float(np.cos(yaw)), float(np.sin(yaw))
+        self._origin_m = np.array(pos_m, float)
+        self._yaw0_rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        self._yaw0_conj = np.array([np.cos(yaw / 2), 0.0, 0.0, -np.sin(yaw / 2)])
+        s0 = T265Sample(t_s, np.zeros(3), self._to_odom_quat(np.asarray(quat, float)),
+                        self._yaw0_rot @ np.asarray(vel_mps, float))
         self._t265_queue = collections.deque([s0])
         self._t265 = s0
         self._t265_next_t = t_s + self._t265_period_s
+
+    def _to_odom_quat(self, quat: np.ndarray) -> np.ndarray:
+        out = np.empty(4)
+        mujoco.mju_mulQuat(out, self._yaw0_conj, quat)
+        return out
 
     # ---- per tick -----------------------------------------------------------------
     def encoders(self, winding_m: np.ndarray, winding_speed_mps: np.ndarray,
@@ -128,20 +160,22 @@ class SensorModel:
     def t265(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
              vel_mps: np.ndarray) -> T265Sample:
         """The T265 sample delivered by ``t_s``: one is taken every period (of the true
-        state then) and arrives ``t265_latency_s`` later."""
+        world state ``pos_m``, ``quat``, ``vel_mps`` then, reported in the odometry frame)
+        and arrives ``t265_latency_s`` later."""
         c, rng = self.cfg, self.rng
         while t_s >= self._t265_next_t - 1e-9:
             # the drift walks between samples; its mean rate is the velocity bias
             step = self._t265_period_s
             self._drift_m = (self._drift_m + self.vel_bias * step
                              + rng.normal(0.0, c.t265_pos_drift_mps_per_sqrt_s * np.sqrt(step), 3))
+            r0 = self._yaw0_rot
             self._t265_queue.append(T265Sample(
                 t_s,
-                np.asarray(pos_m, float) + self._drift_m
+                r0 @ (np.asarray(pos_m, float) - self._origin_m) + self._drift_m
                 + rng.normal(0.0, c.t265_pos_noise_std_m, 3),
-                _small_rotation(np.asarray(quat, float),
+                _small_rotation(self._to_odom_quat(np.asarray(quat, float)),
                                 rng.normal(0.0, c.t265_att_noise_std_rad, 3)),
-                np.asarray(vel_mps, float) + self.vel_bias
+                r0 @ np.asarray(vel_mps, float) + self.vel_bias
                 + rng.normal(0.0, c.t265_vel_noise_std_mps, 3)))
             self._t265_next_t += self._t265_period_s
         lat = float(c.t265_latency_s)

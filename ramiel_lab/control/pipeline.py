@@ -13,9 +13,10 @@ friction force, :mod:`ramiel_lab.sensing`), never from the simulator's rope forc
 encoder-only slack detector (length beyond g(q̂) by a deadband) was tried and made the
 estimate run away (it down-weights the wires that disagree with a wrong estimate); not used.
 
-The CoG the robot measures of itself: the T265's body pose (as it comes, or brought
-forward by ``estimator.t265_latency_s`` with its velocity) and the body-frame CoG at the
-estimated joints
+The CoG the robot measures of itself: the T265's body pose — in its odometry frame, whose
+origin is the seated start pose, so the seated gimbal height
+(``estimator.t265_origin_height_m``) is added; brought forward to the tick by its velocity
+× the sample's age (``t_s − t265_t_s``) — and the body-frame CoG at the estimated joints
 (:class:`ramiel_lab.kinematics.CogModel`). The gyro bias is estimated while the robot
 sits still (:meth:`StateEstimator.set_gyro_bias`) and removed before the attitude filter.
 A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDetector`).
@@ -23,6 +24,7 @@ A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDe
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,6 +79,7 @@ class StateEstimator:
         self.gyro_bias_radps = np.zeros(3)
         self.snap = SnapDetector(dt_s)
         self.t265_latency_s = float(getattr(est_cfg, "t265_latency_s", 0.0))
+        self.t265_origin_m = (0.0, 0.0, float(getattr(est_cfg, "t265_origin_height_m", 0.0)))
         self.cog_model = CogModel(robot)
 
     def set_gyro_bias(self, bias_radps: np.ndarray) -> None:
@@ -97,19 +100,26 @@ class StateEstimator:
         snapped = self.snap.check(lengths, self.kin.lengths(q))
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, gyro,
                           reading.body_vel_mps, lengths, speeds, slack,
-                          measured_cog_m(self.cog_model, reading, q, self.t265_latency_s),
+                          measured_cog_m(self.cog_model, reading, q, self.t265_latency_s,
+                                         self.t265_origin_m),
                           snapped, jac)
 
 
 def measured_cog_m(cog: CogModel, reading: Any, q: np.ndarray,
-                   t265_latency_s: float = 0.0) -> np.ndarray:
-    """The world CoG from the robot's own sensors: the T265 pose (brought forward by its
-    velocity × ``t265_latency_s``, the lag the lab assumes; 0 = as it comes) and the
-    body-frame CoG at the joint estimate ``q``."""
+                   t265_latency_s: float = 0.0,
+                   origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """The world CoG from the robot's own sensors: the T265 pose (odometry frame, plus its
+    start-up position ``origin_m`` in the world; brought forward to ``reading.t_s`` by its
+    velocity × its age ``t_s − t265_t_s`` + ``t265_latency_s``, the pose's age the stamp
+    does not hold; an unstamped pose: ``t265_latency_s`` alone) and the body-frame CoG at
+    the joint estimate ``q``."""
     px, py, pz = np.asarray(reading.body_pos_m, float).tolist()
-    if t265_latency_s > 0:
+    age = float(reading.t_s) - float(reading.t265_t_s)
+    age = (age if math.isfinite(age) and age > 0 else 0.0) + t265_latency_s
+    if age > 0:
         vx, vy, vz = np.asarray(reading.body_vel_mps, float).tolist()
-        px, py, pz = px + vx * t265_latency_s, py + vy * t265_latency_s, pz + vz * t265_latency_s
+        px, py, pz = px + vx * age, py + vy * age, pz + vz * age
+    px, py, pz = px + origin_m[0], py + origin_m[1], pz + origin_m[2]
     w, x, y, z = np.asarray(reading.body_quat, float).tolist()
     cx, cy, cz = cog.body_frame_xyz(q)
     # pos + R(quat) · c, written out (it runs every tick; 3-vector numpy costs more)

@@ -33,9 +33,16 @@ class EstimatorConfig:
     initial_std_qd_radps_radps_mps: list[float] = field(
         default_factory=lambda: [0.5, 0.5, 0.5])
     # ---- the CoG the robot measures (T265 pose + joint estimate) ---------------------
-    # the T265 pose is this late; the CoG brings it forward by its velocity x this. 0 (the
-    # default): the pose as the T265 gives it, as the paper measured (Sec. V: its 2 m jump's
-    # take-off CoG of 0.57 m against 0.90 m with motion capture is that lag, docs/plant.md)
+    # The T265 reports its pose in its own odometry frame, from where it started tracking
+    # (the robot seated, plugins/mujoco/sensors.py): world = that frame + the start-up
+    # position of the gimbal centre, which the robot knows of itself — its seated gimbal
+    # height (measured: 0.3357 m in the MuJoCo model, the landing legs' 0.346 m unloaded
+    # geometry sunk by the torsion springs under the robot's weight; on the robot, a tape
+    # measure). Horizontal: the start is x = y = 0.
+    t265_origin_height_m: float = 0.336
+    # The pose is brought forward to the tick by its velocity × its age (the tick's time
+    # less the sample's stamp, SensorReading.t265_t_s: latency + the 200 Hz hold), plus
+    # this extra delay the stamp does not contain (0: the T265 stamps its own frames).
     t265_latency_s: float = 0.0
     # ---- body attitude (Madgwick IMU filter) ----------------------------------------
     attitude_implementation: str = "lean"  # "lean" (tested equal to ahrs) or "ahrs"
