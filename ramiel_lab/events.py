@@ -163,33 +163,70 @@ def hop_summary(events: pd.DataFrame) -> dict:
     return out
 
 
-def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
-                   max_lag_s: float = 0.1) -> dict:
-    """Match detected hops to truth hops (nearest lift-off within ``max_lag_s``).
-
-    Returns ``matched`` (count), ``missed`` (truth hops without a detection), ``spurious``
-    (detections without a truth hop) and the mean lags detector − truth in ms of the
-    matched lift-offs and touchdowns (NaN if none)."""
+def match_events(truth: pd.DataFrame, detected: pd.DataFrame,
+                 max_lag_s: float = 0.1) -> np.ndarray:
+    """For each detected hop the index of its truth hop (nearest lift-off within
+    ``max_lag_s``, each truth hop used once, in the truth's order), -1 if none."""
     lt = truth["liftoff_t"].to_numpy(float)
     ld = detected["liftoff_t"].to_numpy(float)
-    used = np.zeros(len(ld), bool)
-    lag_lo, lag_td = [], []
+    match = np.full(len(ld), -1, int)
     for i, t in enumerate(lt):
         if len(ld) == 0:
             break
         d = np.abs(ld - t)
-        d[used] = np.inf
+        d[match >= 0] = np.inf
         j = int(np.argmin(d))
         if d[j] <= max_lag_s:
-            used[j] = True
-            lag_lo.append(ld[j] - t)
-            td_t, td_d = truth["touchdown_t"].iloc[i], detected["touchdown_t"].iloc[j]
-            if np.isfinite(td_t) and np.isfinite(td_d):
-                lag_td.append(td_d - td_t)
-    return {"matched": int(used.sum()), "missed": int(len(lt) - used.sum()),
-            "spurious": int(len(ld) - used.sum()),
-            "liftoff_lag_ms": float(np.mean(lag_lo) * 1e3) if lag_lo else float("nan"),
-            "touchdown_lag_ms": float(np.mean(lag_td) * 1e3) if lag_td else float("nan")}
+            match[j] = i
+    return match
+
+
+def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
+                   max_lag_s: float = 0.1) -> dict:
+    """Match detected hops to truth hops (:func:`match_events`).
+
+    Returns ``matched`` (count), ``missed`` (truth hops without a detection), ``spurious``
+    (detections without a truth hop), the mean lags detector − truth in ms of the matched
+    lift-offs and touchdowns (NaN if none) and the largest absolute ones
+    (``liftoff_lag_max_ms``, ``touchdown_lag_max_ms``)."""
+    match = match_events(truth, detected, max_lag_s)
+    j = np.flatnonzero(match >= 0)
+    i = match[j]
+    lag_lo = detected["liftoff_t"].to_numpy(float)[j] - truth["liftoff_t"].to_numpy(float)[i]
+    lag_td = (detected["touchdown_t"].to_numpy(float)[j]
+              - truth["touchdown_t"].to_numpy(float)[i])
+    lag_td = lag_td[np.isfinite(lag_td)]
+
+    def _ms(x: np.ndarray, f: Any) -> float:
+        return float(f(x) * 1e3) if len(x) else float("nan")
+
+    return {"matched": len(j), "missed": int(len(truth) - len(j)),
+            "spurious": int(len(detected) - len(j)),
+            "liftoff_lag_ms": _ms(lag_lo, np.mean), "touchdown_lag_ms": _ms(lag_td, np.mean),
+            "liftoff_lag_max_ms": _ms(np.abs(lag_lo), np.max),
+            "touchdown_lag_max_ms": _ms(np.abs(lag_td), np.max)}
+
+
+#: the events' truth twins (simulation): the contact-timed instants and truth heights
+#: of the matched hop (:func:`with_truth_events`)
+TRUTH_EVENT_COLUMNS = ("liftoff_t_true", "touchdown_t_true")
+
+
+def with_truth_events(events: pd.DataFrame, true_events: pd.DataFrame,
+                      max_lag_s: float = 0.1) -> pd.DataFrame:
+    """``events`` (the robot's) with the truth's hop beside each: its contact-timed
+    lift-off and touchdown (:data:`TRUTH_EVENT_COLUMNS`) and its heights
+    (``…_true_m``), matched by :func:`match_events`; NaN where the truth has no such hop."""
+    out = events.copy()
+    match = match_events(true_events, events, max_lag_s)
+    ok = match >= 0
+    idx = np.where(ok, match, 0)
+    for c in ("liftoff_t", "touchdown_t", *HEIGHT_COLUMNS):
+        src = true_events[c].to_numpy(float)
+        vals = src[idx] if len(src) else np.full(len(out), np.nan)
+        name = c + "_true" if c.endswith("_t") else true_name(c)
+        out[name] = np.where(ok, vals, np.nan)
+    return out
 
 
 def drift_m(ts: pd.DataFrame, cog: str = "cog") -> float:

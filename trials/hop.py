@@ -54,6 +54,7 @@ from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
 from ramiel_lab.estimation import tilt_rad
+from ramiel_lab.estimation.phase import FOOT_HEIGHT_COLUMN, FootHeight, refine_events
 from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome, TrialTimeout
 
@@ -102,8 +103,9 @@ END_STATES = ("seated", "not_seated", "limp")
 _NAN = float("nan")
 _NAN3 = (_NAN, _NAN, _NAN)
 _MEM_COG = ("cog_x", "cog_y", "cog_z", "cog_true_x", "cog_true_y", "cog_true_z")
-_MEM_KEYS = ("t", "phase", "foot_contact", *_MEM_COG)
-_STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
+_MEM_KEYS = ("t", "phase", "foot_contact", *_MEM_COG, FOOT_HEIGHT_COLUMN)
+_STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan"),
+                   FOOT_HEIGHT_COLUMN: float("nan")}
 
 
 class _HopTrial(ClosedLoopTrial):
@@ -250,9 +252,18 @@ class _HopTrial(ClosedLoopTrial):
         for k, x in zip(_MEM_COG, [*np.asarray(cog, float).tolist(),
                                    *np.asarray(cog_true, float).tolist()], strict=True):
             mem[k].append(x)
+        # the foot's height as the robot measures it (the event detector's signal)
+        foot = _NAN
+        if state is not None:
+            fh = self.__dict__.get("_foot_height")
+            if fh is None:
+                fh = self._foot_height = FootHeight(self.ctx.robot)
+            foot = fh(float(state.cog_m[2]), state.q, reading.body_quat)
+        mem[FOOT_HEIGHT_COLUMN].append(foot)
+        extra = {**extra, FOOT_HEIGHT_COLUMN: foot}
         # the true gimbal-centre height (how high the body is; NaN without truth)
         if tr is not None:
-            extra = {**extra, "body_z_true": float(tr.body_pos_m[2])}
+            extra["body_z_true"] = float(tr.body_pos_m[2])
         super()._log(reading, applied, phase, f, tau, sol, state, extra)
 
     def _finish(self, status: str, reason: str, end_reason: str,
@@ -323,27 +334,36 @@ def hopping_liftoffs(ts: pd.DataFrame, events: pd.DataFrame) -> pd.DataFrame:
 def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     """Summary fields and the events table from a (possibly partial) time series.
 
-    Lift-offs and touchdowns: the foot-contact truth in simulation, else the controller's
-    phase detector. Heights and drift: from the robot's own sensors (``cog_*``: T265 pose
-    + joint estimate) on every backend, with the truth's (``…_true_m``, ``drift_true_m``)
-    beside them in simulation: their difference is the measurement error."""
+    Every backend the same (what the robot measures): the hops are the controller's phase
+    detector's (its flights; a flight whose sensed CoG rises < 1 cm is none), their
+    instants moved to where the measured foot height leaves / regains the ground
+    (:func:`ramiel_lab.estimation.phase.refine_events`), their heights from the robot's
+    own CoG (``cog_*``: T265 pose + joint estimate). In simulation the truth's hops sit
+    beside them, timed by the simulator's foot contact and measured with the true CoG
+    (``liftoff_t_true``, ``touchdown_t_true``, ``…_true_m``; summary ``hop_count_true``,
+    ``drift_true_m``), and the summary reports the difference: ``liftoff_error_ms`` and
+    ``touchdown_error_ms`` (mean of the robot's instant − the contact's; ``…_max_ms`` the
+    largest absolute one)."""
     has_truth = "foot_contact" in ts and ts["foot_contact"].notna().any()
     det = ev.detect_hops(ts, "detector")
-    if has_truth and "cog_true_z" in ts:
-        # the hops the truth sees (its CoG also drops the pretension's millimetre lift of
-        # the foot), measured with the robot's sensors and with the truth
-        true_ev = hopping_liftoffs(ts, ev.detect_hops(ts, "contact", cog="cog_true"))
-        events = ev.with_true_heights(ev.heights_from(ts, true_ev, "cog"), true_ev)
-    else:
-        events = hopping_liftoffs(ts, ev.detect_hops(ts, "contact")) if has_truth else det
+    events = ev.heights_from(ts, refine_events(ts, det), "cog")
+    if has_truth:
+        cog_t = "cog_true" if "cog_true_z" in ts else "cog"
+        true_ev = hopping_liftoffs(ts, ev.detect_hops(ts, "contact", cog=cog_t))
+        events = ev.with_truth_events(events, true_ev)
     out = ev.hop_summary(events)
-    out["event_source"] = "contact" if has_truth else "detector"
+    out["event_source"] = "detector"
     out["hop_count_detector"] = len(det)
     if has_truth:
-        out["hop_count_contact"] = len(events)
-        lag = ev.compare_events(events, det)
-        out["detector_liftoff_lag_ms"] = lag["liftoff_lag_ms"]
-        out["detector_touchdown_lag_ms"] = lag["touchdown_lag_ms"]
+        out["hop_count_true"] = out["hop_count_contact"] = len(true_ev)
+        err = ev.compare_events(true_ev, events)
+        out["liftoff_error_ms"] = err["liftoff_lag_ms"]
+        out["touchdown_error_ms"] = err["touchdown_lag_ms"]
+        out["liftoff_error_max_ms"] = err["liftoff_lag_max_ms"]
+        out["touchdown_error_max_ms"] = err["touchdown_lag_max_ms"]
+        raw = ev.compare_events(true_ev, det)  # the controller's own phase, unrefined
+        out["detector_liftoff_lag_ms"] = raw["liftoff_lag_ms"]
+        out["detector_touchdown_lag_ms"] = raw["touchdown_lag_ms"]
     cmd = ts["commanded_cog_height_m"].dropna() if "commanded_cog_height_m" in ts else []
     out["commanded_cog_height_m"] = float(cmd.iloc[-1]) if len(cmd) else None
     out["drift_m"] = ev.drift_m(ts)
