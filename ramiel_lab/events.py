@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 # one definition of the events.parquet contract
-from .results.contract import EVENT_COLUMNS
+from .results.contract import EVENT_COLUMNS, EVENT_TRUTH_COLUMNS
 
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
@@ -207,16 +207,11 @@ def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
             "touchdown_lag_max_ms": _ms(np.abs(lag_td), np.max)}
 
 
-#: the events' truth twins (simulation): the contact-timed instants and truth heights
-#: of the matched hop (:func:`with_truth_events`)
-TRUTH_EVENT_COLUMNS = ("liftoff_t_true", "touchdown_t_true")
-
-
 def with_truth_events(events: pd.DataFrame, true_events: pd.DataFrame,
                       max_lag_s: float = 0.1) -> pd.DataFrame:
     """``events`` (the robot's) with the truth's hop beside each: its contact-timed
-    lift-off and touchdown (:data:`TRUTH_EVENT_COLUMNS`) and its heights
-    (``…_true_m``), matched by :func:`match_events`; NaN where the truth has no such hop."""
+    lift-off and touchdown and its heights (``EVENT_TRUTH_COLUMNS`` of the results
+    contract), matched by :func:`match_events`; NaN where the truth has no such hop."""
     out = events.copy()
     match = match_events(true_events, events, max_lag_s)
     ok = match >= 0
@@ -226,6 +221,7 @@ def with_truth_events(events: pd.DataFrame, true_events: pd.DataFrame,
         vals = src[idx] if len(src) else np.full(len(out), np.nan)
         name = c + "_true" if c.endswith("_t") else true_name(c)
         out[name] = np.where(ok, vals, np.nan)
+    assert tuple(out.columns[len(events.columns):]) == EVENT_TRUTH_COLUMNS
     return out
 
 

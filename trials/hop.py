@@ -69,6 +69,10 @@ class HopTrialConfig(TrialConfig):
     fall_height_m: float = 0.22  # sim truth (final status only): gimbal below this = body down
     seated_tilt_rad: float = 0.2  # seated at the end: level within this …
     seated_height_tol_m: float = 0.06  # … and (sim truth) gimbal height near the seated one
+    # landed with the leg splayed (the foot out to the side holds the slide above the
+    # controller's seated slide, so it never reaches ``sit``): seated once the body is
+    # level, still and back at its start-up height (T265) for this long — the trial ends
+    splayed_seated_s: float = 0.5
     # a push on the body while hopping (simulation backends with set_external_wrench)
     push_force_n: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     push_at_hop: int = 2  # starts at this lift-off …
@@ -111,6 +115,8 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan"),
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
     _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
+    _t265_z = float("nan")  # the last logged tick's T265 height (odometry frame)
+    _splayed = ""  # the splayed-leg seated ending's reason ('' otherwise)
 
     supports_viewer = True
 
@@ -125,6 +131,7 @@ class _HopTrial(ClosedLoopTrial):
         v.number(cfg, f"{t}.fall_height_m", ge=0)
         v.number(cfg, f"{t}.seated_tilt_rad", gt=0, le=(math.pi / 2, "pi/2"))
         v.number(cfg, f"{t}.seated_height_tol_m", gt=0)
+        v.number(cfg, f"{t}.splayed_seated_s", gt=0)
         v.numbers(cfg, f"{t}.push_force_n", 3, what="x, y, z")
         v.number(cfg, f"{t}.push_at_hop", ge=0, integer=True)
         v.number(cfg, f"{t}.push_duration_s", ge=0)
@@ -159,6 +166,10 @@ class _HopTrial(ClosedLoopTrial):
         (q_lo0, q_lo1), (q_hi0, q_hi1) = q_lo.tolist(), q_hi.tolist()  # floats: every tick
         seated_z = float(robot.cfg.seated_height_m)
         falls = TruthFalls()  # first truth-based fall (simulation), for the final status
+        seated_x = float(robot.cfg.seated_slide_m) + float(ctrl.g.seated_slide_tol_m)
+        still_mps = float(ctrl.g.seated_speed_mps)
+        splayed_since: float | None = None
+        self._splayed = ""
         while not ctrl.done:
             cmd = ctrl.step(state)
             try:
@@ -203,6 +214,25 @@ class _HopTrial(ClosedLoopTrial):
                     return self._finish("fell", f"{self._stopped(ctrl)}; then {reason}, limp",
                                         ctrl.end_cause, "limp")
                 return self._finish("fell", reason, kind, "limp")
+            # ---- landed with the leg splayed? (estimates and the T265 only) ----
+            # The controller waits for its seated slide; a foot planted out to the side
+            # holds the slide above it while the body already sits level on its landing
+            # legs (the T265 back at its start-up height), and its landing push would
+            # creep the leg to its joint range. Seated: end the trial here.
+            if (cmd.phase == "land" and float(state.q[2]) > seated_x
+                    and abs(float(state.qd[2])) < still_mps and tilt < c.seated_tilt_rad
+                    and abs(self._t265_z) < c.seated_height_tol_m):
+                splayed_since = t if splayed_since is None else splayed_since
+                if t - splayed_since >= c.splayed_seated_s - 1e-9:
+                    self._splayed = (
+                        f"seated with the leg splayed at t={t:.2f} s: slide {state.q[2]:.3f} m "
+                        f"> the seated {seated_x:.3f} m, roll {state.q[0]:+.2f}, pitch "
+                        f"{state.q[1]:+.2f} rad, body level and at its start-up height "
+                        f"for trial.splayed_seated_s={c.splayed_seated_s} s")
+                    ctx.log.info("hop: %s", self._splayed)
+                    break
+            else:
+                splayed_since = None
             if t - t0 > c.max_duration_s:
                 self.limp("timeout")
                 return self._finish("aborted", f"time limit trial.max_duration_s="
@@ -221,6 +251,8 @@ class _HopTrial(ClosedLoopTrial):
         end_state = "not_seated" if not_seated else "seated"
         if ctrl.end_cause is not None:  # until_failure: the detector ended the hopping
             how = not_seated or falls.reason or "landed and sat"
+            if self._splayed and not not_seated:
+                how = f"{how} ({self._splayed})"
             if not not_seated and falls.reason:
                 how = f"landed and sat, but {falls.reason}"
             return self._finish("fell", f"{self._stopped(ctrl)}; {how}", ctrl.end_cause,
@@ -231,7 +263,7 @@ class _HopTrial(ClosedLoopTrial):
             return self._finish("fell", falls.reason, "body_on_ground", end_state)
         if not_seated:
             return self._finish("fell", not_seated, "not_seated", end_state)
-        return self._finish("completed", "", "planned_hops", end_state)
+        return self._finish("completed", self._splayed, "planned_hops", end_state)
 
     @staticmethod
     def _stopped(ctrl: HopController) -> str:
@@ -240,6 +272,7 @@ class _HopTrial(ClosedLoopTrial):
 
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         tr = self._last_truth = reading.truth
+        self._t265_z = float(reading.body_pos_m[2])  # odometry frame: 0 = the start-up height
         # what summarize() needs, kept in memory (the recorder streams to disk)
         mem = self.__dict__.setdefault("_mem", {k: [] for k in _MEM_KEYS})
         mem["t"].append(float(reading.t_s))

@@ -70,6 +70,22 @@ EVENT_COLUMNS = [
     "cog_jump_height_m",
 ]
 STATUSES = ("completed", "fell", "aborted", "fault")
+#: the hop trials' (high_jump, continuous_hop) further summary columns, every backend:
+#: measured by the robot (docs/events.md)
+HOP_SUMMARY_COLUMNS = ("event_source", "hop_count_detector", "drift_m", "end_reason",
+                       "end_state")
+#: summary columns from the simulator's truth (simulation only; they judge, the robot
+#: never measures them): the contact-timed hops' true heights and count, the robot's
+#: event timing against the contact (docs/events.md), the true drift
+SUMMARY_TRUTH_COLUMNS = ("takeoff_cog_height_true_m", "apex_cog_height_true_m",
+                         "cog_jump_height_true_m", "hop_count_true", "hop_count_contact",
+                         "liftoff_error_ms", "touchdown_error_ms", "liftoff_error_max_ms",
+                         "touchdown_error_max_ms", "detector_liftoff_lag_ms",
+                         "detector_touchdown_lag_ms", "drift_true_m")
+#: events.parquet columns after EVENT_COLUMNS in simulation: the truth's matching hop
+#: (contact-timed instants, true CoG heights; NaN where the truth has no such hop)
+EVENT_TRUTH_COLUMNS = ("liftoff_t_true", "touchdown_t_true", "takeoff_cog_height_true_m",
+                       "apex_cog_height_true_m", "cog_jump_height_true_m")
 
 #: extra columns of every recovered summary: the data recovery could not bring back
 #: (0 when nothing is missing).  ``data_gap_s``: trial time the missing rows covered
