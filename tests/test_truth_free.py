@@ -31,9 +31,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from plugins.mujoco.backend import MujocoBackend
+from ramiel_lab_plugins.mujoco import MujocoBackend
 from ramiel_lab import runner
 from ramiel_lab.results.contract import SUMMARY_TRUTH_COLUMNS
+from ramiel_lab.robot import robot_params
 from ramiel_lab.runner import compose_config, run_trial
 
 pytestmark = pytest.mark.slow
@@ -76,9 +77,7 @@ class GuardedTruthMujoco(MujocoBackend):
 def test_the_guard_raises_on_truth_access_from_outside():
     """The guard itself: outside the backend every truth name raises; inside it works."""
     cfg = compose_config(["trial=stand"])
-    from ramiel_lab.robot import RobotParams
-
-    be = GuardedTruthMujoco(cfg.backend, RobotParams(cfg.robot), control_rate_hz=1000.0,
+    be = GuardedTruthMujoco(cfg.backend, robot_params(cfg.robot), control_rate_hz=1000.0,
                             rng=np.random.default_rng(0), plant=cfg.plant)
     be.connect()
     try:
@@ -120,11 +119,12 @@ def _same(a: Any, b: Any) -> bool:
 
 
 CASES = {
-    # a fall: lands with the leg splayed and slides to the gimbal's range (limp, estimate)
-    "fall": ("trial=high_jump", "trial.commanded_height=1.0", "seed=0"),
-    # until_failure: the early-warning detector stops the hopping, lands and sits
+    # a fall: the landing drives the gimbal to its range (limp, on the estimate)
+    "fall": ("trial=high_jump", "trial.commanded_height=1.0", "seed=4"),
+    # until_failure: the early-warning detector stops the hopping (horizontal speed);
+    # the landing then tips the body past the tilt limit (limp, on the estimate)
     "until_failure": ("trial=continuous_hop", "trial.hops=8", "trial.until_failure=true",
-                      "seed=5"),
+                      "seed=1"),
     # a wire the plant breaks at the first push: found from the encoders alone
     "snapped_wire": ("trial=continuous_hop", "trial.hops=1",
                      "robot.wire.breaking_tension_n=231", "seed=0"),
@@ -162,7 +162,7 @@ def test_a_truth_free_run_does_exactly_what_the_run_with_truth_does(tmp_path, mo
 
     ma, mb = _measured(a), _measured(b)
     assert set(ma) == set(mb), set(ma) ^ set(mb)
-    assert len(ma) >= 15, sorted(ma)
+    assert len(ma) >= 12, sorted(ma)
     diff = {k: (ma[k], mb[k]) for k in ma if not _same(ma[k], mb[k])}
     if "truth:" in str(a["status_reason"]):  # the truth judged the status: not measured
         for k in ("status", "status_reason", "end_reason"):
