@@ -348,7 +348,10 @@ def test_compare_events_hand_computed():
     assert all(type(r[k]) is int for k in ("matched", "missed", "spurious"))
     assert r["liftoff_lag_ms"] == pytest.approx((-0.0625 + 0.09375) / 2 * 1e3, abs=1e-9)
     assert r["touchdown_lag_ms"] == pytest.approx((0.0625 + 0.03125) / 2 * 1e3, abs=1e-9)
-    assert set(r) == {"matched", "missed", "spurious", "liftoff_lag_ms", "touchdown_lag_ms"}
+    assert r["liftoff_lag_max_ms"] == pytest.approx(0.09375 * 1e3, abs=1e-9)
+    assert r["touchdown_lag_max_ms"] == pytest.approx(0.0625 * 1e3, abs=1e-9)
+    assert set(r) == {"matched", "missed", "spurious", "liftoff_lag_ms", "touchdown_lag_ms",
+                      "liftoff_lag_max_ms", "touchdown_lag_max_ms"}
 
 
 def test_compare_events_lag_window():

@@ -104,8 +104,8 @@ def refine_events(ts: pd.DataFrame, events: pd.DataFrame, *, rise_m: float = 0.0
             if math.isfinite(td):
                 j_td = int(np.searchsorted(t, td))
                 seg = f[i:j_td + 1]
-                if np.isfinite(seg).any():
-                    top = i + int(np.nanargmax(seg))
+                top = i + int(np.nanargmax(seg)) if np.isfinite(seg).any() else -1
+                if top >= 0 and f[top] > ground + rise_m:  # the foot was in the air
                     c = int(np.searchsorted(t, td - search_s))
                     d = int(np.searchsorted(t, td + search_s))
                     lo_k = max(top, c)
