@@ -58,11 +58,17 @@ DETECTOR_TOUCHDOWN_LAG_MS = (4.0, 14.0)
 
 
 def _sensed_height_tol_m(jump_true_m: np.ndarray) -> np.ndarray:
-    """How far a hop's measured height may be from the truth: the T265 pose is held for
-    up to one 200 Hz period, while at take-off the CoG rises at sqrt(2 g h); plus 5 mm
-    for the T265's 1 mm noise and the joint estimate (measured: 0-14 mm at 0.4 m hops)."""
-    return 0.005 + np.sqrt(2 * G * np.asarray(jump_true_m, float)) / 200.0
+    """How far a hop's measured height may be from the truth's (contact-timed): the
+    robot's lift-off is up to EVENT_TIMING_TOL_S off the contact's while the CoG rises at
+    sqrt(2 g h) (5 ms: ~14 mm at a 0.4 m hop); plus 5 mm for the T265's noise, its
+    extrapolation over the sample's age and the joint estimate."""
+    return 0.005 + np.sqrt(2 * G * np.asarray(jump_true_m, float)) * EVENT_TIMING_TOL_S
 
+
+#: the robot's events (the controller's flights refined by the measured foot height,
+#: ramiel_lab.estimation.phase) against the simulator's contact, per hop; measured
+#: 0-4 ms (docs/events.md)
+EVENT_TIMING_TOL_S = 0.005
 
 
 @pytest.fixture(scope="module")
@@ -143,11 +149,19 @@ def _check_events_against_truth(ts: pd.DataFrame, events: pd.DataFrame, s: dict)
     The ``…_true_m`` heights are the truth's; the plain ones are measured by the robot
     (T265 + joint estimate) and agree with them within :func:`_sensed_height_tol_m`."""
     fl = _truth_flights(ts)
-    assert len(events) == len(fl) == s["hop_count"], (events, fl)
+    assert len(events) == len(fl) == s["hop_count"] == s["hop_count_true"], (events, fl)
     eps = 1e-9
-    lo, td = events["liftoff_t"].to_numpy(), events["touchdown_t"].to_numpy()
+    lo, td = events["liftoff_t_true"].to_numpy(), events["touchdown_t_true"].to_numpy()
     assert ((fl["t_ground"] - eps <= lo) & (lo <= fl["t_air"] + eps)).all(), (lo, fl)
     assert ((fl["t_air_last"] - eps <= td) & (td <= fl["t_land"] + eps)).all(), (td, fl)
+    # the robot's own instants: its detector, within a few ms of the contact's
+    err_lo = events["liftoff_t"].to_numpy() - lo
+    err_td = events["touchdown_t"].to_numpy() - td
+    assert np.all(np.abs(err_lo) <= EVENT_TIMING_TOL_S + eps), err_lo
+    assert np.all(np.abs(err_td) <= EVENT_TIMING_TOL_S + eps), err_td
+    assert s["liftoff_error_ms"] == pytest.approx(err_lo.mean() * 1e3, abs=1e-6)
+    assert s["touchdown_error_ms"] == pytest.approx(err_td.mean() * 1e3, abs=1e-6)
+    assert s["liftoff_error_max_ms"] == pytest.approx(np.abs(err_lo).max() * 1e3, abs=1e-6)
     take = events["takeoff_cog_height_true_m"].to_numpy()
     z_lo = np.minimum(fl["z_ground"], fl["z_air"])
     z_hi = np.maximum(fl["z_ground"], fl["z_air"])
@@ -370,7 +384,7 @@ def test_high_jump_beyond_physics_saturates_when_asked(runs):
 def _check_continuous(d: Path) -> tuple[dict, pd.DataFrame]:
     s, ts, events = _read(d)
     assert s["status"] == "completed", s["status_reason"]
-    assert s["event_source"] == "contact"
+    assert s["event_source"] == "detector"
     assert s["hop_count"] == 7, s
     fl = _check_events_against_truth(ts, events, s)
     _check_detector(ts, fl, s)

@@ -166,11 +166,53 @@ def test_t265_pose_arrives_at_its_rate_and_latency(cfg):
         assert len(np.unique(stamps[30:])) in (6, 7)  # 30 ticks at 200 Hz
         assert np.all(t[30:] - stamps[30:] >= 0.02 - 1e-9)
         assert np.all(t[30:] - stamps[30:] < 0.025 + 1e-9)
-        # the reported height is the true one at the stamp (noise off)
+        # the reported height is the true one at the stamp (noise off), in the T265's
+        # odometry frame: from where it started tracking (the placed body, 1 m up)
         k = 45
-        assert pos[k] == pytest.approx(float(np.interp(stamps[k], t, [z for _, z in true_z])),
-                                       abs=1e-9)
-        assert pos[k] > true_z[k][1] + 1e-4  # falling: 20 ms ago it was higher
+        assert pos[k] == pytest.approx(
+            float(np.interp(stamps[k], t, [z for _, z in true_z])) - 1.0, abs=1e-9)
+        assert pos[k] + 1.0 > true_z[k][1] + 1e-4  # falling: 20 ms ago it was higher
+    finally:
+        be.shutdown()
+
+
+def test_t265_reports_in_its_odometry_frame_from_the_start_up_pose(cfg):
+    """Origin and heading: the pose at start-up (here a body placed 1 m up, turned 0.5 rad
+    about z); a later pose reads relative to it. The estimator adds the known start-up
+    height back (estimator.t265_origin_height_m) — never the truth."""
+    from ramiel_lab.control.pipeline import measured_cog_m
+    from ramiel_lab.kinematics import CogModel
+
+    rb = robot_params(cfg.robot)
+    be = MujocoBackend(cfg.backend, rb, control_rate_hz=1000.0, rng=np.random.default_rng(0),
+                       plant={"sensors": {"t265_pos_noise_std_m": 0.0,
+                                          "t265_att_noise_std_rad": 0.0,
+                                          "t265_vel_noise_std_mps": 0.0}})
+    be.connect()
+    try:
+        yaw = 0.5
+        q0 = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        p0 = np.array([0.3, -0.2, 1.0])
+        be.hold_body(p0, q0, place=True)
+        be.enable()
+        r0 = be.read()
+        np.testing.assert_allclose(r0.body_pos_m, 0.0, atol=1e-12)
+        np.testing.assert_allclose(r0.body_quat, [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+        p1 = p0 + np.array([0.1, 0.0, 0.05])  # 10 cm along the world's x, 5 cm up
+        for _ in range(300):
+            be.hold_body(p1, q0)
+            be.step()
+        r = be.read()
+        c, sn = np.cos(yaw), np.sin(yaw)
+        # the T265's axes are its start-up heading's: world x reads as (cos, -sin)
+        want = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]]) @ (
+            r.truth.body_pos_m - p0)
+        assert r.t265_t_s == pytest.approx(r.t_s, abs=0.005)
+        np.testing.assert_allclose(r.body_pos_m, want, atol=2e-3)  # the 5 ms hold
+        assert r.body_pos_m[2] == pytest.approx(0.05, abs=2e-3)
+        # the estimator: odometry + the start-up height → the world CoG height
+        cog = measured_cog_m(CogModel(rb), r, r.truth.q, origin_m=(0.0, 0.0, 1.0))
+        assert cog[2] == pytest.approx(r.truth.cog_m[2], abs=3e-3)
     finally:
         be.shutdown()
 
