@@ -165,7 +165,14 @@ def _events_agree_with_summary_and_truth(d: Path, commanded_hops: int) -> dict:
     lifts, just_now = _liftoffs(ts)
     if just_now and len(lifts) == n + 1:  # killed right after a lift-off: not a hop yet
         lifts = lifts[:-1]
-    assert ev["liftoff_t"].tolist() == lifts
+    # the rows are the robot's own hops (its detector); the contact truth's sit beside
+    # them (liftoff_t_true), NaN only for a last hop the truth has not seen leave yet
+    true_lo = ev["liftoff_t_true"].to_numpy(float)
+    seen = np.isfinite(true_lo)
+    k = int(seen.sum())
+    assert seen[:k].all() and n - k <= 1, true_lo
+    assert true_lo[:k].tolist() == lifts[:k] and len(lifts) - k <= 1, (true_lo, lifts)
+    assert np.all(np.abs(ev["liftoff_t"].to_numpy(float)[:k] - true_lo[:k]) <= 0.005)
     assert ev["liftoff_t"].iloc[-1] <= s["duration_s"]
     return s
 

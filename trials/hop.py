@@ -305,6 +305,12 @@ class _HopTrial(ClosedLoopTrial):
         summary, events = summarize_hops(ts)
         summary.update(self._extra_summary())
         summary.update(end_reason=end_reason, end_state=end_state)
+        # the take-off as the T265 itself reads it (its odometry frame starts at the seated
+        # gimbal: the paper's "offset" of the T265's CoG heights, Sec. V-A)
+        off = float(self.ctx.cfg.estimator.get("t265_origin_height_m", 0.0))
+        take = summary.get("takeoff_cog_height_m")
+        summary.update(t265_origin_height_m=off,
+                       takeoff_cog_height_t265_m=None if take is None else take - off)
         prefix = getattr(self, "_reason_prefix", "")
         if prefix:
             reason = f"{prefix}; {reason}" if reason else prefix

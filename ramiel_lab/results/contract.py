@@ -73,7 +73,7 @@ STATUSES = ("completed", "fell", "aborted", "fault")
 #: the hop trials' (high_jump, continuous_hop) further summary columns, every backend:
 #: measured by the robot (docs/events.md)
 HOP_SUMMARY_COLUMNS = ("event_source", "hop_count_detector", "drift_m", "end_reason",
-                       "end_state")
+                       "end_state", "t265_origin_height_m", "takeoff_cog_height_t265_m")
 #: summary columns from the simulator's truth (simulation only; they judge, the robot
 #: never measures them): the contact-timed hops' true heights and count, the robot's
 #: event timing against the contact (docs/events.md), the true drift
