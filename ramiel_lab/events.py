@@ -10,14 +10,12 @@ Short blips (contact chatter at touchdown, phase flicker) are removed by requiri
 less than ``min_jump_m`` (the foot lifted a millimetre by the wire pretension while the
 robot sits) is no hop.
 
-Detector vs truth (simulation, ``trial=continuous_hop`` 16 seeds × 7 hops, default
-gains): the hop counts agree in every run; the detector declares lift-off ≈ 8 ms *before*
-the foot leaves (stance ends at x̂ = x₀ − 0.02 m; the foot leaves when the slide PD then
-pulls the leg up) and touchdown ≈ 9–10 ms *after* it lands (the ground must push the held
-leg in by ``touchdown_threshold_m``); :func:`compare_events` measures this per run and the
-hop trials record it as ``detector_liftoff_lag_ms`` / ``detector_touchdown_lag_ms``.
-Heights from the detector's events are therefore taken ~8 ms early: the take-off CoG is
-2–4 cm low and the jump height 0.02–0.04 m high (the CoG still rises at 2.5–6 m/s then).
+The hop trials take their events from ``source="detector"`` on every backend, with the
+instants refined by the measured foot height (:func:`ramiel_lab.estimation.phase.
+refine_events`: the controller's phase declares lift-off ≈ 6–8 ms early and touchdown
+≈ 6–14 ms late) and the heights from the robot's own CoG; in simulation the contact
+truth's hop sits beside each (:func:`with_truth_events`) and :func:`compare_events`
+measures the difference (summary ``liftoff_error_ms``, ``touchdown_error_ms``).
 See ``docs/events.md``.
 
 Per hop: ``takeoff_cog_height_m`` (CoG height at lift-off), ``apex_cog_height_m`` (max CoG

@@ -37,6 +37,8 @@ from ..robot import RobotParams
 from ..sensing import SnapDetector
 from .tension import TensionSolution, make_tension_solver
 
+GRAVITY_MPS2 = 9.81
+
 
 @dataclass
 class RobotState:
@@ -110,17 +112,27 @@ def measured_cog_m(cog: CogModel, reading: Any, q: np.ndarray,
                    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
     """The world CoG from the robot's own sensors: the T265 pose (odometry frame, plus its
     start-up position ``origin_m`` in the world; brought forward to ``reading.t_s`` by its
-    velocity × its age ``t_s − t265_t_s`` + ``t265_latency_s``, the pose's age the stamp
-    does not hold; an unstamped pose: ``t265_latency_s`` alone) and the body-frame CoG at
-    the joint estimate ``q``."""
+    velocity and the IMU's acceleration over its age ``t_s − t265_t_s`` +
+    ``t265_latency_s``, the pose's age the stamp does not hold; an unstamped pose:
+    ``t265_latency_s`` alone) and the body-frame CoG at the joint estimate ``q``."""
     px, py, pz = np.asarray(reading.body_pos_m, float).tolist()
+    w, x, y, z = np.asarray(reading.body_quat, float).tolist()
     age = float(reading.t_s) - float(reading.t265_t_s)
     age = (age if math.isfinite(age) and age > 0 else 0.0) + t265_latency_s
     if age > 0:
+        # p(t) = p + v·age + ½·a·age², a the body's acceleration now: the IMU's specific
+        # force turned to the world, less gravity (at a 6 g push-off the velocity term
+        # alone leaves ½·a·age² ≈ 4 mm at 11 ms, and the foot height then jumps at lift-off)
         vx, vy, vz = np.asarray(reading.body_vel_mps, float).tolist()
-        px, py, pz = px + vx * age, py + vy * age, pz + vz * age
+        fx, fy, fz = np.asarray(reading.imu_acc_mps2, float).tolist()
+        ax = (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz
+        ay = 2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz
+        az = (2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy
+              + (1 - 2 * (x * x + y * y)) * fz - GRAVITY_MPS2)
+        h = 0.5 * age * age
+        px, py, pz = (px + vx * age + ax * h, py + vy * age + ay * h,
+                      pz + vz * age + az * h)
     px, py, pz = px + origin_m[0], py + origin_m[1], pz + origin_m[2]
-    w, x, y, z = np.asarray(reading.body_quat, float).tolist()
     cx, cy, cz = cog.body_frame_xyz(q)
     # pos + R(quat) · c, written out (it runs every tick; 3-vector numpy costs more)
     return np.array([
