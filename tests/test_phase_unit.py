@@ -31,7 +31,6 @@ def _hop(n: int = 200, lo: int = 60, td: int = 140, rise: float = 1 / 64) -> np.
     """The foot on the ground (1/32 m) until ``lo``, in the air (a triangle of ``rise``
     per sample up, then down) and back on the ground at ``td``."""
     f = np.full(n, 1 / 32)
-    top = (lo + td) // 2
     for i in range(lo, td):
         f[i] = 1 / 32 + rise * (min(i - lo, td - i) + 1)
     return f

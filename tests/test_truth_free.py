@@ -30,8 +30,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-
 from ramiel_lab_plugins.mujoco import MujocoBackend
+
 from ramiel_lab import runner
 from ramiel_lab.results.contract import SUMMARY_TRUTH_COLUMNS
 from ramiel_lab.robot import robot_params
@@ -40,7 +40,6 @@ from ramiel_lab.runner import compose_config, run_trial
 pytestmark = pytest.mark.slow
 
 _BACKEND_DIR = str(Path(sys.modules[MujocoBackend.__module__].__file__).resolve().parent)
-_HERE = str(Path(__file__).resolve())
 
 #: the backend's truth API: what only a simulator has
 TRUTH_API = frozenset({
@@ -50,7 +49,7 @@ TRUTH_API = frozenset({
 })
 
 
-class TruthAccessed(RuntimeError):  # noqa: N818 - it names what happened
+class TruthAccessed(RuntimeError):
     """Something outside the backend read the simulator's truth."""
 
 
@@ -60,7 +59,7 @@ class GuardedTruthMujoco(MujocoBackend):
     def __getattribute__(self, name: str) -> Any:
         if name in TRUTH_API:
             caller = sys._getframe(1).f_code.co_filename
-            if not (caller.startswith(_BACKEND_DIR) or caller == _HERE):
+            if not caller.startswith(_BACKEND_DIR):
                 raise TruthAccessed(f"truth API {name!r} read from {caller}")
         return super().__getattribute__(name)
 
@@ -84,10 +83,11 @@ def test_the_guard_raises_on_truth_access_from_outside():
         r = be.read()
         assert r.truth is None  # the reading: what hardware gives
         assert len(be.__dict__["truth_log"]) == 1  # recorded by the backend itself
-        ns: dict[str, Any] = {"be": be}
         for name in ("truth", "data", "model", "plant_events", "truth_initial_winding_m"):
-            with pytest.raises(TruthAccessed):
-                exec(compile(f"be.{name}", "<trial>", "eval"), ns)  # noqa: S102
+            with pytest.raises(TruthAccessed, match=name):
+                getattr(be, name)
+        with pytest.raises(TruthAccessed):
+            be.truth()
         be.step()  # the backend's own use of its truth is fine
     finally:
         be.shutdown()
