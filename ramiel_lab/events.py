@@ -12,8 +12,8 @@ robot sits) is no hop.
 
 The hop trials take their events from ``source="detector"`` on every backend, with the
 instants refined by the measured foot height (:func:`ramiel_lab.estimation.phase.
-refine_events`: the controller's phase declares lift-off ≈ 6–8 ms early and touchdown
-≈ 6–14 ms late) and the heights from the robot's own CoG; in simulation the contact
+refine_events`: the controller's phase declares lift-off 6–14 ms early and touchdown
+6–18 ms late) and the heights from the robot's own CoG; in simulation the contact
 truth's hop sits beside each (:func:`with_truth_events`) and :func:`compare_events`
 measures the difference (summary ``liftoff_error_ms``, ``touchdown_error_ms``).
 See ``docs/events.md``.

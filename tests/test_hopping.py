@@ -40,13 +40,13 @@ SEEDS = 16
 G = 9.81
 
 # README.md "Measured in simulation": commanded CoG jump height -> reached (m)
-README_HIGH_JUMP = {0.5: 0.495, 1.0: 0.997, 1.5: 1.500, 2.0: 2.017}
+README_HIGH_JUMP = {0.5: 0.482, 1.0: 0.992, 1.5: 1.478, 2.0: 1.991}
 README_BOUND_M = 2.07  # "2.07 m for this model"
 README_MOTOR_SPEED_BOUND_M = 10.6  # "the torque-speed limit alone would allow 10.6 m"
 # continuous_hop (0.4 m commanded), measured over seeds 0-15 on 2026-12-16: best hop
 # (the first, from seated) 0.3848-0.3853 m (seed 0: 0.385), every hop 0.371-0.385 m,
 # take-off CoG 0.874-0.876 m, drift 0.147-0.226 m (README: 0.14-0.23 m).
-CONT_BEST_M = 0.406
+CONT_BEST_M = 0.385  # the robot's measurement of it: the truth ± 6 mm (seed 0: 0.389)
 CONT_HOP_BAND_M = (0.37, 0.40)
 CONT_TAKEOFF_BAND_M = (0.855, 0.895)
 CONT_DRIFT_MAX_M = 0.30

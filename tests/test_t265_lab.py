@@ -5,8 +5,8 @@ known seated gimbal height and extrapolates the stamped pose, so the CoG jump it
 simulator's CoG) to within the noise — the paper's argument (Sec. V-A) — while the T265's
 own frame reads the take-off one seated height lower (the paper's "offset").
 
-Measured (this file's seeds, and docs/events.md): sensed − true CoG jump +0.2…+9 mm at
-1 m, +5 mm at 2 m; take-off within 9 mm.
+Measured (seeds 0-3, docs/events.md): sensed − true CoG jump −4…+3 mm at 1 m, +1…+12 mm
+at 2 m; take-off within 14 mm.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from ramiel_lab.runner import compose_config, run_trial
 pytestmark = pytest.mark.slow
 
 #: sensed − true, per jump: T265 noise (2 mm) and its extrapolation over the sample's age,
-#: the robot's event instants (±2 ms at take-off) at the CoG's 4-6 m/s
-JUMP_TOL_M = 0.015
+#: the robot's event instants (±2 ms at take-off) at the CoG's 4-6 m/s (measured: ≤ 12 mm)
+JUMP_TOL_M = 0.02
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ from the T265 pose and the joint estimate (:func:`foot_height_m`, logged every t
 ``foot_height_est_m``). No simulator truth.
 
 The controller's phase is a control decision, not a contact sensor: it declares flight
-≈ 6 ms before the foot leaves (stance ends at x̂ = x₀ − 0.02 m, the foot leaves once the
-slide PD has stopped the leg) and touchdown ≈ 9 ms after it lands (the ground must push
+6–14 ms before the foot leaves (stance ends at x̂ = x₀ − 0.02 m, the foot leaves once the
+slide PD has stopped the leg) and touchdown 6–18 ms after it lands (the ground must push
 the held leg in by 1 cm). Heights taken at those instants are biased: the CoG still
 rises at 4–6 m/s at the declared lift-off (2–4 cm low take-off). :func:`refine_events`
 therefore moves each of the controller's instants to where the measured foot height
