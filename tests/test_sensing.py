@@ -267,6 +267,9 @@ class NoTruthMujoco(MujocoBackend):
     ("trial=continuous_hop", "trial.hops=3"),
 ], ids=lambda o: o[0].split("=")[1])
 def test_without_truth_every_trial_runs_the_same(tmp_path, monkeypatch, overrides):
+    # plant=ideal, every trial type, truth stripped from the readings; under plant=lab, a
+    # backend whose truth API raises, a fall, until_failure and a snapped wire:
+    # tests/test_truth_free.py
     with_truth = _run(tmp_path / "a", *overrides)
     monkeypatch.setattr(runner, "load_backend", lambda name: NoTruthMujoco)
     without = _run(tmp_path / "b", *overrides)

@@ -539,7 +539,10 @@ def test_never_pools_backends_robot_instances_or_hop_sources(runs, tmp_path):
              robot_instance="wire_modules-ramiel", event_source="detector")
     _variant(src, root / "instance3", trial_id="t-inst3",
              robot_instance="mujoco-ramiel-instance3")
-    _variant(src, root / "detector", trial_id="t-det", event_source="detector")
+    # the simulated trials count hops with the robot's detector too (issue 14): the other
+    # source is a folder written before, counted from the contact truth
+    assert pq.read_table(src / "summary.parquet").column("event_source")[0].as_py() == "detector"
+    _variant(src, root / "contact", trial_id="t-contact", event_source="contact")
     rep = stats_json(root)
     check_against_duckdb(rep, f"{root}/*/summary.parquet")
     assert len(rep["groups"]) == 4 and all(len(g["trials"]) == 1 for g in rep["groups"])
