@@ -40,7 +40,13 @@ from . import safety
 from .bus import CanBuses
 from .clock import LockstepClock, RealClock
 from .config import INJECTIONS, PACINGS, POSE_SOURCES, WireModulesBackendConfig
-from .pose import EmulatedPoseSource, NoPoseSource, PoseSource, RealSensePoseSource
+from .pose import (
+    EmulatedPoseSource,
+    LinkPoseSource,
+    NoPoseSource,
+    PoseSource,
+    RealSensePoseSource,
+)
 from .topology import bus_loads, check_bus_budget, topology
 
 log = logging.getLogger("ramiel_lab.wire_modules")
@@ -68,9 +74,9 @@ class WireModulesBackend(Backend):
         self.virtual = c.interface == "virtual"
         pacing = c.pacing if c.pacing != "auto" else ("lockstep" if self.virtual
                                                        else "realtime")
-        if pacing == "lockstep" and not self.virtual and clock is None:
-            raise ConfigError("backend.pacing=lockstep needs backend.interface=virtual (the "
-                              "real robot runs on the real clock)")
+        # lockstep on a real interface: with `ramiel-lab emulate` in another process, one
+        # period per TICK over the bus (link.py); a real robot never answers it
+        self.bus_lockstep = pacing == "lockstep" and not self.virtual and clock is None
         self.clock = clock if clock is not None else (
             LockstepClock(self.control_dt_s) if pacing == "lockstep" else RealClock())
         m = robot.cfg.motor
@@ -154,12 +160,15 @@ class WireModulesBackend(Backend):
         v.choice(cfg, f"{b}.pose_source", POSE_SOURCES)
         v.choice(cfg, f"{b}.emulator.inject", INJECTIONS)
         v.number(cfg, f"{b}.emulator.watchdog_ms", gt=0)
+        v.number(cfg, f"{b}.link_timeout_s", gt=0)
         c = as_dataclass(cfg.backend, WireModulesBackendConfig)
         topology(c)
         check_bus_budget(c, float(v.get(cfg, "control_rate_hz")))
-        if c.pose_source == "emulated" and c.interface != "virtual":
-            raise ConfigError("backend.pose_source=emulated needs backend.interface=virtual; "
-                              "on the robot use backend.pose_source=realsense")
+        if c.pose_source == "emulated" and c.interface != "virtual" and \
+                c.pacing != "lockstep":
+            raise ConfigError("backend.pose_source=emulated needs backend.interface=virtual "
+                              "(or backend.pacing=lockstep with `ramiel-lab emulate`); on the "
+                              "robot use backend.pose_source=realsense")
 
     @classmethod
     def preflight_check(cls, cfg: Any, echo: Any = print) -> bool:
@@ -198,6 +207,11 @@ class WireModulesBackend(Backend):
         self.buses.drop_ids = frozenset(
             [0] + [p.can_id(n, c) for n in p.MODULE_NODES
                    for c in (p.Cmd.COMMAND, p.Cmd.SET_STATE, p.Cmd.CLEAR_ERRORS)])
+        if self.bus_lockstep:
+            from .link import Link
+
+            self.buses.link = Link(len(self.buses.buses), "host")
+            self._tick_link(0, float(c.link_timeout_s))  # hello: the emulator powers on
         if self.virtual:
             from .emulator import Emulator
 
@@ -206,12 +220,15 @@ class WireModulesBackend(Backend):
                                      channels=self.buses.channels, clock=self.clock)
             self.emulator.start()
         source = c.pose_source if c.pose_source != "auto" else (
-            "emulated" if self.emulator is not None else "realsense")
+            "emulated" if self.emulator is not None or self.bus_lockstep else "realsense")
         if source == "emulated":
-            if self.emulator is None:
+            if self.emulator is not None:
+                self.pose = EmulatedPoseSource(self.emulator)
+            elif self.buses.link is not None:
+                self.pose = LinkPoseSource(self.buses.link)
+            else:
                 raise ConfigError("backend.pose_source=emulated needs backend.interface="
-                                  "virtual")
-            self.pose = EmulatedPoseSource(self.emulator)
+                                  "virtual or backend.pacing=lockstep")
         elif source == "realsense":
             self.pose = RealSensePoseSource()
         else:
@@ -221,6 +238,43 @@ class WireModulesBackend(Backend):
         if problems and self.raise_on_no_go:
             raise BackendFault(f"{self.name}: configure failed (no-go): {'; '.join(problems)}")
         self._reading = self._make_reading()
+
+    def _tick_link(self, tick: int, timeout_s: float) -> None:
+        """Lock-step across processes: TICK ``tick`` on every bus, then take frames
+        until the emulator's TOCK of it and every frame it announces are here."""
+        import time
+
+        from .link import TICK_ID, LinkError
+
+        assert self.buses is not None and self.buses.link is not None
+        link, buses = self.buses.link, self.buses
+        for i in range(len(buses.buses)):
+            buses.send_link(i, TICK_ID, link.marker(i, tick))
+        t_end = time.monotonic() + timeout_s
+        while True:
+            self._receive()
+            try:
+                done = link.ready()
+            except LinkError as e:
+                raise BackendFault(f"{self.name}: lock-step with the emulator lost: {e}") \
+                    from None
+            if done is not None:
+                link.take()
+                if done != tick:
+                    raise BackendFault(f"{self.name}: lock-step with the emulator lost: "
+                                       f"answer to tick {done}, expected {tick}")
+                return
+            if time.monotonic() > t_end:
+                if tick == 0:
+                    raise BackendFault(
+                        f"{self.name}: no emulator answered on {self.cfg.interface} "
+                        f"({', '.join(buses.channels)}) within {timeout_s:g} s "
+                        "(backend.pacing=lockstep on a real interface needs `ramiel-lab "
+                        "emulate backend=wire_modules backend.pacing=lockstep` with the same "
+                        "backend.* settings running)")
+                raise BackendFault(f"{self.name}: the emulator did not finish tick {tick} "
+                                   f"within {timeout_s:g} s: {link.waiting_for()}")
+            buses.wait(0.005)
 
     def _wait_for_nodes(self, timeout_s: float) -> None:
         """Take frames until every node's heartbeat and every feedback has been seen."""
@@ -487,6 +541,9 @@ class WireModulesBackend(Backend):
             clock.advance()
             if self.emulator is not None:
                 self.emulator.service()
+            elif self.bus_lockstep:
+                self._tick_link(round(clock.now() / self.control_dt_s),
+                                float(self.cfg.link_timeout_s))
         else:
             if self.emulator is not None:  # in-thread emulator: its cycle is in the tick
                 self.emulator.service()

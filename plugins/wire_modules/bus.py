@@ -16,8 +16,10 @@ suite, a calibration followed by a trial) must not hear each other.
 from __future__ import annotations
 
 import json
+import select
 import shutil
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,6 +30,7 @@ from ramiel_lab.errors import BackendFault, ConfigError
 
 from . import protocol
 from .config import BusConfig
+from .link import Link
 
 _MAX_EARLY_FRAMES = 200_000  # ~1 min of connect-phase traffic; beyond it they are dropped
 
@@ -107,6 +110,10 @@ class CanBuses:
         self._early: list[tuple[int, can.Message, float, bool]] = []
         self.clock: Any = None  # set by the owner: now() for the log's timestamps
         self.record = record  # False: no frame log at all (the emulator's side)
+        # lock-step with the emulator in another process (link.py): counts every frame,
+        # takes the link's own frames out of the stream
+        self.link: Link | None = None
+        self._held: deque[tuple[int, can.Message]] = deque()  # polled, not yet handled
         try:
             for b, itf, ch in zip(self.cfgs, self.interfaces, self.channels, strict=True):
                 self.buses.append(open_bus(itf, b, ch, extra))
@@ -144,14 +151,35 @@ class CanBuses:
         b = self.cfgs[bus_index]
         msg = can.Message(arbitration_id=arbitration_id, is_extended_id=False, data=data,
                           is_fd=b.fd, bitrate_switch=b.fd)
+        self.send_raw(bus_index, msg)
+
+    def send_raw(self, bus_index: int, msg: can.Message) -> None:
+        """Send a prepared message (also an error frame), counted and logged."""
         try:
             self.buses[bus_index].send(msg, timeout=0.0)
         except can.CanError as e:  # bus-off, TX buffer full: the bus is not usable
             raise BackendFault(f"bus {self.channels[bus_index]}: send failed: {e}") from None
+        if self.link is not None:
+            self.link.count_tx(bus_index)
         self._record(bus_index, msg, rx=False)
 
+    def send_link(self, bus_index: int, arbitration_id: int, data: bytes) -> None:
+        """A lock-step frame (link.py): extended id, neither counted nor logged."""
+        msg = can.Message(arbitration_id=arbitration_id, is_extended_id=True, data=data)
+        try:
+            self.buses[bus_index].send(msg, timeout=0.0)
+        except can.CanError as e:
+            raise BackendFault(f"bus {self.channels[bus_index]}: send failed: {e}") from None
+
     def receive(self) -> Iterator[tuple[int, can.Message]]:
-        """Every frame waiting on every bus (non-blocking)."""
+        """Every frame waiting on every bus (non-blocking); first those :meth:`poll`
+        took."""
+        while self._held:
+            yield self._held.popleft()
+        yield from self._receive_live()
+
+    def _receive_live(self) -> Iterator[tuple[int, can.Message]]:
+        link = self.link
         for i, bus in enumerate(self.buses):
             while True:
                 msg = bus.recv(0.0)
@@ -159,8 +187,35 @@ class CanBuses:
                     break
                 if msg.arbitration_id in self.drop_ids and self.interfaces[i] == "udp_multicast":
                     continue
+                if link is not None and link.on_rx(i, msg.arbitration_id, msg.is_extended_id,
+                                                   bytes(msg.data)):
+                    continue  # a lock-step frame: the link's, not the protocol's
                 self._record(i, msg, rx=True)
                 yield i, msg
+
+    def poll(self) -> None:
+        """Take every waiting frame now (the link sees its markers), to be handled
+        later by :meth:`receive`."""
+        self._held.extend(self._receive_live())
+
+    def discard_held(self) -> None:
+        self._held.clear()
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a bus has a frame or ``timeout_s`` passed (select on the buses'
+        sockets; a short sleep where an interface has no file descriptor)."""
+        fds = []
+        for bus in self.buses:
+            try:
+                fd = bus.fileno()
+            except NotImplementedError:
+                fd = -1
+            if fd < 0:
+                time.sleep(min(timeout_s, 0.0005))
+                return
+            fds.append(fd)
+        if fds:
+            select.select(fds, [], [], timeout_s)
 
     def states(self) -> list[can.BusState]:
         out = []

@@ -70,7 +70,10 @@ class WireModulesBackendConfig(BackendConfig):
     # (a hard landing reads ~400 N for a few periods; the model's wire breaks at 1000 N)
     joint_margin: float = 0.15  # joint estimate beyond its range by this (rad / m) -> fault
     configure_timeout_s: float = 0.5  # heartbeats of every node within this at connect
-    pacing: str = "auto"  # auto (virtual: lockstep, else realtime) | lockstep | realtime
+    # auto (virtual: lockstep, else realtime) | lockstep | realtime; lockstep on a real
+    # interface: with `ramiel-lab emulate backend.pacing=lockstep` in another process
+    pacing: str = "auto"
+    link_timeout_s: float = 10.0  # lockstep across processes: the emulator's answer [s]
     # T265: auto (virtual: emulated, else realsense) | emulated | realsense | none
     pose_source: str = "auto"
     log_frames: bool = True  # every frame into <trial>/frames.blf

@@ -67,7 +67,8 @@ class Emulator:
 
     def __init__(self, cfg: WireModulesBackendConfig, robot: RobotParams, *,
                  control_rate_hz: float, rng: np.random.Generator, plant: Any,
-                 channels: list[str], clock: Any, interface: str = "virtual") -> None:
+                 channels: list[str], clock: Any, interface: str = "virtual",
+                 buses: CanBuses | None = None) -> None:
         from ramiel_lab_plugins.mujoco import MujocoBackend, MujocoBackendConfig
 
         self.cfg = cfg
@@ -93,7 +94,10 @@ class Emulator:
                 self.body_bus = i
         self._bus_cfgs = bus_cfgs
         self._interface = interface
-        self.buses: CanBuses | None = None
+        # buses handed in (ramiel-lab emulate: they outlive one powered-on robot) are the
+        # caller's to close
+        self.buses: CanBuses | None = buses
+        self._own_buses = buses is None
         self.body_state = p.State.BOOT
         self.imu_counter = 0
         self.body_next_hb_t = 0.0
@@ -113,7 +117,8 @@ class Emulator:
     def start(self) -> None:
         """Power on: the plant (at its seated start pose), the buses, the nodes' boot.
         The first heartbeats and feedback go out at once (state IDLE)."""
-        self.buses = CanBuses(self._interface, self._bus_cfgs, record=False)
+        if self.buses is None:
+            self.buses = CanBuses(self._interface, self._bus_cfgs, record=False)
         self.inner.connect()
         self.inner.enable()  # the plant follows the modules' currents; they gate it
         for mod in self.modules.values():
@@ -124,9 +129,9 @@ class Emulator:
         self._publish(self.inner.read(), self.clock.now())
 
     def shutdown(self) -> None:
-        if self.buses is not None:
+        if self.buses is not None and self._own_buses:
             self.buses.shutdown()
-            self.buses = None
+        self.buses = None
         self.inner.shutdown()
 
     # ------------------------------------------------------------------ one period
@@ -278,9 +283,9 @@ class Emulator:
             other = next((n for n in p.MODULE_NODES if n != node), node)
             self.buses.send(mod.bus, p.can_id(other, p.Cmd.FEEDBACK_A), bytes(8))
         elif e.inject == "bus_off":
-            self.buses.buses[mod.bus].send(can.Message(is_error_frame=True,
-                                                       arbitration_id=0x20000000, dlc=8,
-                                                       data=bytes(8)))
+            self.buses.send_raw(mod.bus, can.Message(is_error_frame=True,
+                                                     arbitration_id=0x20000000, dlc=8,
+                                                     data=bytes(8)))
             for n, m in self.modules.items():
                 if m.bus == mod.bus:
                     self._silent.add(n)
@@ -327,16 +332,32 @@ def _clip(x: float, hi: float) -> float:
     return min(max(float(x), -hi), hi)
 
 
-def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None) -> None:
+def _own_ids() -> frozenset[int]:
+    """The ids the emulated nodes send (heard back on udp_multicast: dropped)."""
+    return frozenset(p.can_id(n, cmd) for n in p.MODULE_NODES
+                     for cmd in (p.Cmd.FEEDBACK_A, p.Cmd.FEEDBACK_B, p.Cmd.HEARTBEAT)) | \
+        frozenset(p.can_id(p.BODY_NODE, cmd)
+                  for cmd in (p.Cmd.IMU_ACC, p.Cmd.IMU_GYRO, p.Cmd.HEARTBEAT))
+
+
+def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None,
+          stop: Any = None) -> None:
     """Run the emulator on ``cfg.backend.interface`` (not virtual: another process is the
-    host) and ``cfg.backend.buses``, paced at ``control_rate_hz`` on the real clock, until
-    Ctrl-C (or ``duration_s``). The T265 is not served (USB, not CAN): the host uses
-    ``backend.pose_source=none`` or a real camera."""
+    host) and ``cfg.backend.buses`` until Ctrl-C / SIGTERM (or ``duration_s``, or
+    ``stop``: a ``threading.Event``, for a test serving from a thread).
+
+    ``backend.pacing=lockstep``: one plant period per host tick (:mod:`.link`), on the
+    host's clock, the T265 sample in step — a full trial from another process, the same
+    as in-process. Otherwise (``auto``/``realtime``): paced by the wall clock at
+    ``control_rate_hz`` (what a host on the real clock expects; the T265 is not served:
+    the host uses ``backend.pose_source=none``)."""
+    import signal
+    import threading
+
     from ramiel_lab.errors import ConfigError
     from ramiel_lab.robot import robot_params
     from ramiel_lab.schemas import as_dataclass
 
-    from .clock import RealClock
     from .topology import check_bus_budget, topology
 
     c = as_dataclass(cfg.backend, WireModulesBackendConfig)
@@ -347,22 +368,42 @@ def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None) -> No
     rate = float(cfg.control_rate_hz)
     topology(c)
     check_bus_budget(c, rate)
+    robot = robot_params(cfg.robot)
+
+    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean stop as Ctrl-C
+        raise KeyboardInterrupt
+
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, on_term) if main else None
+    try:
+        if c.pacing == "lockstep":
+            _serve_lockstep(cfg, c, robot, rate, echo, duration_s, stop)
+        else:
+            _serve_realtime(cfg, c, robot, rate, echo, duration_s, stop)
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old)
+
+
+def _serve_realtime(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, rate: float,
+                    echo: Any, duration_s: float | None, stop: Any) -> None:
+    from .clock import RealClock
+
     clock = RealClock()
-    emu = Emulator(c, robot_params(cfg.robot), control_rate_hz=rate,
+    emu = Emulator(c, robot, control_rate_hz=rate,
                    rng=np.random.default_rng(int(cfg.seed)), plant=cfg.get("plant"),
                    channels=[b.channel for b in c.buses], clock=clock, interface=c.interface)
-    emu.start()
-    assert emu.buses is not None
-    emu.buses.drop_ids = frozenset(p.can_id(n, cmd) for n in p.MODULE_NODES
-                                   for cmd in (p.Cmd.FEEDBACK_A, p.Cmd.FEEDBACK_B,
-                                               p.Cmd.HEARTBEAT)) | frozenset(
-        p.can_id(p.BODY_NODE, cmd) for cmd in (p.Cmd.IMU_ACC, p.Cmd.IMU_GYRO, p.Cmd.HEARTBEAT))
-    echo(f"emulating modules {sorted(emu.modules)} and the body node on {c.interface} "
-         f"{', '.join(b.channel for b in c.buses)} at {rate:g} Hz; Ctrl-C stops")
-    dt = 1.0 / rate
-    deadline = clock.now()
     try:
-        while duration_s is None or clock.now() < duration_s:
+        emu.start()
+        assert emu.buses is not None
+        emu.buses.drop_ids = _own_ids()
+        echo(f"emulating modules {sorted(emu.modules)} and the body node on {c.interface} "
+             f"{', '.join(b.channel for b in c.buses)} at {rate:g} Hz on the wall clock; "
+             "Ctrl-C stops")
+        dt = 1.0 / rate
+        deadline = clock.now()
+        while (duration_s is None or clock.now() < duration_s) and \
+                not (stop is not None and stop.is_set()):
             emu.service()
             deadline += dt
             if clock.now() > deadline:
@@ -372,3 +413,67 @@ def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None) -> No
         echo("emulator stopped")
     finally:
         emu.shutdown()
+
+
+def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, rate: float,
+                    echo: Any, duration_s: float | None, stop: Any) -> None:
+    """Wait for the host's TICK on every bus (with the frames it announces), run that
+    period, answer with the T265 sample and a TOCK on every bus. TICK 0 (a host's hello)
+    powers a fresh robot on: every trial starts from the seated pose, as in-process."""
+    import time
+
+    from .clock import LockstepClock
+    from .link import T265_BASE_ID, TOCK_ID, Link, encode_t265
+
+    clock = LockstepClock(1.0 / rate)
+    bus_cfgs = [replace(b, interface=None) for b in c.buses]
+    buses = CanBuses(c.interface, bus_cfgs, record=False)
+    buses.drop_ids = _own_ids()
+    link = buses.link = Link(len(buses.buses), "emulator")
+    emu: Emulator | None = None
+    sessions = 0
+    echo(f"emulating modules {sorted(int(n) for b in c.buses for n in b.modules)} and the "
+         f"body node on {c.interface} {', '.join(b.channel for b in c.buses)}, in lock-step "
+         f"with the host (one {1e3 / rate:g} ms period per host tick); Ctrl-C stops")
+    t_end = None if duration_s is None else time.monotonic() + float(duration_s)
+    try:
+        while (t_end is None or time.monotonic() < t_end) and \
+                not (stop is not None and stop.is_set()):
+            buses.poll()
+            k = link.ready()
+            if k is None:
+                buses.wait(0.05)
+                continue
+            link.take()
+            if k == 0:  # a host's hello: power a fresh robot on
+                buses.discard_held()
+                link.reset()
+                if emu is not None:
+                    emu.shutdown()
+                sessions += 1
+                clock.ticks = 0
+                emu = Emulator(c, robot, control_rate_hz=rate,
+                               rng=np.random.default_rng(int(cfg.seed)),
+                               plant=cfg.get("plant"), channels=[b.channel for b in c.buses],
+                               clock=clock, interface=c.interface, buses=buses)
+                emu.start()
+                echo(f"host {sessions} connected: robot powered on")
+            elif emu is None:
+                buses.discard_held()  # a host from before this emulator: it must say hello
+                continue
+            else:
+                clock.ticks = k
+                emu.service()
+            t, pos, quat, vel = emu.t265()
+            for j, part in enumerate(encode_t265(t, pos, quat, vel)):
+                buses.send_link(0, T265_BASE_ID + j, part)
+            for i in range(len(buses.buses)):
+                buses.send_link(i, TOCK_ID, link.marker(i, k))
+    except KeyboardInterrupt:
+        echo("emulator stopped")
+    finally:
+        if emu is not None:
+            emu.shutdown()
+        buses.shutdown()
+        echo(f"{sessions} host session(s); {link.frames_received} frames received, "
+             f"{link.frames_sent} sent")

@@ -44,6 +44,25 @@ class EmulatedPoseSource:
         pass
 
 
+class LinkPoseSource:
+    """The emulated T265 of ``ramiel-lab emulate`` in another process: its sample comes
+    with each lock-step period (:mod:`.link`); the start pose until the first."""
+
+    def __init__(self, link: Any) -> None:
+        self.link = link
+        self._none = PoseSample(0.0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+
+    def sample(self, now_s: float) -> PoseSample:
+        s = self.link.t265
+        if s is None:
+            return self._none
+        t, pos, quat, vel = s
+        return PoseSample(t, pos.copy(), quat.copy(), vel.copy())
+
+    def close(self) -> None:
+        pass
+
+
 class NoPoseSource:
     def __init__(self) -> None:
         self._s = PoseSample(0.0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
