@@ -493,10 +493,12 @@ def emulate(duration_s: float | None, overrides: tuple[str, ...]) -> None:
     """Serve a hardware backend's emulator to another process over a python-can interface.
 
     \b
-    Example (two terminals, one machine):
-      ramiel-lab emulate backend=wire_modules backend.interface=udp_multicast
-      ramiel-lab check   backend=wire_modules backend.interface=udp_multicast \\
-          backend.pose_source=none
+    A whole trial from another terminal (udp_multicast on this machine, lock-step
+    on the host's ticks; calibrate once with backend.interface=virtual first):
+      ramiel-lab emulate backend=wire_modules_udp
+      ramiel-lab check backend=wire_modules_udp      # the go/no-go table against it
+      ramiel-lab run trial=continuous_hop backend=wire_modules_udp
+    backend.pacing=realtime on both: the emulator on the wall clock (check only).
     """
     cfg, serve = _backend_hook(overrides, "emulate", "emulator")
     try:

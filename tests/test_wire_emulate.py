@@ -24,7 +24,7 @@ ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 CLI = [sys.executable, "-m", "ramiel_lab.cli"]
 
 
-def _udp_buses() -> list[str]:
+def _udp_buses(backend: str = "wire_modules") -> list[str]:
     """Three buses on udp_multicast groups and ports of their own (tests in parallel)."""
     base = random.randint(20000, 60000)
     grp = random.randint(30, 200)
@@ -32,7 +32,7 @@ def _udp_buses() -> list[str]:
              f"{{channel: '239.74.{grp}.1', modules: [1], body: true, kwargs: {{port: {base}}}}}, "
              f"{{channel: '239.74.{grp}.2', modules: [2], kwargs: {{port: {base + 1}}}}}, "
              f"{{channel: '239.74.{grp}.3', modules: [3], kwargs: {{port: {base + 2}}}}}]")
-    return ["backend=wire_modules", "backend.interface=udp_multicast", buses]
+    return [f"backend={backend}", "backend.interface=udp_multicast", buses]
 
 
 def _start_emulate(args: list[str]) -> subprocess.Popen:
@@ -75,7 +75,8 @@ def test_continuous_hop_in_another_process_against_emulate_in_lockstep(tmp_path)
     """A new user's two terminals: ``ramiel-lab emulate`` and ``ramiel-lab run`` with the
     same backend overrides and ``backend.pacing=lockstep``. The trial completes with its
     hops; the emulator says it served one host and stops cleanly on Ctrl-C (SIGINT)."""
-    common = [*_udp_buses(), "backend.pacing=lockstep"]
+    # conf/backend/wire_modules_udp.yaml: udp_multicast, pacing=lockstep, the emulated T265
+    common = _udp_buses("wire_modules_udp")
     res = f"results_dir={tmp_path}"
     # the robot's calibration first (the jig is the emulator's hands: in-process only);
     # it is keyed to the robot (wire_modules-ramiel), not to the interface
