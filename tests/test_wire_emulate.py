@@ -58,8 +58,9 @@ def test_check_in_another_process_sees_the_served_emulator(tmp_path):
                             f"results_dir={tmp_path}"],
                            capture_output=True, text=True, timeout=120, env=env)
     finally:
-        emu.terminate()
-        emu.wait(timeout=30)
+        emu.terminate()  # SIGTERM: the same clean stop as Ctrl-C
+        out, _ = emu.communicate(timeout=30)
+    assert emu.returncode == 0 and "emulator stopped" in out, out
     rows = {ln.split("  ")[0].strip(): ln for ln in r.stdout.splitlines() if ln.strip()}
     for n in (1, 2, 3):
         assert "GO " in rows[f"module {n} heartbeat"] and "firmware 1.0.0" in \

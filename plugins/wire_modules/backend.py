@@ -270,8 +270,8 @@ class WireModulesBackend(Backend):
                         f"{self.name}: no emulator answered on {self.cfg.interface} "
                         f"({', '.join(buses.channels)}) within {timeout_s:g} s "
                         "(backend.pacing=lockstep on a real interface needs `ramiel-lab "
-                        "emulate backend=wire_modules backend.pacing=lockstep` with the same "
-                        "backend.* settings running)")
+                        "emulate` running with the same backend settings, e.g. `ramiel-lab "
+                        "emulate backend=wire_modules_udp`)")
                 raise BackendFault(f"{self.name}: the emulator did not finish tick {tick} "
                                    f"within {timeout_s:g} s: {link.waiting_for()}")
             buses.wait(0.005)

@@ -351,9 +351,6 @@ def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None,
     as in-process. Otherwise (``auto``/``realtime``): paced by the wall clock at
     ``control_rate_hz`` (what a host on the real clock expects; the T265 is not served:
     the host uses ``backend.pose_source=none``)."""
-    import signal
-    import threading
-
     from ramiel_lab.errors import ConfigError
     from ramiel_lab.robot import robot_params
     from ramiel_lab.schemas import as_dataclass
@@ -370,19 +367,11 @@ def serve(cfg: Any, *, echo: Any = print, duration_s: float | None = None,
     check_bus_budget(c, rate)
     robot = robot_params(cfg.robot)
 
-    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean stop as Ctrl-C
-        raise KeyboardInterrupt
-
-    main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, on_term) if main else None
-    try:
-        if c.pacing == "lockstep":
-            _serve_lockstep(cfg, c, robot, rate, echo, duration_s, stop)
-        else:
-            _serve_realtime(cfg, c, robot, rate, echo, duration_s, stop)
-    finally:
-        if main:
-            signal.signal(signal.SIGTERM, old)
+    # (the CLI makes SIGTERM a KeyboardInterrupt: both stop it the same clean way)
+    if c.pacing == "lockstep":
+        _serve_lockstep(cfg, c, robot, rate, echo, duration_s, stop)
+    else:
+        _serve_realtime(cfg, c, robot, rate, echo, duration_s, stop)
 
 
 def _serve_realtime(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, rate: float,
