@@ -46,7 +46,8 @@ class WireKinematics:
         detector: Rx(roll) Ry(pitch) written out, the derivative matrices skipped.)"""
         r, p, s = float(q[0]), float(q[1]), float(q[2])
         cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
-        rot_t = np.array([[cp, sr * sp, -cr * sp], [0.0, cr, sr], [sp, -sr * cp, cr * cp]])
+        # from a flat tuple: the same values, converted faster than nested lists
+        rot_t = np.array((cp, sr * sp, -cr * sp, 0.0, cr, sr, sp, -sr * cp, cr * cp)).reshape(3, 3)
         v = self.a.copy()
         v[:, 2] -= s
         d = v @ rot_t - self.b

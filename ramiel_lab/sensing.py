@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+import math
+
 from .robot import N_WIRES, RobotParams
 
 #: speed scale of the smoothed Coulomb sign (tanh(v / this)): as the MuJoCo spool's
@@ -69,13 +71,25 @@ class RopeForceEstimator:
         self._speeds = []
 
     def __call__(self, current_a: np.ndarray, winding_speed_mps: np.ndarray) -> np.ndarray:
-        v = np.asarray(winding_speed_mps, float).copy()
+        """:func:`_estimate` on Python floats (it runs every tick on six values: numpy's
+        per-call overhead is most of the cost there); the same formula and order of
+        operations (``math.tanh`` may differ from ``np.tanh`` in the last bit)."""
+        v = np.asarray(winding_speed_mps, float).tolist()
         self._speeds.append(v)
         if len(self._speeds) > self.n_avg + 1:
             del self._speeds[0]
         k = len(self._speeds) - 1
-        acc = (v - self._speeds[0]) / (k * self.dt_s) if k else np.zeros(N_WIRES)
-        return _estimate(np.asarray(current_a, float), v, acc, *self._consts)
+        k_f, arm, coulomb, damping = self._consts
+        cur = np.asarray(current_a, float).tolist()
+        if k:
+            kdt = k * self.dt_s
+            acc = [(a - b) / kdt for a, b in zip(v, self._speeds[0], strict=True)]
+        else:
+            acc = [0.0] * N_WIRES
+        vs = FRICTION_SMOOTH_SPEED_MPS
+        tanh = math.tanh
+        return np.array([k_f * i - arm * a - (coulomb * tanh(w / vs) + damping * w)
+                         for i, w, a in zip(cur, v, acc, strict=True)])
 
 
 class SnapDetector:
@@ -87,15 +101,21 @@ class SnapDetector:
         self.shortfall_m = float(shortfall_m)
         self.n_hold = max(1, round(float(hold_s) / float(dt_s)))
         self._count = np.zeros(N_WIRES, int)
+        self._counting = False  # some wire's count is above zero
 
     def check(self, wire_len_m: np.ndarray, path_est_m: np.ndarray) -> tuple[str, ...]:
         short = np.asarray(path_est_m, float) - np.asarray(wire_len_m, float)
-        over = short > self.shortfall_m
-        if not over.any():  # every tick but a snap's: no per-wire work
-            if self._count.any():
+        sf = self.shortfall_m
+        # every tick but a snap's: one pass over six floats (NaN compares False, as in
+        # numpy), no per-wire numpy work
+        if not any(v > sf for v in short.tolist()):
+            if self._counting:
                 self._count = np.zeros(N_WIRES, int)
+                self._counting = False
             return ()
+        over = short > sf
         self._count = np.where(over, self._count + 1, 0)
+        self._counting = True
         return tuple(f"wire {i} snapped (length signature: {short[i] * 1e3:.0f} mm shorter "
                      f"than its path at the estimated pose)"
                      for i in np.flatnonzero(self._count >= self.n_hold))

@@ -146,6 +146,8 @@ class MujocoBackend(Backend):
         self._tadr_ix = as_index(self.idx.tension_adr)
         self._sq_ix = as_index(self.idx.spool_qpos)
         self._jq_ix = as_index(self.idx.joint_qpos)
+        self._jdof_ix = as_index(self.idx.joint_dof)
+        self._ten_ix = as_index(self.idx.tendon)
         self.sensors.draw_biases()
         # per-trial disturbances (drawn only when enabled: plant=ideal draws nothing)
         self.plant = Plant(self.plant_cfg, self.model, self.idx, self.plant_robot, self.rng)
@@ -426,7 +428,7 @@ class MujocoBackend(Backend):
     # ------------------------------------------------------------------ command / step
     def _command(self, cmd: Command) -> AppliedCommand:
         vals = np.asarray(cmd.values, float)
-        if not np.isfinite(vals).all():
+        if not all(map(math.isfinite, vals.tolist())):  # six floats: cheaper than numpy's
             self._fault("non-finite command")
         if cmd.mode is CommandMode.TENSION:
             req = vals / self.gear
@@ -437,15 +439,19 @@ class MujocoBackend(Backend):
         # the transport delay: the drives get it command_delay_ticks control ticks later
         self._pending.append((self._tick + self.command_delay_ticks, req))
         req = self._current_due()
-        # the torque-speed clamp at the current spool speed (RobotParams.current_limits_a)
+        # the torque-speed clamp at the current spool speed (RobotParams.current_limits_a),
+        # on floats as in physics_steps (the same operations as the numpy formula)
         k_emf, i_max, i_stall = self._emf
-        i_emf = k_emf * self.data.qvel[self._dof_ix]
-        hi = np.minimum(i_max, i_stall - i_emf)
-        lo = np.maximum(-i_max, -i_stall - i_emf)
-        cur = np.minimum(np.maximum(req, lo), hi)
-        return AppliedCommand(
-            current_a=cur, tension_n=cur * self.gear, clipped=np.abs(cur - req) > 1e-9
-        )
+        gear = self.gear
+        cur, ten, clipped = [], [], []
+        for r, v in zip(req.tolist(), self.data.qvel[self._dof_ix].tolist(), strict=True):
+            i_emf = k_emf * v
+            c = min(max(r, max(-i_max, -i_stall - i_emf)), min(i_max, i_stall - i_emf))
+            cur.append(c)
+            ten.append(c * gear)
+            clipped.append(abs(c - r) > 1e-9)
+        return AppliedCommand(current_a=np.array(cur), tension_n=np.array(ten),
+                              clipped=np.array(clipped))
 
     def _set_current(self, current_a: np.ndarray) -> None:
         """What the drives apply from now on (zero: also forget the queued commands)."""
@@ -579,17 +585,19 @@ class MujocoBackend(Backend):
         acc, gyro = sn.imu(t, sens[ix.acc_adr:ix.acc_adr + 3],
                            sens[ix.gyro_adr:ix.gyro_adr + 3])
         cam = sn.t265(t, d.xpos[ix.body], d.xquat[ix.body], self._body_vel_world())
+        # one copy of the small fields (views of it), not five
+        buf = np.concatenate((acc, gyro, cam.vel_mps, cam.pos_m, cam.quat))
         self._reading = SensorReading(
             t_s=t,
             winding_m=enc,
             winding_speed_mps=speed,
             current_a=cur,
             tension_est_n=self.rope_force(cur, speed),
-            imu_acc_mps2=acc.copy(),
-            imu_gyro_radps=gyro.copy(),
-            body_vel_mps=cam.vel_mps.copy(),
-            body_pos_m=cam.pos_m.copy(),
-            body_quat=cam.quat.copy(),
+            imu_acc_mps2=buf[0:3],
+            imu_gyro_radps=buf[3:6],
+            body_vel_mps=buf[6:9],
+            body_pos_m=buf[9:12],
+            body_quat=buf[12:16],
             t265_t_s=cam.t_s,
             truth=self.truth(),
             faults=tuple(self._faults),
@@ -603,19 +611,21 @@ class MujocoBackend(Backend):
         s = qpos[self._sq_ix]
         foot, body = self._contacts()
         b = ix.body
+        # one buffer for the small fields (views of it), not a copy each
+        buf = np.concatenate((d.subtree_com[b], d.xpos[b], d.xquat[b],
+                              d.sensordata[self._tadr_ix], d.qvel[self._jdof_ix]))
         return SimTruth(
             q=qpos[self._jq_ix],
-            qd=d.qvel[ix.joint_dof],
+            qd=buf[10 + N_WIRES:],
             foot_contact=foot,
-            cog_m=d.subtree_com[b].copy(),
-            body_pos_m=d.xpos[b].copy(),
-            body_quat=d.xquat[b].copy(),
-            wire_tension_n=d.sensordata[self._tadr_ix].copy(),
-            wire_path_m=d.ten_length[ix.tendon] - ix.d0_m - s,
+            cog_m=buf[0:3],
+            body_pos_m=buf[3:6],
+            body_quat=buf[6:10],
+            wire_tension_n=buf[10:10 + N_WIRES],
+            wire_path_m=d.ten_length[self._ten_ix] - ix.d0_m - s,
             winding_m=s,
             body_contact=body,
-            snapped=tuple(int(i) for i in np.flatnonzero(self._snapped)) if self._snapped.any()
-            else (),
+            snapped=tuple(i for i, cut in enumerate(self._snapped.tolist()) if cut),
             **self._plant_truth(),
         )
 
@@ -675,10 +685,11 @@ class MujocoBackend(Backend):
     def _check_health(self, what: str) -> None:
         d = self.data
         bad = None
-        # a NaN or inf anywhere makes the sum non-finite (one reduction, not four calls)
-        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+        # a NaN or inf anywhere makes the sum non-finite (on floats: ndarray.sum and .any
+        # go through numpy's Python-level wrappers, several µs a call)
+        if not math.isfinite(sum(d.qpos.tolist()) + sum(d.qvel.tolist())):
             bad = "non-finite state"
-        elif self._check_warnings and d.warning.number.any():
+        elif self._check_warnings and any(d.warning.number.tolist()):
             w = self.warning_counts()
             if w:
                 bad = "MuJoCo warnings " + ", ".join(f"{k}={v}" for k, v in w.items())

@@ -9,7 +9,6 @@ No simulator truth enters the loop; it is only logged beside the estimate.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -21,6 +20,7 @@ from ..estimation import quat_from_accel, roll_pitch_rad
 from ..robot import JOINT_NAMES, N_WIRES
 from ..trial import Trial
 from .pipeline import RobotState, StateEstimator, TensionAllocator, initial_pose
+from .tension import TensionSolution
 
 _NAN = float("nan")
 #: more winding than this while the pretension takes up the slack means a broken wire
@@ -119,12 +119,15 @@ class ClosedLoopTrial(Trial):
         f = sol.tension_n
         if tension_extra_n is not None:
             s = self.alloc.solver
-            extra_n = np.nan_to_num(np.asarray(tension_extra_n, float), nan=0.0,
-                                    posinf=0.0, neginf=0.0)  # commands stay finite
-            f = np.clip(f + extra_n, s.f_min, s.f_max)
+            extra_n = np.asarray(tension_extra_n, float)
+            # non-finite → 0: commands stay finite (np.nan_to_num's and np.clip's Python
+            # wrappers cost several µs a tick; these are the same operations)
+            extra_n = np.where(np.isfinite(extra_n), extra_n, 0.0)
+            f = np.minimum(np.maximum(f + extra_n, s.f_min), s.f_max)
             jac = self.state.jac_m if self.state.jac_m is not None \
                 else self.ctx.kin.jacobian(self.state.q)
-            sol = replace(sol, tension_n=f, tau_achieved=-(jac.T @ f))  # log what was sent
+            # log what was sent
+            sol = TensionSolution(f, -(jac.T @ f), sol.feasible, sol.status)
         applied, reading = self.ctx.tick(Command.tensions(f))
         self.state = self.est.step(reading, touchdown=touchdown)
         self._log(reading, applied, phase, f, tau, sol, self.state, extra or {})

@@ -89,11 +89,11 @@ class StateEstimator:
         slack = reading.tension_est_n < self._slack_n  # = ekf.slack_from_tension
         # no slack wire → slack=None: the same R, without the per-tick mask work
         q, qd = self.ekf.step(lengths, speeds, touchdown=touchdown,
-                              slack=slack if slack.any() else None)
+                              slack=slack if any(slack.tolist()) else None)
         jac = self.ekf.wire_jacobian()  # J_m of this tick, reused by the tension QP
         gyro = reading.imu_gyro_radps - self.gyro_bias_radps
         quat = self.att.step(reading.imu_acc_mps2, gyro)
-        roll, pitch = self.att.roll_pitch_rad(quat)
+        roll, pitch = self.att.roll_pitch_rad()  # of the filter's own floats (= quat)
         snapped = self.snap.check(lengths, self.kin.lengths(q))
         return RobotState(reading.t_s, q, qd, quat, roll, pitch, gyro,
                           reading.body_vel_mps, lengths, speeds, slack,

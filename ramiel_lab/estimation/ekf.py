@@ -275,7 +275,7 @@ class JointEKF:
         if slack is not None:
             sl = np.asarray(slack, bool).reshape(N_WIRES)
             down = sl if down is None else (down | sl)
-        if down is None or not down.any():
+        if down is None or not any(down.tolist()):  # (ndarray.any: a Python-level wrapper)
             self.weighted_down = np.zeros(N_WIRES, bool)
             return self._R_base
         self.weighted_down = down.copy()
