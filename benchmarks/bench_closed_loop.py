@@ -14,6 +14,11 @@ Printed (notes): the loop's wall time over the floor's (target <= 3x), real-time
 part writes (``_flush_once``, on its writer thread), over the loop's CPU time (the
 trial's thread plus the writer's; target <= 10 %). The loop/floor ratio is given in wall
 time (the issue's definition) and in CPU time (far less sensitive to other processes).
+Also printed: MuJoCo's own share of the loop, the CPU time of the backend's
+``mj_step1``/``mj_step2``/``mj_forward`` calls inside the trial (timed around each call),
+against the floor: what the physics costs *in* the loop, where the Python work between
+the calls evicts its working set from the caches, and ``mj_forward`` runs once a tick
+on top of the steps (the reading's consistent state).
 Rows: per tick, the loop and the floor [µs].
 
 The calibration each trial needs is run first (not timed). ``python -m benchmarks
@@ -86,6 +91,8 @@ class _Timer:
 
 
 def _one(plant: str, root: Path) -> dict[str, float]:
+    import mujoco
+
     from ramiel_lab.registry import load_trial
     from ramiel_lab.results.recorder import TrialRecorder
     from ramiel_lab.runner import compose_config, run_trial
@@ -106,12 +113,19 @@ def _one(plant: str, root: Path) -> dict[str, float]:
     trial_cls.run = run_t.wrap(orig_run)
     trial_cls._log = log_t.wrap(orig_log)
     TrialRecorder._flush_once = write_t.wrap(orig_flush)
+    # the backend calls these through the module (the floor calls mj_step: not wrapped)
+    mj_t = _Timer()
+    mj_orig = {n: getattr(mujoco, n) for n in ("mj_step1", "mj_step2", "mj_forward")}
+    for n, fn in mj_orig.items():
+        setattr(mujoco, n, mj_t.wrap(fn))
     try:
         res = run_trial(cfg, echo=lambda *a: None)
     finally:
         trial_cls._log = orig_log
         trial_cls.run = orig_run
         TrialRecorder._flush_once = orig_flush
+        for n, fn in mj_orig.items():
+            setattr(mujoco, n, fn)
     s = res.summary
     duration_s, wall_s = float(s["duration_s"]), float(s["wall_time_s"])
     n_steps = round(duration_s * physics_hz)
@@ -125,7 +139,8 @@ def _one(plant: str, root: Path) -> dict[str, float]:
             "write_s": write_t.cpu_s, "status": s["status"], "hops": s["hop_count"],
             # CPU time: the trial's thread plus the writer's; much less sensitive to the
             # load of a shared machine than wall time
-            "loop_cpu_s": run_t.cpu_s + write_t.cpu_s, "floor_cpu_s": floor_cpu_s}
+            "loop_cpu_s": run_t.cpu_s + write_t.cpu_s, "floor_cpu_s": floor_cpu_s,
+            "mujoco_cpu_s": mj_t.cpu_s}
 
 
 def run() -> list[Row]:
@@ -160,7 +175,10 @@ def run() -> list[Row]:
                 f"{r['log_s']:.2f} s + part writes {r['write_s']:.2f} s of "
                 f"{r['loop_cpu_s']:.2f} s; target <= "
                 f"{100 * TARGET_LOG_SHARE:g} %: "
-                f"{'MET' if log_share <= TARGET_LOG_SHARE else 'NOT MET'})")
+                f"{'MET' if log_share <= TARGET_LOG_SHARE else 'NOT MET'}); "
+                f"MuJoCo inside the loop {r['mujoco_cpu_s']:.2f} s CPU = "
+                f"{r['mujoco_cpu_s'] / r['floor_cpu_s']:.2f}x the floor's CPU, "
+                f"{100 * r['mujoco_cpu_s'] / r['loop_cpu_s']:.0f} % of the loop's")
     _notes.append("load average at the end (1, 5, 15 min): "
                   + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return rows

@@ -187,6 +187,35 @@ def test_tension_command_and_clip(make_backend):
     assert list(a.clipped) == [False] * 5 + [True]
 
 
+def test_command_clamp_equals_the_torque_speed_formula(make_backend, robot):
+    """The backend clamps on Python floats (issue 15); at random spool speeds and requests
+    it applies exactly RobotParams.current_limits_a's numpy clamp, and flags what it cut."""
+    be = make_backend(plant={"command_delay_ticks": 0})
+    be.enable()
+    rng = np.random.default_rng(11)
+    dof = be.idx.spool_dof
+    for _ in range(40):
+        v = rng.uniform(-16.0, 16.0, N_WIRES)  # beyond the 15 m/s no-load speed too
+        be.data.qvel[dof] = v
+        req = rng.uniform(-80.0, 80.0, N_WIRES)
+        a = be.command(Command.currents(req))
+        lo, hi = robot.current_limits_a(v)
+        want = np.minimum(np.maximum(req, lo), hi)
+        np.testing.assert_array_equal(a.current_a, want)
+        np.testing.assert_array_equal(a.tension_n, want * be.gear)
+        np.testing.assert_array_equal(a.clipped, np.abs(want - req) > 1e-9)
+    with pytest.raises(BackendFault, match="non-finite command"):
+        be.command(Command.currents(np.array([0.0, 0, 0, np.inf, 0, 0])))
+
+
+def test_health_check_finds_a_non_finite_state(make_backend):
+    be = make_backend()
+    be.step()  # healthy
+    be.data.qvel[2] = np.nan
+    with pytest.raises(BackendFault, match="non-finite state"):
+        be._check_health("test")
+
+
 def test_wire_snaps_beyond_breaking_tension(make_backend):
     rb = robot_params(compose_config(["robot.wire.breaking_tension_n=100"]).robot)
     be = make_backend(rbt=rb)

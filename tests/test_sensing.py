@@ -93,6 +93,42 @@ def test_snap_detector_needs_a_held_shortfall():
     assert det.check(path, path) == ()  # the count restarts once it is back
 
 
+def test_estimator_on_floats_equals_the_numpy_formula(robot):
+    """RopeForceEstimator runs on Python floats (issue 15); over random currents and
+    speeds, with 1- and 3-tick differencing, it gives rope_force_estimate_n's values."""
+    rng = np.random.default_rng(5)
+    # the default robot has no viscous spool damping: a damped one exercises that term too
+    damped = robot_params(compose_config(["robot.motor.spool_damping_ns_per_m=0.4"]).robot)
+    for rb, n_avg in ((robot, 1), (robot, 3), (damped, 1)):
+        est = RopeForceEstimator(rb, dt_s=0.001, n_avg=n_avg)
+        speeds: list[np.ndarray] = []
+        for _ in range(50):
+            cur = rng.uniform(-50.0, 50.0, N_WIRES)
+            v = rng.normal(0.0, 2.0, N_WIRES)
+            v[0] = 0.0  # the smoothed Coulomb term at rest
+            speeds.append(v)
+            hist = speeds[-(n_avg + 1):]
+            k = len(hist) - 1
+            acc = (v - hist[0]) / (k * 0.001) if k else np.zeros(N_WIRES)
+            got = est(cur, v)
+            assert isinstance(got, np.ndarray) and got.shape == (N_WIRES,)
+            np.testing.assert_allclose(got, rope_force_estimate_n(cur, v, acc, rb),
+                                       rtol=1e-12, atol=1e-9)
+
+
+def test_snap_detector_sees_a_short_wire_beside_a_nan():
+    """A NaN in the path estimate (one wire) must not hide another wire's shortfall: the
+    per-tick test on floats compares each wire, as numpy's did (NaN compares False)."""
+    det = SnapDetector(dt_s=0.001, shortfall_m=0.05, hold_s=0.002)
+    path = np.full(N_WIRES, 0.6)
+    path[0] = np.nan
+    short = np.full(N_WIRES, 0.6)
+    short[4] -= 0.06
+    assert det.check(short, path) == ()
+    (msg,) = det.check(short, path)
+    assert msg.startswith("wire 4 snapped")
+
+
 # ----------------------------------------------------------------- against the simulator
 
 
