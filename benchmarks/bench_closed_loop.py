@@ -18,7 +18,11 @@ Also printed: MuJoCo's own share of the loop, the CPU time of the backend's
 ``mj_step1``/``mj_step2``/``mj_forward`` calls inside the trial (timed around each call),
 against the floor: what the physics costs *in* the loop, where the Python work between
 the calls evicts its working set from the caches, and ``mj_forward`` runs once a tick
-on top of the steps (the reading's consistent state).
+on top of the steps (the reading's consistent state). And, to tell the two apart, the
+trial's own states replayed: every 10th tick's full state is saved during the trial
+(``mj_getState``) and afterwards each is stepped twice in a tight loop (``mj_setState``,
+then ``mj_step`` × 2, timed around the steps): what the same physics costs without the
+Python between the calls.
 Rows: per tick, the loop and the floor [µs].
 
 The calibration each trial needs is run first (not timed). ``python -m benchmarks
@@ -64,6 +68,25 @@ def _floor_s(cfg: Any, n_steps: int) -> tuple[float, float]:
         return time.perf_counter() - t0, time.thread_time() - c0
     finally:
         be.shutdown()
+
+
+_REPLAY_EVERY = 10  # ticks between saved states (saving one costs ~µs: every 10th only)
+
+
+def _replay_cpu_s(model: Any, states: list[Any]) -> tuple[float, int]:
+    """CPU time of two ``mj_step`` from each saved state, in a tight loop; (s, steps)."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    step, total = mujoco.mj_step, 0.0
+    for st in states:
+        mujoco.mj_setState(model, d, st, spec)
+        c0 = time.thread_time()
+        step(model, d)
+        step(model, d)
+        total += time.thread_time() - c0
+    return total, 2 * len(states)
 
 
 class _Timer:
@@ -114,10 +137,28 @@ def _one(plant: str, root: Path) -> dict[str, float]:
     trial_cls._log = log_t.wrap(orig_log)
     TrialRecorder._flush_once = write_t.wrap(orig_flush)
     # the backend calls these through the module (the floor calls mj_step: not wrapped)
-    mj_t = _Timer()
     mj_orig = {n: getattr(mujoco, n) for n in ("mj_step1", "mj_step2", "mj_forward")}
+    mj_t = {n: _Timer() for n in mj_orig}
     for n, fn in mj_orig.items():
-        setattr(mujoco, n, mj_t.wrap(fn))
+        setattr(mujoco, n, mj_t[n].wrap(fn))
+    from ramiel_lab_plugins.mujoco.backend import MujocoBackend
+
+    states: list[Any] = []
+    saved: dict[str, Any] = {}
+    orig_steps = MujocoBackend.physics_steps
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def physics_steps(be: Any, n: int) -> None:
+        if be._tick % _REPLAY_EVERY == 0:
+            import numpy as np
+
+            st = np.empty(mujoco.mj_stateSize(be.model, spec))
+            mujoco.mj_getState(be.model, be.data, st, spec)
+            states.append(st)
+            saved["model"] = be.model
+        orig_steps(be, n)
+
+    MujocoBackend.physics_steps = physics_steps  # type: ignore[method-assign]
     try:
         res = run_trial(cfg, echo=lambda *a: None)
     finally:
@@ -126,6 +167,8 @@ def _one(plant: str, root: Path) -> dict[str, float]:
         TrialRecorder._flush_once = orig_flush
         for n, fn in mj_orig.items():
             setattr(mujoco, n, fn)
+        MujocoBackend.physics_steps = orig_steps  # type: ignore[method-assign]
+    replay_s, replay_steps = _replay_cpu_s(saved["model"], states)
     s = res.summary
     duration_s, wall_s = float(s["duration_s"]), float(s["wall_time_s"])
     n_steps = round(duration_s * physics_hz)
@@ -140,7 +183,10 @@ def _one(plant: str, root: Path) -> dict[str, float]:
             # CPU time: the trial's thread plus the writer's; much less sensitive to the
             # load of a shared machine than wall time
             "loop_cpu_s": run_t.cpu_s + write_t.cpu_s, "floor_cpu_s": floor_cpu_s,
-            "mujoco_cpu_s": mj_t.cpu_s}
+            "mujoco_cpu_s": sum(t.cpu_s for t in mj_t.values()),
+            "forward_cpu_s": mj_t["mj_forward"].cpu_s,
+            # the replayed states' CPU per step, scaled to the floor's steps
+            "replay_cpu_s": replay_s / replay_steps * n_steps}
 
 
 def run() -> list[Row]:
@@ -177,8 +223,11 @@ def run() -> list[Row]:
                 f"{100 * TARGET_LOG_SHARE:g} %: "
                 f"{'MET' if log_share <= TARGET_LOG_SHARE else 'NOT MET'}); "
                 f"MuJoCo inside the loop {r['mujoco_cpu_s']:.2f} s CPU = "
-                f"{r['mujoco_cpu_s'] / r['floor_cpu_s']:.2f}x the floor's CPU, "
-                f"{100 * r['mujoco_cpu_s'] / r['loop_cpu_s']:.0f} % of the loop's")
+                f"{r['mujoco_cpu_s'] / r['floor_cpu_s']:.2f}x the floor's CPU (of which "
+                f"mj_forward {r['forward_cpu_s'] / r['floor_cpu_s']:.2f}x), "
+                f"{100 * r['mujoco_cpu_s'] / r['loop_cpu_s']:.0f} % of the loop's; the trial's "
+                f"own states replayed in a tight loop: "
+                f"{r['replay_cpu_s'] / r['floor_cpu_s']:.2f}x the floor's CPU")
     _notes.append("load average at the end (1, 5, 15 min): "
                   + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return rows

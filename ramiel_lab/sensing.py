@@ -23,9 +23,9 @@ by its motor without load and soon is.
 
 from __future__ import annotations
 
-import numpy as np
-
 import math
+
+import numpy as np
 
 from .robot import N_WIRES, RobotParams
 
