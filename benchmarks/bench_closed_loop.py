@@ -16,9 +16,10 @@ trial's thread plus the writer's; target <= 10 %). The loop/floor ratio is given
 time (the issue's definition) and in CPU time (far less sensitive to other processes).
 Also printed: MuJoCo's own share of the loop, the CPU time of the backend's
 ``mj_step1``/``mj_step2``/``mj_forward`` calls inside the trial (timed around each call),
-against the floor: what the physics costs *in* the loop, where the Python work between
-the calls evicts its working set from the caches, and ``mj_forward`` runs once a tick
-on top of the steps (the reading's consistent state). And, to tell the two apart, the
+against the floor: what the physics costs *in* the loop, with the Python work between
+the calls (which, by all appearances, evicts MuJoCo's working set from the caches) and
+``mj_forward`` once a tick on top of the steps (the reading's consistent state). And, to
+tell the state's own cost apart, the
 trial's own states replayed: every 10th tick's full state is saved during the trial
 (``mj_getState``) and afterwards each is stepped twice in a tight loop (``mj_setState``,
 then ``mj_step`` × 2, timed around the steps): what the same physics costs without the
