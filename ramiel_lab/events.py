@@ -10,14 +10,12 @@ Short blips (contact chatter at touchdown, phase flicker) are removed by requiri
 less than ``min_jump_m`` (the foot lifted a millimetre by the wire pretension while the
 robot sits) is no hop.
 
-Detector vs truth (simulation, ``trial=continuous_hop`` 16 seeds × 7 hops, default
-gains): the hop counts agree in every run; the detector declares lift-off ≈ 8 ms *before*
-the foot leaves (stance ends at x̂ = x₀ − 0.02 m; the foot leaves when the slide PD then
-pulls the leg up) and touchdown ≈ 9–10 ms *after* it lands (the ground must push the held
-leg in by ``touchdown_threshold_m``); :func:`compare_events` measures this per run and the
-hop trials record it as ``detector_liftoff_lag_ms`` / ``detector_touchdown_lag_ms``.
-Heights from the detector's events are therefore taken ~8 ms early: the take-off CoG is
-2–4 cm low and the jump height 0.02–0.04 m high (the CoG still rises at 2.5–6 m/s then).
+The hop trials take their events from ``source="detector"`` on every backend, with the
+instants refined by the measured foot height (:func:`ramiel_lab.estimation.phase.
+refine_events`: the controller's phase declares lift-off 6–14 ms early and touchdown
+6–18 ms late) and the heights from the robot's own CoG; in simulation the contact
+truth's hop sits beside each (:func:`with_truth_events`) and :func:`compare_events`
+measures the difference (summary ``liftoff_error_ms``, ``touchdown_error_ms``).
 See ``docs/events.md``.
 
 Per hop: ``takeoff_cog_height_m`` (CoG height at lift-off), ``apex_cog_height_m`` (max CoG
@@ -33,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 # one definition of the events.parquet contract
-from .results.contract import EVENT_COLUMNS
+from .results.contract import EVENT_COLUMNS, EVENT_TRUTH_COLUMNS
 
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
@@ -163,33 +161,66 @@ def hop_summary(events: pd.DataFrame) -> dict:
     return out
 
 
-def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
-                   max_lag_s: float = 0.1) -> dict:
-    """Match detected hops to truth hops (nearest lift-off within ``max_lag_s``).
-
-    Returns ``matched`` (count), ``missed`` (truth hops without a detection), ``spurious``
-    (detections without a truth hop) and the mean lags detector − truth in ms of the
-    matched lift-offs and touchdowns (NaN if none)."""
+def match_events(truth: pd.DataFrame, detected: pd.DataFrame,
+                 max_lag_s: float = 0.1) -> np.ndarray:
+    """For each detected hop the index of its truth hop (nearest lift-off within
+    ``max_lag_s``, each truth hop used once, in the truth's order), -1 if none."""
     lt = truth["liftoff_t"].to_numpy(float)
     ld = detected["liftoff_t"].to_numpy(float)
-    used = np.zeros(len(ld), bool)
-    lag_lo, lag_td = [], []
+    match = np.full(len(ld), -1, int)
     for i, t in enumerate(lt):
         if len(ld) == 0:
             break
         d = np.abs(ld - t)
-        d[used] = np.inf
+        d[match >= 0] = np.inf
         j = int(np.argmin(d))
         if d[j] <= max_lag_s:
-            used[j] = True
-            lag_lo.append(ld[j] - t)
-            td_t, td_d = truth["touchdown_t"].iloc[i], detected["touchdown_t"].iloc[j]
-            if np.isfinite(td_t) and np.isfinite(td_d):
-                lag_td.append(td_d - td_t)
-    return {"matched": int(used.sum()), "missed": int(len(lt) - used.sum()),
-            "spurious": int(len(ld) - used.sum()),
-            "liftoff_lag_ms": float(np.mean(lag_lo) * 1e3) if lag_lo else float("nan"),
-            "touchdown_lag_ms": float(np.mean(lag_td) * 1e3) if lag_td else float("nan")}
+            match[j] = i
+    return match
+
+
+def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
+                   max_lag_s: float = 0.1) -> dict:
+    """Match detected hops to truth hops (:func:`match_events`).
+
+    Returns ``matched`` (count), ``missed`` (truth hops without a detection), ``spurious``
+    (detections without a truth hop), the mean lags detector − truth in ms of the matched
+    lift-offs and touchdowns (NaN if none) and the largest absolute ones
+    (``liftoff_lag_max_ms``, ``touchdown_lag_max_ms``)."""
+    match = match_events(truth, detected, max_lag_s)
+    j = np.flatnonzero(match >= 0)
+    i = match[j]
+    lag_lo = detected["liftoff_t"].to_numpy(float)[j] - truth["liftoff_t"].to_numpy(float)[i]
+    lag_td = (detected["touchdown_t"].to_numpy(float)[j]
+              - truth["touchdown_t"].to_numpy(float)[i])
+    lag_td = lag_td[np.isfinite(lag_td)]
+
+    def _ms(x: np.ndarray, f: Any) -> float:
+        return float(f(x) * 1e3) if len(x) else float("nan")
+
+    return {"matched": len(j), "missed": int(len(truth) - len(j)),
+            "spurious": int(len(detected) - len(j)),
+            "liftoff_lag_ms": _ms(lag_lo, np.mean), "touchdown_lag_ms": _ms(lag_td, np.mean),
+            "liftoff_lag_max_ms": _ms(np.abs(lag_lo), np.max),
+            "touchdown_lag_max_ms": _ms(np.abs(lag_td), np.max)}
+
+
+def with_truth_events(events: pd.DataFrame, true_events: pd.DataFrame,
+                      max_lag_s: float = 0.1) -> pd.DataFrame:
+    """``events`` (the robot's) with the truth's hop beside each: its contact-timed
+    lift-off and touchdown and its heights (``EVENT_TRUTH_COLUMNS`` of the results
+    contract), matched by :func:`match_events`; NaN where the truth has no such hop."""
+    out = events.copy()
+    match = match_events(true_events, events, max_lag_s)
+    ok = match >= 0
+    idx = np.where(ok, match, 0)
+    for c in ("liftoff_t", "touchdown_t", *HEIGHT_COLUMNS):
+        src = true_events[c].to_numpy(float)
+        vals = src[idx] if len(src) else np.full(len(out), np.nan)
+        name = c + "_true" if c.endswith("_t") else true_name(c)
+        out[name] = np.where(ok, vals, np.nan)
+    assert tuple(out.columns[len(events.columns):]) == EVENT_TRUTH_COLUMNS
+    return out
 
 
 def drift_m(ts: pd.DataFrame, cog: str = "cog") -> float:

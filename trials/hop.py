@@ -54,6 +54,7 @@ from ramiel_lab.control.hopping import LOG_COLUMNS, HopController, physics_bound
 from ramiel_lab.control.loop import ClosedLoopTrial
 from ramiel_lab.errors import ConfigError
 from ramiel_lab.estimation import tilt_rad
+from ramiel_lab.estimation.phase import FOOT_HEIGHT_COLUMN, FootHeight, refine_events
 from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome, TrialTimeout
 
@@ -68,6 +69,10 @@ class HopTrialConfig(TrialConfig):
     fall_height_m: float = 0.22  # sim truth (final status only): gimbal below this = body down
     seated_tilt_rad: float = 0.2  # seated at the end: level within this …
     seated_height_tol_m: float = 0.06  # … and (sim truth) gimbal height near the seated one
+    # landed with the leg splayed (the foot out to the side holds the slide above the
+    # controller's seated slide, so it never reaches ``sit``): seated once the body is
+    # level, still and back at its start-up height (T265) for this long — the trial ends
+    splayed_seated_s: float = 0.5
     # a push on the body while hopping (simulation backends with set_external_wrench)
     push_force_n: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     push_at_hop: int = 2  # starts at this lift-off …
@@ -102,13 +107,16 @@ END_STATES = ("seated", "not_seated", "limp")
 _NAN = float("nan")
 _NAN3 = (_NAN, _NAN, _NAN)
 _MEM_COG = ("cog_x", "cog_y", "cog_z", "cog_true_x", "cog_true_y", "cog_true_z")
-_MEM_KEYS = ("t", "phase", "foot_contact", *_MEM_COG)
-_STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan")}
+_MEM_KEYS = ("t", "phase", "foot_contact", *_MEM_COG, FOOT_HEIGHT_COLUMN)
+_STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan"),
+                   FOOT_HEIGHT_COLUMN: float("nan")}
 
 
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
     _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
+    _t265_z = float("nan")  # the last logged tick's T265 height (odometry frame)
+    _splayed = ""  # the splayed-leg seated ending's reason ('' otherwise)
 
     supports_viewer = True
 
@@ -123,6 +131,7 @@ class _HopTrial(ClosedLoopTrial):
         v.number(cfg, f"{t}.fall_height_m", ge=0)
         v.number(cfg, f"{t}.seated_tilt_rad", gt=0, le=(math.pi / 2, "pi/2"))
         v.number(cfg, f"{t}.seated_height_tol_m", gt=0)
+        v.number(cfg, f"{t}.splayed_seated_s", gt=0)
         v.numbers(cfg, f"{t}.push_force_n", 3, what="x, y, z")
         v.number(cfg, f"{t}.push_at_hop", ge=0, integer=True)
         v.number(cfg, f"{t}.push_duration_s", ge=0)
@@ -157,6 +166,10 @@ class _HopTrial(ClosedLoopTrial):
         (q_lo0, q_lo1), (q_hi0, q_hi1) = q_lo.tolist(), q_hi.tolist()  # floats: every tick
         seated_z = float(robot.cfg.seated_height_m)
         falls = TruthFalls()  # first truth-based fall (simulation), for the final status
+        seated_x = float(robot.cfg.seated_slide_m) + float(ctrl.g.seated_slide_tol_m)
+        still_mps = float(ctrl.g.seated_speed_mps)
+        splayed_since: float | None = None
+        self._splayed = ""
         while not ctrl.done:
             cmd = ctrl.step(state)
             try:
@@ -201,6 +214,25 @@ class _HopTrial(ClosedLoopTrial):
                     return self._finish("fell", f"{self._stopped(ctrl)}; then {reason}, limp",
                                         ctrl.end_cause, "limp")
                 return self._finish("fell", reason, kind, "limp")
+            # ---- landed with the leg splayed? (estimates and the T265 only) ----
+            # The controller waits for its seated slide; a foot planted out to the side
+            # holds the slide above it while the body already sits level on its landing
+            # legs (the T265 back at its start-up height), and its landing push would
+            # creep the leg to its joint range. Seated: end the trial here.
+            if (cmd.phase == "land" and float(state.q[2]) > seated_x
+                    and abs(float(state.qd[2])) < still_mps and tilt < c.seated_tilt_rad
+                    and abs(self._t265_z) < c.seated_height_tol_m):
+                splayed_since = t if splayed_since is None else splayed_since
+                if t - splayed_since >= c.splayed_seated_s - 1e-9:
+                    self._splayed = (
+                        f"seated with the leg splayed at t={t:.2f} s: slide {state.q[2]:.3f} m "
+                        f"> the seated {seated_x:.3f} m, roll {state.q[0]:+.2f}, pitch "
+                        f"{state.q[1]:+.2f} rad, body level and at its start-up height "
+                        f"for trial.splayed_seated_s={c.splayed_seated_s} s")
+                    ctx.log.info("hop: %s", self._splayed)
+                    break
+            else:
+                splayed_since = None
             if t - t0 > c.max_duration_s:
                 self.limp("timeout")
                 return self._finish("aborted", f"time limit trial.max_duration_s="
@@ -219,6 +251,8 @@ class _HopTrial(ClosedLoopTrial):
         end_state = "not_seated" if not_seated else "seated"
         if ctrl.end_cause is not None:  # until_failure: the detector ended the hopping
             how = not_seated or falls.reason or "landed and sat"
+            if self._splayed and not not_seated:
+                how = f"{how} ({self._splayed})"
             if not not_seated and falls.reason:
                 how = f"landed and sat, but {falls.reason}"
             return self._finish("fell", f"{self._stopped(ctrl)}; {how}", ctrl.end_cause,
@@ -229,7 +263,7 @@ class _HopTrial(ClosedLoopTrial):
             return self._finish("fell", falls.reason, "body_on_ground", end_state)
         if not_seated:
             return self._finish("fell", not_seated, "not_seated", end_state)
-        return self._finish("completed", "", "planned_hops", end_state)
+        return self._finish("completed", self._splayed, "planned_hops", end_state)
 
     @staticmethod
     def _stopped(ctrl: HopController) -> str:
@@ -238,6 +272,7 @@ class _HopTrial(ClosedLoopTrial):
 
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         tr = self._last_truth = reading.truth
+        self._t265_z = float(reading.body_pos_m[2])  # odometry frame: 0 = the start-up height
         # what summarize() needs, kept in memory (the recorder streams to disk)
         mem = self.__dict__.setdefault("_mem", {k: [] for k in _MEM_KEYS})
         mem["t"].append(float(reading.t_s))
@@ -250,9 +285,18 @@ class _HopTrial(ClosedLoopTrial):
         for k, x in zip(_MEM_COG, [*np.asarray(cog, float).tolist(),
                                    *np.asarray(cog_true, float).tolist()], strict=True):
             mem[k].append(x)
+        # the foot's height as the robot measures it (the event detector's signal)
+        foot = _NAN
+        if state is not None:
+            fh = self.__dict__.get("_foot_height")
+            if fh is None:
+                fh = self._foot_height = FootHeight(self.ctx.robot)
+            foot = fh(float(state.cog_m[2]), state.q, reading.body_quat)
+        mem[FOOT_HEIGHT_COLUMN].append(foot)
+        extra = {**extra, FOOT_HEIGHT_COLUMN: foot}
         # the true gimbal-centre height (how high the body is; NaN without truth)
         if tr is not None:
-            extra = {**extra, "body_z_true": float(tr.body_pos_m[2])}
+            extra["body_z_true"] = float(tr.body_pos_m[2])
         super()._log(reading, applied, phase, f, tau, sol, state, extra)
 
     def _finish(self, status: str, reason: str, end_reason: str,
@@ -261,6 +305,12 @@ class _HopTrial(ClosedLoopTrial):
         summary, events = summarize_hops(ts)
         summary.update(self._extra_summary())
         summary.update(end_reason=end_reason, end_state=end_state)
+        # the take-off as the T265 itself reads it (its odometry frame starts at the seated
+        # gimbal: the paper's "offset" of the T265's CoG heights, Sec. V-A)
+        off = float(self.ctx.cfg.estimator.get("t265_origin_height_m", 0.0))
+        take = summary.get("takeoff_cog_height_m")
+        summary.update(t265_origin_height_m=off,
+                       takeoff_cog_height_t265_m=None if take is None else take - off)
         prefix = getattr(self, "_reason_prefix", "")
         if prefix:
             reason = f"{prefix}; {reason}" if reason else prefix
@@ -323,27 +373,36 @@ def hopping_liftoffs(ts: pd.DataFrame, events: pd.DataFrame) -> pd.DataFrame:
 def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     """Summary fields and the events table from a (possibly partial) time series.
 
-    Lift-offs and touchdowns: the foot-contact truth in simulation, else the controller's
-    phase detector. Heights and drift: from the robot's own sensors (``cog_*``: T265 pose
-    + joint estimate) on every backend, with the truth's (``…_true_m``, ``drift_true_m``)
-    beside them in simulation: their difference is the measurement error."""
+    Every backend the same (what the robot measures): the hops are the controller's phase
+    detector's (its flights; a flight whose sensed CoG rises < 1 cm is none), their
+    instants moved to where the measured foot height leaves / regains the ground
+    (:func:`ramiel_lab.estimation.phase.refine_events`), their heights from the robot's
+    own CoG (``cog_*``: T265 pose + joint estimate). In simulation the truth's hops sit
+    beside them, timed by the simulator's foot contact and measured with the true CoG
+    (``liftoff_t_true``, ``touchdown_t_true``, ``…_true_m``; summary ``hop_count_true``,
+    ``drift_true_m``), and the summary reports the difference: ``liftoff_error_ms`` and
+    ``touchdown_error_ms`` (mean of the robot's instant − the contact's; ``…_max_ms`` the
+    largest absolute one)."""
     has_truth = "foot_contact" in ts and ts["foot_contact"].notna().any()
     det = ev.detect_hops(ts, "detector")
-    if has_truth and "cog_true_z" in ts:
-        # the hops the truth sees (its CoG also drops the pretension's millimetre lift of
-        # the foot), measured with the robot's sensors and with the truth
-        true_ev = hopping_liftoffs(ts, ev.detect_hops(ts, "contact", cog="cog_true"))
-        events = ev.with_true_heights(ev.heights_from(ts, true_ev, "cog"), true_ev)
-    else:
-        events = hopping_liftoffs(ts, ev.detect_hops(ts, "contact")) if has_truth else det
+    events = ev.heights_from(ts, refine_events(ts, det), "cog")
+    if has_truth:
+        cog_t = "cog_true" if "cog_true_z" in ts else "cog"
+        true_ev = hopping_liftoffs(ts, ev.detect_hops(ts, "contact", cog=cog_t))
+        events = ev.with_truth_events(events, true_ev)
     out = ev.hop_summary(events)
-    out["event_source"] = "contact" if has_truth else "detector"
+    out["event_source"] = "detector"
     out["hop_count_detector"] = len(det)
     if has_truth:
-        out["hop_count_contact"] = len(events)
-        lag = ev.compare_events(events, det)
-        out["detector_liftoff_lag_ms"] = lag["liftoff_lag_ms"]
-        out["detector_touchdown_lag_ms"] = lag["touchdown_lag_ms"]
+        out["hop_count_true"] = out["hop_count_contact"] = len(true_ev)
+        err = ev.compare_events(true_ev, events)
+        out["liftoff_error_ms"] = err["liftoff_lag_ms"]
+        out["touchdown_error_ms"] = err["touchdown_lag_ms"]
+        out["liftoff_error_max_ms"] = err["liftoff_lag_max_ms"]
+        out["touchdown_error_max_ms"] = err["touchdown_lag_max_ms"]
+        raw = ev.compare_events(true_ev, det)  # the controller's own phase, unrefined
+        out["detector_liftoff_lag_ms"] = raw["liftoff_lag_ms"]
+        out["detector_touchdown_lag_ms"] = raw["touchdown_lag_ms"]
     cmd = ts["commanded_cog_height_m"].dropna() if "commanded_cog_height_m" in ts else []
     out["commanded_cog_height_m"] = float(cmd.iloc[-1]) if len(cmd) else None
     out["drift_m"] = ev.drift_m(ts)
