@@ -98,7 +98,8 @@ class TrialContext:
         ``cog_m``: the CoG from the robot's sensors (T265 + joint estimate; NaN unknown).
         In simulation the truth follows: ``q_true``/``qd_true``, ``tension_true``,
         ``cog_true``, contacts.
-        Built from one concatenated array and precomputed keys: it runs every tick."""
+        Built from one concatenated array and precomputed keys, handed to the recorder
+        as that array (:meth:`TrialRecorder.log_block`): it runs every tick."""
         tr = reading.truth
         if wire_len_m is None:
             if self.calibration is not None:
@@ -108,23 +109,23 @@ class TrialContext:
                 wire_len_m = wire_speed_mps = _NAN6
         if wire_speed_mps is None:
             wire_speed_mps = _NAN6
-        vals = np.concatenate((
+        block = np.concatenate((
             q_est, qd_est, wire_len_m, wire_speed_mps, reading.winding_m, tension_cmd_n,
             reading.tension_est_n, reading.current_a,
             applied.current_a if applied is not None else _NAN6,
             cog_m, reading.imu_acc_mps2, reading.imu_gyro_radps, reading.body_vel_mps,
             reading.body_pos_m,
             *((tr.q, tr.qd, tr.wire_tension_n, tr.cog_m) if tr is not None else ()),
-        )).tolist()
-        row: dict[str, Any] = {"t": reading.t_s, "phase": phase}
-        row.update(zip(_KEYS_EST, vals, strict=False))
+        ))
+        head = {"t": reading.t_s, "phase": phase}
         if tr is not None:
-            row.update(zip(_KEYS_TRUTH, vals[len(_KEYS_EST):], strict=True))
-            row["foot_contact"] = bool(tr.foot_contact)
-            row["body_contact"] = bool(tr.body_contact)
-        if extra:
-            row.update(extra)
-        self.recorder.log(row)
+            tail: dict[str, Any] = {"foot_contact": bool(tr.foot_contact),
+                                    "body_contact": bool(tr.body_contact)}
+            if extra:
+                tail.update(extra)
+            self.recorder.log_block(head, _KEYS_EST_TRUTH, block, tail)
+        else:
+            self.recorder.log_block(head, _KEYS_EST, block, extra or _NO_EXTRA)
 
 
 # the robot's own columns (every backend): tension_meas_* is the wire modules' rope-force
@@ -139,6 +140,8 @@ _KEYS_EST = (tuple(f"{p}_{n}" for p in ("q_est", "qd_est") for n in JOINT_NAMES)
 _KEYS_TRUTH = (tuple(f"{p}_{n}" for p in ("q_true", "qd_true") for n in JOINT_NAMES)
                + tuple(f"tension_true_{i}" for i in range(N_WIRES))
                + tuple(f"cog_true_{a}" for a in "xyz"))
+_KEYS_EST_TRUTH = _KEYS_EST + _KEYS_TRUTH
+_NO_EXTRA: Mapping[str, Any] = {}
 
 
 class Trial(ABC):

@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from ramiel_lab.results import EVENT_COLUMNS
+from ramiel_lab.results.readers import read_part_table
 
 EXE = str(Path(sys.executable).parent / "ramiel-lab")
 LONG = ["run", "trial=calibration", "trial.check_move_s=60", "trial.max_duration_s=100"]
@@ -40,7 +41,7 @@ def _trial_dir(tmp_path: Path, timeout_s: float = 60) -> Path:
         if (
             dirs
             and (dirs[0] / "timeseries.parts").is_dir()
-            and any((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
+            and any((dirs[0] / "timeseries.parts").glob("part-*"))
         ):
             return dirs[0]
         time.sleep(0.1)
@@ -68,7 +69,7 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     p = _start(tmp_path)
     d = _trial_dir(tmp_path)
     time.sleep(3.0)
-    parts_before = sorted((d / "timeseries.parts").glob("part-*.parquet"))
+    parts_before = sorted((d / "timeseries.parts").glob("part-*"))
     rows_before = sum(pq.read_metadata(f).num_rows for f in parts_before)
     os.kill(p.pid, signal.SIGKILL)
     p.communicate(timeout=30)
@@ -127,7 +128,7 @@ def _hopping(tmp_path: Path, calibrations: Path, hops: int = 30) -> tuple[subpro
     while time.monotonic() < t_end:
         dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
         if dirs and (dirs[0] / "timeseries.parts").is_dir():
-            parts = list((dirs[0] / "timeseries.parts").glob("part-*.parquet"))
+            parts = list((dirs[0] / "timeseries.parts").glob("part-*"))
             if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
                 return p, dirs[0]
         time.sleep(0.1)
@@ -304,11 +305,11 @@ def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
         if nm == name
     }
     d = runs / name
-    parts = sorted((d / "timeseries.parts").glob("part-*.parquet"))
+    parts = sorted((d / "timeseries.parts").glob("part-*"))
     rows, lags = 0, []
     for part in parts:
         first_row = rows + 1
-        rows += pq.read_metadata(part).num_rows
+        rows += read_part_table(part).num_rows
         lags.append(part.stat().st_mtime - logged[first_row])
     due = max((n for n, t in logged.items() if t <= t_kill - PROMISE_S - SLACK_S), default=0)
     print(
@@ -352,7 +353,7 @@ def test_a_trial_on_a_full_disk_ends_in_one_line_with_its_record(tmp_path, tiny_
     info = json.loads(marker)
     on_disk = len(pd.read_parquet(run / "timeseries.parquet")) \
         if (run / "timeseries.parquet").exists() else \
-        sum(pq.read_metadata(p).num_rows for p in (run / "timeseries.parts").iterdir()
+        sum(read_part_table(p).num_rows for p in (run / "timeseries.parts").iterdir()
             if p.name.startswith("part-"))
     # Which ending depends on how many rows the freed reserve had to take first (the
     # writer's timing): the summary fitted, or the line says how to finish the folder.

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from ramiel_lab.results import TrialInProgressError, TrialRecorder, recorder, recover
-from ramiel_lab.results.readers import read_parts_view
+from ramiel_lab.results.readers import read_part_table, read_parts_view
 
 PROV = {"trial_id": "t-1", "trial": "continuous_hop", "backend": "mujoco", "seed": 7,
         "series_id": None, "calibration_id": "cal-1"}
@@ -35,7 +35,7 @@ def _rec(run: Path, **kw) -> TrialRecorder:
 
 
 def _parts(run: Path) -> list[Path]:
-    return sorted((run / "timeseries.parts").glob("part-*.parquet"))
+    return sorted((run / "timeseries.parts").glob("part-*.arrow"))
 
 
 # ---------------------------------------------------------------------------- arguments
@@ -160,7 +160,7 @@ def test_a_value_that_does_not_fit_its_column_drops_its_batch(tmp_path):
     rec.log({"t": 0.75, "x": 3.0, "s": "d", "ok": True})
     rec.flush()
     rec.close()
-    parts = [pq.read_table(p) for p in _parts(run)]
+    parts = [read_part_table(p) for p in _parts(run)]
     assert [p.column("t").to_pylist() for p in parts] == [[0.0], [0.75]]
     # the second part says where it starts: rows 1 and 2 are the hole
     assert [p.schema.metadata[b"ramiel_lab.part_first_row"] for p in parts] == [b"0", b"3"]
@@ -180,9 +180,9 @@ def test_parts_and_their_metadata(tmp_path):
     rec.flush()
     assert rec.parts_written == 3 and rec.rows_flushed == 7
     parts = _parts(run)
-    assert [p.name for p in parts] == ["part-000001.parquet", "part-000002.parquet",
-                                       "part-000003.parquet"]
-    tabs = [pq.read_table(p) for p in parts]
+    assert [p.name for p in parts] == ["part-000001.arrow", "part-000002.arrow",
+                                       "part-000003.arrow"]
+    tabs = [read_part_table(p) for p in parts]
     assert [t.column("x").to_pylist() for t in tabs] == [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0], [6.0]]
     md = [t.schema.metadata for t in tabs]
     assert [m[b"ramiel_lab.part_index"] for m in md] == [b"1", b"2", b"3"]
@@ -191,9 +191,12 @@ def test_parts_and_their_metadata(tmp_path):
     walls = [float(m[b"ramiel_lab.part_wall_elapsed_s"]) for m in md]
     assert walls == sorted(walls) and 0 <= walls[0] < 60
     assert all(m[b"ramiel_lab.kind"] == b"timeseries" for m in md)
-    assert all(m[b"ramiel_lab.trial_id"] == b"t-1" and m[b"ramiel_lab.config"] == CFG.encode()
-               for m in md)
+    assert all(m[b"ramiel_lab.format_version"] == b"1" for m in md)
+    # the provenance and config in the first part only (~35 kB with a trial's config)
+    assert md[0][b"ramiel_lab.trial_id"] == b"t-1" and md[0][b"ramiel_lab.config"] == CFG.encode()
     assert json.loads(md[0][b"ramiel_lab.provenance"]) == PROV
+    assert not any(b"ramiel_lab.config" in m or b"ramiel_lab.provenance" in m or
+                   b"ramiel_lab.trial_id" in m for m in md[1:])
     rec.flush()  # nothing buffered: no empty part
     assert rec.parts_written == 3 and len(_parts(run)) == 3
     rec.close()
@@ -205,7 +208,7 @@ def test_no_first_t_without_a_time_column(tmp_path):
     with _rec(run) as rec:
         rec.log({"x": 1.0})
         rec.flush()
-        md = pq.read_table(_parts(run)[0]).schema.metadata
+        md = read_part_table(_parts(run)[0]).schema.metadata
         assert b"ramiel_lab.first_t" not in md
         rec.finish({"status": "completed"})
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]
@@ -378,11 +381,11 @@ def test_consolidate_sets_bad_parts_aside(tmp_path):
     for k in range(6):
         rec.log({"t": k * 0.25})
     rec.close()
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"junk")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"junk")
     n_parts, n_rows, bad, wrote = recorder.consolidate_timeseries(run, None, fsync=False)
-    assert (n_parts, n_rows, [p.name for p in bad], wrote) == (2, 4, ["part-000002.parquet"],
+    assert (n_parts, n_rows, [p.name for p in bad], wrote) == (2, 4, ["part-000002.arrow"],
                                                                True)
-    assert (run / "timeseries.corrupt" / "part-000002.parquet").read_bytes() == b"junk"
+    assert (run / "timeseries.corrupt" / "part-000002.arrow").read_bytes() == b"junk"
     assert not (run / "timeseries.parts").exists()
     t = pq.read_table(run / "timeseries.parquet")
     assert t.column("t").to_pylist() == [0.0, 0.25, 1.0, 1.25]
@@ -521,7 +524,7 @@ def test_odd_time_columns(tmp_path):
         rec.log({"t": 0.5, "x": 1.0})
         rec.log({"t": None, "x": 1.0})
         rec.flush()
-        assert b"ramiel_lab.first_t" not in pq.read_table(_parts(run)[0]).schema.metadata
+        assert b"ramiel_lab.first_t" not in read_part_table(_parts(run)[0]).schema.metadata
         rec.finish({"status": "completed"})
     run2 = tmp_path / "run2"
     with _rec(run2) as rec:  # t as text
@@ -645,7 +648,7 @@ def _fill(rec: TrialRecorder, rng: np.random.Generator, *, after_full: int) -> t
 
 
 def _rows_in_parts(run: Path) -> int:
-    return sum(pq.read_metadata(p).num_rows for p in _parts(run))
+    return sum(read_part_table(p).num_rows for p in _parts(run))
 
 
 def _rows_on_disk(run: Path) -> int:
@@ -830,3 +833,76 @@ def test_held_rows_that_take_the_freed_room_leave_the_count_for_recover(tmp_path
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]
     assert s["data_gap_rows"] == 0  # from rows_logged and the parts, not the stale count
     assert pq.read_table(run / "timeseries.parquet").num_rows == logged
+
+
+# ---------------------------------------------------------------------------- log_block
+# (issue 15) the per-tick row as one float array: the same file as log() of the mapping
+
+
+_BK = ("a", "b", "c")
+
+
+def _block_rows(n: int) -> list[tuple[dict, np.ndarray, dict]]:
+    return [({"t": 0.001 * k, "phase": "stance" if k % 2 else "flight"},
+             np.array([k, -k, math.nan if k == 3 else 0.5 * k]),
+             {"contact": bool(k % 3), "x": float(k) if k != 2 else None})
+            for k in range(n)]
+
+
+def test_log_block_writes_what_log_of_the_mapping_writes(tmp_path):
+    rows = _block_rows(9)
+    runs = {}
+    for how in ("log", "block", "mixed"):
+        run = runs[how] = tmp_path / how
+        with _rec(run, flush_rows=4) as rec:
+            for k, (head, block, tail) in enumerate(rows):
+                if how == "log" or (how == "mixed" and k % 2):
+                    rec.log({**head, **dict(zip(_BK, block.tolist(), strict=True)), **tail})
+                else:
+                    rec.log_block(head, _BK, block, tail)
+            assert rec.parts_written == 2 and rec.rows_logged == 9
+            rec.finish({"status": "completed"})
+    tables = {h: pq.read_table(r / "timeseries.parquet") for h, r in runs.items()}
+    assert tables["log"].column_names == ["t", "phase", "a", "b", "c", "contact", "x"]
+    assert tables["block"].schema.equals(tables["log"].schema, check_metadata=True)
+    for how in ("block", "mixed"):  # (DataFrame.equals: NaN equals NaN)
+        assert tables[how].to_pandas().equals(tables["log"].to_pandas()), how
+    block = tables["block"].to_pydict()
+    assert block["a"] == [float(k) for k in range(9)] and math.isnan(block["c"][3])
+    assert math.isnan(block["x"][2]) and block["phase"][:2] == ["flight", "stance"]
+
+
+def test_log_block_after_log_rows_and_a_key_twice_keep_mapping_semantics(tmp_path):
+    with _rec(tmp_path / "a") as rec:
+        rec.log({"t": 0.0, "a": 1.0, "b": 2.0, "c": 3.0})
+        rec.log_block({"t": 0.1}, _BK, np.array([4.0, 5.0, 6.0]), {})  # columns from log()
+        rec.flush()
+        rec.finish({"status": "completed"})
+    assert pq.read_table(tmp_path / "a" / "timeseries.parquet").column("c").to_pylist() == \
+        [3.0, 6.0]
+    # a tail key that is also a block key: the mapping's place, the tail's value
+    with _rec(tmp_path / "b") as rec:
+        rec.log_block({"t": 0.0}, _BK, np.array([1.0, 2.0, 3.0]), {"b": 9.0})
+        rec.finish({"status": "completed"})
+    t = pq.read_table(tmp_path / "b" / "timeseries.parquet")
+    assert t.column_names == ["t", "a", "b", "c"] and t.column("b").to_pylist() == [9.0]
+
+
+def test_log_block_rows_that_do_not_match_are_refused(tmp_path):
+    with _rec(tmp_path / "r") as rec:
+        rec.log_block({"t": 0.0}, _BK, np.zeros(3), {"x": 1.0})
+        with pytest.raises(ValueError, match=r"missing \['x'\]; unexpected \['y'\]"):
+            rec.log_block({"t": 0.1}, _BK, np.zeros(3), {"y": 1.0})
+        with pytest.raises(ValueError, match="3 block keys for 2 values"):
+            rec.log_block({"t": 0.1}, _BK, np.zeros(2), {"x": 1.0})
+        with pytest.raises(ValueError, match=r"unexpected \['d'\]"):
+            rec.log_block({"t": 0.1}, ("a", "b", "c", "d"), np.zeros(4), {"x": 1.0})
+        with pytest.raises(ValueError, match=r"missing \['x'\]"):
+            rec.log({"t": 0.1, "a": 0.0, "b": 0.0, "c": 0.0})
+        rec.log({"t": 0.2, "a": 0.0, "b": 0.0, "c": 7.0, "x": 2.0})  # a mapping row fits
+        assert rec.rows_logged == 2
+        rec.finish({"status": "completed"})
+    t = pq.read_table(tmp_path / "r" / "timeseries.parquet")
+    assert t.column("t").to_pylist() == [0.0, 0.2] and t.column("c").to_pylist() == [0.0, 7.0]
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.log_block({"t": 0.3}, _BK, np.zeros(3), {"x": 1.0})

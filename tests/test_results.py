@@ -24,6 +24,7 @@ import pytest
 
 from ramiel_lab import provenance as provmod
 from ramiel_lab import results
+from ramiel_lab.results.readers import read_part_schema, read_part_table
 from ramiel_lab.results import (
     EVENT_COLUMNS,
     RECOVERED_REASON,
@@ -172,8 +173,8 @@ def test_each_file_carries_provenance_and_config(tmp_path):
         for i in range(120):
             rec.log(_row(i))
         rec.flush()
-        part = sorted((run / "timeseries.parts").glob("part-*.parquet"))[0]
-        part_md = _meta(part)
+        part = sorted((run / "timeseries.parts").glob("part-*"))[0]
+        part_md = read_part_schema(part).metadata
         rec.write_events([])
         rec.finish({"status": "completed"})
     for name, kind in [
@@ -358,9 +359,9 @@ def test_sigkill_leaves_recoverable_parquet(tmp_path, background):
     assert not is_running(run)  # the kernel dropped the dead process's lock
     assert is_incomplete(run)
     assert not (run / "summary.parquet").exists() and not (run / "timeseries.parquet").exists()
-    # each part is already valid Parquet on its own
-    for part in (run / "timeseries.parts").glob("part-*.parquet"):
-        pq.read_table(part)
+    # each part is already a valid Arrow file on its own
+    for part in (run / "timeseries.parts").glob("part-*"):
+        read_part_table(part)
 
     report = recover(run)
     assert report.summary_written and report.status == "fault" and report.rows >= flushed
@@ -413,8 +414,8 @@ def _toy_summarize(df: pd.DataFrame, prov: dict) -> tuple[dict, pd.DataFrame]:
 def test_readers_never_write_a_killed_trial_folder(tmp_path):
     run = tmp_path / "run"
     _run_and_kill(run, background=True, kill_after_s=0.8)
-    parts = sorted((run / "timeseries.parts").glob("part-*.parquet"))
-    n = sum(pq.read_metadata(p).num_rows for p in parts)
+    parts = sorted((run / "timeseries.parts").glob("part-*"))
+    n = sum(read_part_table(p).num_rows for p in parts)
     before = _listing(run)
     assert not (run / "summary.parquet").exists() and n > 0
 
@@ -452,8 +453,8 @@ def test_readers_leave_temp_files_and_unreadable_parts_alone(tmp_path):
     run = tmp_path / "run"
     _crashed_folder(run)
     parts = run / "timeseries.parts"
-    (parts / "part-000002.parquet").write_bytes(b"garbage")
-    (parts / ".part-000004.parquet.999.tmp").write_bytes(b"PAR1half")
+    (parts / "part-000002.arrow").write_bytes(b"garbage")
+    (parts / ".part-000004.arrow.999.tmp").write_bytes(b"PAR1half")
     before = _listing(run)
     assert len(read_timeseries(run)) == 200
     assert read_summary(run)["data_gap_parts"].iloc[0] == 1
@@ -476,15 +477,15 @@ def test_half_written_temp_file_is_ignored(tmp_path):
     run = tmp_path / "run"
     n = _crashed_folder(run)
     parts = run / "timeseries.parts"
-    good = (parts / "part-000001.parquet").read_bytes()
-    tmp = parts / ".part-000004.parquet.12345.tmp"
+    good = (parts / "part-000001.arrow").read_bytes()
+    tmp = parts / ".part-000004.arrow.12345.tmp"
     tmp.write_bytes(good[: len(good) // 2])  # killed in the middle of writing a part
     (run / ".summary.parquet.12345.tmp").write_bytes(b"PAR1\x00\x00")
 
     report = recover(run)
     assert report.rows == n and report.parts_merged == 3 and not report.bad_parts
     assert sorted(p.name for p in report.temp_files_removed) == [
-        ".part-000004.parquet.12345.tmp",
+        ".part-000004.arrow.12345.tmp",
         ".summary.parquet.12345.tmp",
     ]
     assert not tmp.exists()
@@ -494,17 +495,17 @@ def test_half_written_temp_file_is_ignored(tmp_path):
 def test_unreadable_part_is_set_aside_not_fatal(tmp_path):
     run = tmp_path / "run"
     _crashed_folder(run)
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"garbage")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"garbage")
     report = recover(run)
-    assert report.rows == 200 and [p.name for p in report.bad_parts] == ["part-000002.parquet"]
-    assert (run / "timeseries.corrupt" / "part-000002.parquet").exists()
+    assert report.rows == 200 and [p.name for p in report.bad_parts] == ["part-000002.arrow"]
+    assert (run / "timeseries.corrupt" / "part-000002.arrow").exists()
     assert report.warnings
 
 
 def _strip_part_keys(run: Path) -> None:
     """Make the parts look like ones written before part_first_row / first_t existed."""
-    for p in (run / "timeseries.parts").glob("part-*.parquet"):
-        t = pq.read_table(p)
+    for p in (run / "timeseries.parts").glob("part-*"):
+        t = read_part_table(p)
         md = {
             k: v
             for k, v in t.schema.metadata.items()
@@ -529,10 +530,10 @@ def test_recover_records_the_hole_an_unreadable_part_leaves(
     _crashed_folder(run)  # 3 parts of 100 rows, t = 0.000, 0.001, ...
     if old_format:
         _strip_part_keys(run)
-    (run / "timeseries.parts" / f"part-{bad:06d}.parquet").write_bytes(b"garbage")
+    (run / "timeseries.parts" / f"part-{bad:06d}.arrow").write_bytes(b"garbage")
     view = read_summary(run).iloc[0]
     rep = recover(run)
-    assert rep.rows == 200 and [p.name for p in rep.bad_parts] == [f"part-{bad:06d}.parquet"]
+    assert rep.rows == 200 and [p.name for p in rep.bad_parts] == [f"part-{bad:06d}.arrow"]
     ts = pq.read_table(run / "timeseries.parquet").column("t").to_pylist()
     assert ts[0] == pytest.approx(t_first)
     s = pq.read_table(run / "summary.parquet").to_pylist()[0]
@@ -543,7 +544,7 @@ def test_recover_records_the_hole_an_unreadable_part_leaves(
         assert s["data_gap_s"] == pytest.approx(gap_s, abs=1e-9)
     assert s["status"] == "fault" and s["status_reason"].startswith(RECOVERED_REASON)
     reason = s["status_reason"]
-    assert "data missing" in reason and f"part-{bad:06d}.parquet" in reason and where in reason
+    assert "data missing" in reason and f"part-{bad:06d}.arrow" in reason and where in reason
     assert (f"{rows} rows" if rows is not None else "rows unknown") in reason
     assert pq.read_schema(run / "summary.parquet").field("data_gap_rows").type == pa.int64()
     # the recover line says it, then and every time after
@@ -557,7 +558,7 @@ def test_recover_records_the_hole_an_unreadable_part_leaves(
 def test_a_summary_redone_with_summarize_keeps_the_hole(tmp_path):
     run = tmp_path / "run"
     _crashed_folder(run)
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"garbage")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"garbage")
     first = recover(run)  # without the trial's summarize: no metrics, parts consolidated
     assert first.summary_written and not (run / "events.parquet").exists()
     again = recover(run, summarize=_toy_summarize)  # the parts are gone by now
@@ -571,7 +572,7 @@ def test_a_summary_redone_with_summarize_keeps_the_hole(tmp_path):
 def test_recover_command_says_data_is_missing(tmp_path):
     run = tmp_path / "run"
     _crashed_folder(run)
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"garbage")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"garbage")
     exe = Path(sys.executable).parent / "ramiel-lab"
     r = subprocess.run([str(exe), "recover", str(run)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -638,7 +639,7 @@ def test_exit_by_exception_flushes_and_leaves_parts(tmp_path):
             raise RuntimeError("boom")
     assert not is_running(run) and is_incomplete(run)
     assert (
-        sum(pq.read_table(p).num_rows for p in (run / "timeseries.parts").glob("part-*.parquet"))
+        sum(read_part_table(p).num_rows for p in (run / "timeseries.parts").glob("part-*"))
         == 250
     )
     assert read_events(run).columns.tolist() == EVENT_COLUMNS  # no events written
@@ -702,7 +703,7 @@ def test_background_writer_flushes_without_further_log_calls(tmp_path):
 
     def on_disk() -> int:
         return (
-            sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet"))
+            sum(read_part_table(p).num_rows for p in parts.glob("part-*"))
             if parts.exists()
             else 0
         )
@@ -743,11 +744,11 @@ def test_log_writes_the_part_itself_when_the_writer_is_late(tmp_path, monkeypatc
             logged_at.append(time.time())
             i += 1
             time.sleep(0.001)
-        parts = sorted((run / "timeseries.parts").glob("part-*.parquet"))
+        parts = sorted((run / "timeseries.parts").glob("part-*"))
         rows, lags = 0, []
         for p in parts:
             lags.append(p.stat().st_mtime - logged_at[rows])  # oldest row of the part
-            rows += pq.read_metadata(p).num_rows
+            rows += read_part_table(p).num_rows
         assert len(parts) >= 4 and max(lags) <= 0.2 + 0.05, lags
         assert rows >= sum(t <= time.time() - 0.25 for t in logged_at)
         assert rec.overdue_flushes >= 3  # and it was log() that wrote them

@@ -43,8 +43,11 @@ def _roundtrip(table: pa.Table, tmp_path: Path, name: str = "x.parquet") -> pa.T
 
 
 def test_part_names_match_the_part_pattern():
-    assert contract.part_name(1) == "part-000001.parquet"
-    assert contract.part_name(1234567) == "part-1234567.parquet"
+    assert contract.part_name(1) == "part-000001.arrow"
+    assert contract.part_name(1234567) == "part-1234567.arrow"
+    # older recorders' Parquet parts are parts too (read and recovered the same)
+    assert contract.PART_RE.match("part-000001.parquet")
+    assert not contract.PART_RE.match(".part-000001.arrow.123.tmp")
     for i in (1, 42, 999_999, 1_000_000):
         m = contract.PART_RE.match(contract.part_name(i))
         assert m and int(m.group(1)) == i
@@ -323,8 +326,8 @@ def test_a_missing_middle_part():
     v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(3, _t(10, 12), 10, 0.0)])
     (g,) = readers.find_gaps(v)
     # rows 4..9 are lost: 6 rows; t from 0.75 to 2.5, less one step: 1.5 s
-    assert g == DataGap(("part-000002.parquet",), 6, 0.75, 2.5, 1.5)
-    assert g.describe() == ("1 unreadable or missing part file(s) (part-000002.parquet): "
+    assert g == DataGap(("part-000002.arrow",), 6, 0.75, 2.5, 1.5)
+    assert g.describe() == ("1 unreadable or missing part file(s) (part-000002.arrow): "
                             "6 rows, 1.500 s, between t=0.750 s and t=2.500 s")
     # parts written before part_first_row: the rows are unknown, the time is not
     v = PartsView(good=[_part(1, _t(0, 4)), _part(3, _t(10, 12))])
@@ -334,10 +337,10 @@ def test_a_missing_middle_part():
 
 def test_a_bad_part_keeps_its_own_name_and_consecutive_holes_are_one():
     v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(4, _t(12, 16), 12, 0.0)],
-                  bad=[Path("/r/timeseries.parts/part-000003.parquet")],
-                  set_aside=[Path("/r/timeseries.corrupt/part-000002.parquet")])
+                  bad=[Path("/r/timeseries.parts/part-000003.arrow")],
+                  set_aside=[Path("/r/timeseries.corrupt/part-000002.arrow")])
     (g,) = readers.find_gaps(v)
-    assert g.parts == ("part-000002.parquet", "part-000003.parquet")
+    assert g.parts == ("part-000002.arrow", "part-000003.arrow")
     assert g.rows == 8 and g.t_before == 0.75 and g.t_after == 3.0 and g.seconds == 2.0
     assert readers.gap_fields([g]) == {"data_gap_s": 2.0, "data_gap_rows": 8,
                                        "data_gap_parts": 2}
@@ -347,7 +350,7 @@ def test_a_leading_hole():
     # part 1 missing; part 2 starts at row 4, t = 1.0; the trial's first t was 0.0
     v = PartsView(good=[_part(2, _t(4, 8), 4, 0.0), _part(3, _t(8, 10), 8, 0.0)])
     (g,) = readers.find_gaps(v)
-    assert g == DataGap(("part-000001.parquet",), 4, None, 1.0, 1.0)
+    assert g == DataGap(("part-000001.arrow",), 4, None, 1.0, 1.0)
     assert g.describe().endswith("4 rows, 1.000 s, before t=1.000 s")
     # without first_t: rows x the typical step
     v = PartsView(good=[_part(2, _t(4, 8), 4, None), _part(3, _t(8, 10), 8, None)])
@@ -361,13 +364,13 @@ def test_a_leading_hole():
 
 def test_a_trailing_hole_is_of_unknown_size():
     v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0)],
-                  bad=[Path("part-000002.parquet"), Path("part-000003.parquet")])
+                  bad=[Path("part-000002.arrow"), Path("part-000003.arrow")])
     (g,) = readers.find_gaps(v)
-    assert g == DataGap(("part-000002.parquet", "part-000003.parquet"), None, 0.75, None,
+    assert g == DataGap(("part-000002.arrow", "part-000003.arrow"), None, 0.75, None,
                         g.seconds)
     assert math.isnan(g.seconds)
-    assert g.describe() == ("2 unreadable or missing part file(s) (part-000002.parquet, "
-                            "part-000003.parquet): rows unknown, length unknown, "
+    assert g.describe() == ("2 unreadable or missing part file(s) (part-000002.arrow, "
+                            "part-000003.arrow): rows unknown, length unknown, "
                             "after t=0.750 s")
     assert readers.gap_fields([g]) == {"data_gap_s": g.seconds, "data_gap_rows": None,
                                        "data_gap_parts": 2}
@@ -388,13 +391,13 @@ def test_rows_dropped_by_the_recorder():
 
 
 def test_only_unreadable_parts():
-    v = PartsView(bad=[Path("part-000002.parquet"), Path("part-000001.parquet")])
+    v = PartsView(bad=[Path("part-000002.arrow"), Path("part-000001.arrow")])
     (g,) = readers.find_gaps(v)
-    assert g.parts == ("part-000001.parquet", "part-000002.parquet")
+    assert g.parts == ("part-000001.arrow", "part-000002.arrow")
     assert g.rows is None and g.t_before is None and g.t_after is None
     assert math.isnan(g.seconds)
-    assert g.describe() == ("2 unreadable or missing part file(s) (part-000001.parquet, "
-                            "part-000002.parquet): rows unknown, length unknown")
+    assert g.describe() == ("2 unreadable or missing part file(s) (part-000001.arrow, "
+                            "part-000002.arrow): rows unknown, length unknown")
 
 
 def test_typical_step_is_the_median_positive_step():
@@ -480,17 +483,17 @@ def test_list_parts_and_temp_files(tmp_path):
     parts = tmp_path / "timeseries.parts"
     assert readers.list_parts(parts) == []
     parts.mkdir()
-    for name in ("part-000010.parquet", "part-000002.parquet", "part-1.parquet",
-                 "part-000003.parquet.tmp", ".part-000004.parquet.77.tmp", "notes.txt"):
+    for name in ("part-000010.arrow", "part-000002.arrow", "part-1.parquet",
+                 "part-000003.arrow.tmp", ".part-000004.arrow.77.tmp", "notes.txt"):
         (parts / name).write_text("")
-    (parts / "part-000005.parquet").mkdir()
+    (parts / "part-000005.arrow").mkdir()
     (tmp_path / ".summary.parquet.5.tmp").write_text("")
     (tmp_path / "x.tmp").write_text("")  # not ours: no leading dot
     (tmp_path / ".hidden").write_text("")
-    assert readers.list_parts(parts) == [(2, parts / "part-000002.parquet"),
-                                         (10, parts / "part-000010.parquet")]
+    assert readers.list_parts(parts) == [(2, parts / "part-000002.arrow"),
+                                         (10, parts / "part-000010.arrow")]
     assert sorted(p.name for p in readers.temp_files(tmp_path)) == [
-        ".part-000004.parquet.77.tmp", ".summary.parquet.5.tmp"]
+        ".part-000004.arrow.77.tmp", ".summary.parquet.5.tmp"]
 
 
 def test_provenance_from_the_json_or_any_parquet_file(tmp_path):
@@ -519,7 +522,7 @@ def test_read_file_metadata_strips_the_prefix(tmp_path):
 
 def test_readers_show_the_killed_folder_as_recovery_will_make_it(tmp_path):
     run = _killed(tmp_path / "run")
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"not parquet")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"not parquet")
     before = sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*"))
     ts = readers.read_timeseries(run)
     assert ts["t"].tolist() == _t(0, 4) + _t(8, 12)
@@ -530,7 +533,7 @@ def test_readers_show_the_killed_folder_as_recovery_will_make_it(tmp_path):
     assert s["wall_time_s"] == 1.5  # part 3's wall time at its flush
     assert s["data_gap_parts"] == 1 and s["data_gap_rows"] == 4 and s["data_gap_s"] == 1.0
     assert s["status_reason"] == (f"{RECOVERED_REASON}; data missing: 1 unreadable or missing "
-                                  "part file(s) (part-000002.parquet): 4 rows, 1.000 s, between "
+                                  "part file(s) (part-000002.arrow): 4 rows, 1.000 s, between "
                                   "t=0.750 s and t=2.000 s")
     assert readers.read_events(run).columns.tolist() == EVENT_COLUMNS
     assert sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*")) == before
@@ -538,8 +541,8 @@ def test_readers_show_the_killed_folder_as_recovery_will_make_it(tmp_path):
     rep = recover(run)
     assert rep.was_incomplete and rep.summary_written and rep.timeseries_written
     assert rep.parts_merged == 2 and rep.rows == 8 and rep.status == "fault"
-    assert [p.name for p in rep.bad_parts] == ["part-000002.parquet"]
-    assert [g.parts for g in rep.gaps] == [("part-000002.parquet",)]
+    assert [p.name for p in rep.bad_parts] == ["part-000002.arrow"]
+    assert [g.parts for g in rep.gaps] == [("part-000002.arrow",)]
     assert rep.data_missing.startswith("1 unreadable or missing part file(s)")
     assert str(rep).startswith("recovered 8 timeseries rows from 2 part(s); wrote summary "
                                "(status fault); moved 1 unreadable part(s) to "
@@ -569,10 +572,10 @@ def test_readers_show_the_killed_folder_as_recovery_will_make_it(tmp_path):
 
 def test_recover_a_whole_killed_folder(tmp_path):
     run = _killed(tmp_path / "run")
-    (run / "timeseries.parts" / ".part-000004.parquet.3.tmp").write_bytes(b"PAR1")
+    (run / "timeseries.parts" / ".part-000004.arrow.3.tmp").write_bytes(b"PAR1")
     rep = recover(run)
     assert rep.rows == 12 and rep.parts_merged == 3 and not rep.bad_parts and not rep.gaps
-    assert [p.name for p in rep.temp_files_removed] == [".part-000004.parquet.3.tmp"]
+    assert [p.name for p in rep.temp_files_removed] == [".part-000004.arrow.3.tmp"]
     assert rep.data_missing == "" and rep.warnings == []
     assert str(rep) == ("recovered 12 timeseries rows from 3 part(s); wrote summary (status "
                         "fault); removed 1 half-written temp file(s)")
@@ -629,7 +632,7 @@ def test_a_failing_summarize_does_not_stop_recovery(tmp_path):
 
 def test_summarize_redoes_only_a_recovery_without_it(tmp_path):
     run = _killed(tmp_path / "run")
-    (run / "timeseries.parts" / "part-000003.parquet").write_bytes(b"x")
+    (run / "timeseries.parts" / "part-000003.arrow").write_bytes(b"x")
     first = recover(run)
     s1 = pq.read_table(run / "summary.parquet").to_pylist()[0]
     rep = recover(run, lambda df, prov: {"hop_count": 1})
@@ -679,7 +682,7 @@ def test_recover_refuses_a_live_folder_and_a_non_trial(tmp_path):
 
 def test_a_consolidation_that_died_before_removing_the_parts(tmp_path):
     run = _killed(tmp_path / "run")
-    merged = pa.concat_tables([pq.read_table(p).replace_schema_metadata(None)
+    merged = pa.concat_tables([readers.read_part_table(p).replace_schema_metadata(None)
                                for p in sorted((run / "timeseries.parts").iterdir())])
     pq.write_table(merged, run / "timeseries.parquet")
     view = readers.read_parts_view(run)
@@ -831,11 +834,11 @@ def test_readers_with_summarize_after_a_recovery_without_it(tmp_path):
 
 def test_summarize_without_a_reason_and_a_hole(tmp_path):
     run = _killed(tmp_path / "run")
-    (run / "timeseries.parts" / "part-000002.parquet").unlink()
+    (run / "timeseries.parts" / "part-000002.arrow").unlink()
     s = readers.read_summary(run, lambda df, prov: {"status": "fell", "status_reason": None})
     reason = s["status_reason"].iloc[0]
     assert reason.startswith("data missing: 1 unreadable or missing part file(s) "
-                             "(part-000002.parquet): 4 rows")
+                             "(part-000002.arrow): 4 rows")
 
 
 def test_report_of_a_crash_between_summary_and_consolidation(tmp_path):
@@ -849,7 +852,7 @@ def test_report_of_a_crash_between_summary_and_consolidation(tmp_path):
 
 def test_every_warning_is_on_its_own_line(tmp_path):
     run = _killed(tmp_path / "run")
-    (run / "timeseries.parts" / "part-000001.parquet").write_bytes(b"x")
+    (run / "timeseries.parts" / "part-000001.arrow").write_bytes(b"x")
 
     def broken(df, prov):
         raise RuntimeError("no")
@@ -880,14 +883,14 @@ def test_report_of_a_crash_between_summary_and_consolidation_with_a_hole(tmp_pat
     run = _killed(tmp_path / "run")
     pq.write_table(tables.summary_table({"status": "completed", "hop_count": 2}, PROV, {}),
                    run / "summary.parquet")
-    (run / "timeseries.parts" / "part-000002.parquet").write_bytes(b"x")
+    (run / "timeseries.parts" / "part-000002.arrow").write_bytes(b"x")
     # the trial's own summary is kept even when summarize is given
     rep = recover(run, lambda df, prov: {"hop_count": 9})
     assert not rep.summary_written and rep.status == "completed"
     assert pq.read_table(run / "summary.parquet").column("hop_count").to_pylist() == [2]
-    assert [g.parts for g in rep.gaps] == [("part-000002.parquet",)]
+    assert [g.parts for g in rep.gaps] == [("part-000002.arrow",)]
     assert rep.data_missing.startswith("1 unreadable or missing part file(s) "
-                                       "(part-000002.parquet): 4 rows")
+                                       "(part-000002.arrow): 4 rows")
     assert "; DATA MISSING: 1 unreadable" in str(rep)
     assert rep.warnings == ["1 unreadable part file(s) moved to timeseries.corrupt/"]
 
@@ -968,11 +971,11 @@ def test_more_holes():
     v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(3, _t(8, 10), 8, 0.0),
                         _part(4, _t(12, 14), 12, 0.0)])
     gaps = readers.find_gaps(v)
-    assert [(g.parts, g.rows) for g in gaps] == [(("part-000002.parquet",), 4), ((), 2)]
+    assert [(g.parts, g.rows) for g in gaps] == [(("part-000002.arrow",), 4), ((), 2)]
     # a lost file keeps its own name
     v = PartsView(good=[_part(1, _t(0, 4), 0, 0.0), _part(3, _t(8, 10), 8, 0.0)],
-                  bad=[Path("part-0000002.parquet")])
-    assert readers.find_gaps(v)[0].parts == ("part-0000002.parquet",)
+                  bad=[Path("part-0000002.arrow")])
+    assert readers.find_gaps(v)[0].parts == ("part-0000002.arrow",)
 
 
 def test_hole_after_a_part_whose_last_time_is_null():

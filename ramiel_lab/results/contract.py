@@ -8,7 +8,11 @@ Format version ``"1"``.  Additions that older readers ignore keep the version:
 the part-only keys ``part_first_row`` / ``first_t`` and the recovery columns
 (:data:`GAP_COLUMNS`) of a recovered summary were added without a bump; a folder
 written before them reads the same (a hole is then still found, its row count is
-unknown).
+unknown).  The part files (the transient ``timeseries.parts/`` of a running or killed
+trial) are Arrow IPC files since issue 15 (``part-*.arrow``; before: ``part-*.parquet``,
+still read): a finished folder is the same Parquet files as before, only a killed
+trial's leftover parts need a reader of this version.  Only the first part carries the
+whole provenance and config metadata; the later ones carry the part-only keys.
 """
 
 from __future__ import annotations
@@ -38,12 +42,16 @@ RESERVE_BYTES = 256 * 1024
 #: was written): ``recover`` names the disk-full ending and counts the rows it lost
 DISK_FULL_FILE = ".ramiel_lab.disk_full.json"
 
-PART_RE = re.compile(r"^part-(\d{6,})\.parquet$")
+#: a part file: Arrow IPC (``.arrow``, what the recorder writes: ~20x cheaper to encode than
+#: Parquet, see docs/benchmarks.md) or Parquet (``.parquet``, what recorders before it
+#: wrote; still read, so such a folder is recovered the same)
+PART_RE = re.compile(r"^part-(\d{6,})\.(arrow|parquet)$")
+PART_SUFFIX = ".arrow"
 TMP_SUFFIX = ".tmp"  # half-written files: ``.<name>.<pid>.tmp``, never read
 
 
 def part_name(index: int) -> str:
-    return f"part-{index:06d}.parquet"
+    return f"part-{index:06d}{PART_SUFFIX}"
 
 
 # --------------------------------------------------------------------------- columns

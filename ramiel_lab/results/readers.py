@@ -176,8 +176,38 @@ def _md_float(md: Mapping[bytes, bytes], key: str) -> float | None:
         return None
 
 
+_PARQUET_MAGIC = b"PAR1"
+
+
+def _is_parquet(path: Path) -> bool:
+    """Parquet (older recorders' parts, or hand-made ones) or Arrow IPC, by the file's
+    first bytes whatever its name says."""
+    with open(path, "rb") as f:
+        return f.read(4) == _PARQUET_MAGIC
+
+
+def read_part_table(path: Path) -> pa.Table:
+    """One part file's table, Arrow IPC (what the recorder writes) or Parquet.  Read
+    into memory, not memory-mapped: a file changed while mapped would crash the reader
+    (SIGBUS), not raise."""
+    if _is_parquet(path):
+        return pq.read_table(path)
+    with pa.OSFile(str(path)) as f:
+        table = pa.ipc.open_file(f).read_all()
+    table.validate()
+    return table
+
+
+def read_part_schema(path: Path) -> pa.Schema:
+    """One part file's schema (with its metadata), without reading its rows."""
+    if _is_parquet(path):
+        return pq.read_schema(path)
+    with pa.OSFile(str(path)) as f:
+        return pa.ipc.open_file(f).schema
+
+
 def _read_part(index: int, path: Path) -> Part:
-    table = pq.read_table(path)
+    table = read_part_table(path)
     md = table.schema.metadata or {}
     first_row = _md_float(md, PART_FIRST_ROW_KEY)
     wall = _md_float(md, PART_WALL_KEY)
@@ -372,16 +402,27 @@ def load_provenance(run_dir: Path) -> dict[str, Any] | None:
         return json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         pass
-    # fall back on any Parquet file of the folder (they all carry it)
+    # fall back on the folder's other files (they all carry it; of the parts, the first)
     candidates = [run_dir / TIMESERIES_FILE, run_dir / SUMMARY_FILE, run_dir / EVENTS_FILE]
-    candidates += [p for _, p in list_parts(run_dir / PARTS_DIR)]
-    for c in candidates:
+    parts = [p for _, p in list_parts(run_dir / PARTS_DIR)]
+    for c in candidates + parts:
         try:
-            md = pq.read_schema(c).metadata or {}
+            md = (read_part_schema(c) if c in parts else pq.read_schema(c)).metadata or {}
             return json.loads(md[PROVENANCE_KEY.encode()])
         except Exception:  # noqa: BLE001 - try the next file
             continue
     return None
+
+
+def timeseries_metadata(run_dir: Path, good: list[Part]) -> dict[Any, Any]:
+    """The metadata a merged timeseries carries: the first readable part's that holds
+    the provenance or the config (the recorder puts them in its first part only), else
+    the folder's (provenance.json, config.yaml)."""
+    for p in good:
+        md = p.table.schema.metadata or {}
+        if PROVENANCE_KEY.encode() in md or CONFIG_KEY.encode() in md:
+            return dict(md)
+    return metadata_from_folder(run_dir)
 
 
 def metadata_from_folder(run_dir: Path) -> dict[str, str]:
@@ -481,8 +522,7 @@ def _timeseries_of(run_dir: Path, view: PartsView) -> pa.Table:
     if view.final_is_current:
         return pq.read_table(run_dir / TIMESERIES_FILE)
     good = view.good
-    metadata = dict(good[0].table.schema.metadata or {}) if good else metadata_from_folder(run_dir)
-    return merge_parts([p.table for p in good], metadata, None)
+    return merge_parts([p.table for p in good], timeseries_metadata(run_dir, good), None)
 
 
 def _fault_summary(
@@ -667,7 +707,8 @@ def read_provenance(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def read_file_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
-    """The ``ramiel_lab.*`` key-value metadata of one Parquet file, prefix stripped."""
-    md = pq.read_schema(path).metadata or {}
+    """The ``ramiel_lab.*`` key-value metadata of one Parquet file (or part file),
+    prefix stripped."""
+    md = read_part_schema(Path(path)).metadata or {}
     pre = META_PREFIX.encode()
     return {k[len(pre) :].decode(): v.decode() for k, v in md.items() if k.startswith(pre)}

@@ -56,7 +56,9 @@ from .contract import (
     DISK_FULL_FILE,
     EVENTS_FILE,
     FIRST_T_KEY,
+    FORMAT_KEY,
     GAP_KEY,
+    KIND_KEY,
     GAP_SCHEMA,
     LOCK_FILE,
     PART_FIRST_ROW_KEY,
@@ -169,11 +171,22 @@ def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True) -> No
         fsync_dir(path.parent)
 
 
-def write_visible(table: pa.Table, path: Path) -> None:
-    """Write ``table`` to a temp name and rename it to ``path`` without waiting for the
-    disk: complete for every process the moment it appears (what a kill -9 needs); the
-    caller fsyncs it afterwards (what a power cut needs)."""
-    data = _encode(table)
+def _encode_part(table: pa.Table) -> pa.Buffer:
+    """A part file's bytes: Arrow IPC, its columns' memory as it is (a part of ~150
+    columns: ~0.2 ms against ~2-5 ms as Parquet, measured; docs/benchmarks.md)."""
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_file(sink, table.schema) as w:
+        w.write_table(table)
+    return sink.getvalue()
+
+
+def write_visible(table: pa.Table, path: Path,
+                  encode: Callable[[pa.Table], pa.Buffer] = _encode) -> None:
+    """Write ``table`` (as Parquet, or as ``encode`` makes it) to a temp name and rename
+    it to ``path`` without waiting for the disk: complete for every process the moment
+    it appears (what a kill -9 needs); the caller fsyncs it afterwards (what a power cut
+    needs)."""
+    data = encode(table)
     tmp = tmp_name(path)
     try:
         write_file(tmp, data, fsync=False)
@@ -283,6 +296,18 @@ def consolidate_timeseries(
 # --------------------------------------------------------------------------- recorder
 
 _KIND_FLOAT, _KIND_BOOL, _KIND_STR = "f", "b", "s"
+#: a closed recorder's block keys: no caller's tuple is this one
+_CLOSED_KEYS: tuple[str, ...] = ("<closed recorder>",)
+
+
+def _tuple_getter(keys: tuple[str, ...]) -> Callable[[Any], tuple]:
+    """``itemgetter(*keys)``, a tuple whatever the number of keys."""
+    if not keys:
+        return lambda r: ()
+    if len(keys) == 1:
+        k0 = keys[0]
+        return lambda r: (r[k0],)
+    return operator.itemgetter(*keys)
 
 
 def _kind_of(name: str, v: Any) -> str:
@@ -363,6 +388,7 @@ class TrialRecorder:
         self._flush_rows = int(flush_rows)
         self._fsync = fsync
         self._metadata = build_metadata(self.provenance, self.config_yaml, "timeseries")
+        self._part_metadata = {k: self._metadata[k] for k in (KIND_KEY, FORMAT_KEY)}
         self._reserve = self.run_dir / RESERVE_FILE
         try:
             atomic_write_text(self.config_yaml, self.run_dir / CONFIG_FILE)
@@ -396,10 +422,18 @@ class TrialRecorder:
         self._schema: pa.Schema | None = None
         self._getter: Callable[[Any], tuple] | None = None
         self._t_index: int | None = None
+        self._t_of: Callable[[Any], Any] | None = None  # an entry's ``t``
         self._first_t: float | None = None
         self._ncols = 0
-        # appended by the caller's thread, popped by whoever writes (deque ops are atomic)
-        self._buf: collections.deque[tuple] = collections.deque()
+        # log_block's columns: head, block (one float array an entry), tail
+        self._block_keys: tuple[str, ...] | None = None
+        self._n_head = self._n_block = self._n_tail = 0
+        self._head_get: Callable[[Any], tuple] = _tuple_getter(())
+        self._tail_get: Callable[[Any], tuple] = _tuple_getter(())
+        self._bk_get: Callable[[Any], tuple] = _tuple_getter(())
+        # appended by the caller's thread, popped by whoever writes (deque ops are atomic):
+        # a tuple of the row's values (log), or (head values, block array, tail values)
+        self._buf: collections.deque[Any] = collections.deque()
         self._n_logged = 0
         self._n_taken = 0  # rows detached from the buffer (= first row of the next part)
         self._n_flushed = 0  # rows durably on disk (updated by the writer)
@@ -432,6 +466,9 @@ class TrialRecorder:
         """Append one control tick.  Cheap; see the class doc for when it is written."""
         getter = self._getter
         if getter is None:
+            if self._block_keys is not None and not self._closed:  # columns fixed by log_block
+                self._append(self._entry_of(row))
+                return
             self._first_row(row)
             return
         try:
@@ -440,8 +477,43 @@ class TrialRecorder:
             self._raise_mismatch(row)
         if len(row) != self._ncols:
             self._raise_mismatch(row)
+        self._append(vals)
+
+    def log_block(self, head: Mapping[str, Any], block_keys: tuple[str, ...],
+                  block: np.ndarray, tail: Mapping[str, Any]) -> None:
+        """Append the row ``{**head, **dict(zip(block_keys, block)), **tail}`` (the same
+        columns, in that order, as :meth:`log` of it), without building it: ``block``
+        (one float per key of ``block_keys``, e.g. many sensor channels concatenated)
+        stays one array until its part is written.  The recorder keeps ``block``: do not
+        change it afterwards.  Pass the same ``block_keys`` tuple every time (it is
+        compared by identity first).  Rows logged with :meth:`log` and this method may
+        mix: the first row fixes the columns either way."""
+        if block_keys is not self._block_keys:
+            fresh = self._getter is None and not self._closed
+            if fresh and self._block_keys is None and \
+                    len({*head, *block_keys, *tail}) == len(head) + len(block_keys) + len(tail):
+                self._first_block(head, block_keys, block, tail)
+                return
+            if not (fresh and self._block_keys is not None and block_keys == self._block_keys):
+                # columns fixed by log() (or other block keys), a key twice (the mapping
+                # keeps its first place, its last value) or closed: the row as a mapping
+                row: dict[str, Any] = dict(head)
+                row.update(zip(block_keys, np.asarray(block).tolist(), strict=True))
+                row.update(tail)
+                self.log(row)
+                return
+        try:
+            h = self._head_get(head)
+            t = self._tail_get(tail)
+        except KeyError:
+            self._raise_block_mismatch(head, block_keys, tail)
+        if len(head) != self._n_head or len(tail) != self._n_tail or len(block) != self._n_block:
+            self._raise_block_mismatch(head, block_keys, tail, len(block))
+        self._append((h, block, t))
+
+    def _append(self, entry: Any) -> None:
         buf = self._buf
-        buf.append(vals)
+        buf.append(entry)
         self._n_logged += 1
         if self._error is not None:
             self._raise_writer_error()
@@ -457,6 +529,19 @@ class TrialRecorder:
             self._flush_once()  # (not flush(): a full disk is said once, not every row)
             self._raise_writer_error()
 
+    def _fix_columns(self, cols: tuple[str, ...], kinds: tuple[str, ...]) -> None:
+        if len(set(cols)) != len(cols):
+            raise ValueError("duplicate column names in the first timeseries row")
+        self._kinds = kinds
+        self._columns = cols
+        self._ncols = len(cols)
+        types = {_KIND_FLOAT: pa.float64(), _KIND_BOOL: pa.bool_(), _KIND_STR: pa.string()}
+        self._schema = pa.schema(
+            [pa.field(c, types[k]) for c, k in zip(cols, self._kinds, strict=False)]
+        )
+        self._t_index = i = cols.index("t") if "t" in cols else None
+        self._t_of = None if i is None else operator.itemgetter(i)
+
     def _first_row(self, row: Mapping[str, Any]) -> None:
         """Fix the columns and their types from the first row, log it, start the writer."""
         if self._closed:
@@ -464,35 +549,76 @@ class TrialRecorder:
         if not row:
             raise ValueError("the first timeseries row has no columns")
         cols = tuple(str(k) for k in row)
-        if len(set(cols)) != len(cols):
-            raise ValueError("duplicate column names in the first timeseries row")
-        self._kinds = tuple(_kind_of(c, row[c]) for c in cols)
-        self._columns = cols
-        self._ncols = len(cols)
+        self._fix_columns(cols, tuple(_kind_of(c, row[c]) for c in cols))
         if len(cols) == 1:
             k0 = cols[0]
             self._getter = lambda r: (r[k0],)
         else:
             self._getter = operator.itemgetter(*cols)
-        types = {_KIND_FLOAT: pa.float64(), _KIND_BOOL: pa.bool_(), _KIND_STR: pa.string()}
-        self._schema = pa.schema(
-            [pa.field(c, types[k]) for c, k in zip(cols, self._kinds, strict=False)]
-        )
-        self._t_index = cols.index("t") if "t" in cols else None
         if self._t_index is not None:
             with contextlib.suppress(TypeError, ValueError):
                 self._first_t = float(row["t"])
-        # Pay the one-off costs (Parquet writer set-up, thread start) before the loop
+        self._start(self._getter(row))
+
+    def _first_block(self, head: Mapping[str, Any], block_keys: tuple[str, ...],
+                     block: np.ndarray, tail: Mapping[str, Any]) -> None:
+        """:meth:`_first_row` for :meth:`log_block`: the columns are head, block, tail."""
+        hk, bk, tk = (tuple(str(k) for k in head), tuple(str(k) for k in block_keys),
+                      tuple(str(k) for k in tail))
+        if not (hk or bk or tk):
+            raise ValueError("the first timeseries row has no columns")
+        if len(block) != len(bk):
+            raise ValueError(f"log_block: {len(bk)} block keys for {len(block)} values")
+        self._fix_columns(hk + bk + tk, tuple(_kind_of(c, head[c]) for c in hk)
+                          + (_KIND_FLOAT,) * len(bk) + tuple(_kind_of(c, tail[c]) for c in tk))
+        self._block_keys = block_keys
+        self._n_head, self._n_block, self._n_tail = len(hk), len(bk), len(tk)
+        self._head_get = _tuple_getter(hk)
+        self._tail_get = _tuple_getter(tk)
+        self._bk_get = _tuple_getter(bk)
+        if self._t_index is not None:
+            i = self._t_index
+            n_h, n_b = len(hk), len(bk)
+            part, j = (0, i) if i < n_h else (1, i - n_h) if i < n_h + n_b else \
+                (2, i - n_h - n_b)
+            self._t_of = lambda e: e[part][j]
+            with contextlib.suppress(TypeError, ValueError):
+                self._first_t = float(self._t_of((self._head_get(head), block,
+                                                  self._tail_get(tail))))
+        self._start((self._head_get(head), block, self._tail_get(tail)))
+
+    def _start(self, entry: Any) -> None:
+        # Pay the one-off costs (the part encoder's set-up, thread start) before the loop
         # is up to speed rather than in the middle of it.
         with contextlib.suppress(Exception):
-            warm = self._batch_table([self._getter(row)])
-            pq.write_table(warm, pa.BufferOutputStream())
-        self._buf.append(self._getter(row))
+            _encode_part(self._batch_table([entry]))
+        self._buf.append(entry)
         self._n_logged += 1
         if self._background:
             self._start_writer()  # it writes this first row at once
         elif self._flush_rows <= 1 or time.monotonic() >= self._next_flush:
             self.flush()
+
+    def _entry_of(self, row: Mapping[str, Any]) -> tuple:
+        """A mapping row as a :meth:`log_block` entry (columns fixed by log_block)."""
+        n = self._n_head + self._n_block + self._n_tail
+        try:
+            h, b, t = self._head_get(row), self._bk_get(row), self._tail_get(row)
+        except KeyError:
+            self._raise_mismatch(row)
+        if len(row) != n:
+            self._raise_mismatch(row)
+        try:
+            block = np.array(b, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"timeseries row: a float column has a bad value ({e})") from e
+        return h, block, t
+
+    def _raise_block_mismatch(self, head: Mapping[str, Any], block_keys: tuple[str, ...],
+                              tail: Mapping[str, Any], n_block: int | None = None) -> None:
+        if n_block is not None and n_block != len(block_keys):
+            raise ValueError(f"log_block: {len(block_keys)} block keys for {n_block} values")
+        self._raise_mismatch(dict.fromkeys([*head, *block_keys, *tail]))
 
     def _raise_mismatch(self, row: Mapping[str, Any]) -> None:
         # only reached with the columns fixed and the recorder open: closing clears the
@@ -513,14 +639,33 @@ class TrialRecorder:
 
     # -- writing parts ----------------------------------------------------------------
 
-    def _batch_table(self, rows: list[tuple]) -> pa.Table:
+    def _batch_table(self, rows: list[Any]) -> pa.Table:
         assert self._schema is not None and self._columns is not None
+        if self._block_keys is None:
+            return self._arrays_table(self._columns, self._kinds, zip(*rows, strict=False))
+        heads, blocks, tails = zip(*rows, strict=True)
+        nh, nb = self._n_head, self._n_block
+        try:  # one (n_block, rows) array: each column a contiguous row of it, no copy
+            cols = np.ascontiguousarray(np.vstack(blocks).astype(np.float64, copy=False).T)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"timeseries block columns: bad values ({e})") from e
+        if cols.shape != (nb, len(rows)):
+            raise ValueError(f"timeseries block columns: {cols.shape[0]} values a row, "
+                             f"{nb} columns")
+        return self._arrays_table(
+            self._columns, self._kinds,
+            [*zip(*heads, strict=False), *cols, *zip(*tails, strict=False)],
+            n_head=nh, n_block=nb)
+
+    def _arrays_table(self, names: tuple[str, ...], kinds: tuple[str, ...], columns: Any,
+                      n_head: int = 0, n_block: int = 0) -> pa.Table:
+        assert self._schema is not None
         arrays = []
-        for name, kind, col in zip(
-            self._columns, self._kinds, zip(*rows, strict=False), strict=False
-        ):
+        for i, (name, kind, col) in enumerate(zip(names, kinds, columns, strict=False)):
             try:
-                if kind == _KIND_FLOAT:
+                if n_head <= i < n_head + n_block:
+                    arrays.append(pa.array(col))  # a float64 row of the block: no copy
+                elif kind == _KIND_FLOAT:
                     arrays.append(pa.array(np.array(col, dtype=np.float64)))
                 elif kind == _KIND_BOOL:
                     arrays.append(pa.array(col, type=pa.bool_()))
@@ -555,7 +700,9 @@ class TrialRecorder:
                 self._n_taken += n
                 table = self._batch_table(rows)  # a bad batch raises here and is dropped
                 index = self._parts + 1
-                md = dict(self._metadata)
+                # the provenance and config (~35 kB with a trial's config) in the first
+                # part only: the readers take them from it, or from the folder's files
+                md = dict(self._metadata) if index == 1 else dict(self._part_metadata)
                 md[PART_INDEX_KEY] = str(index)
                 md[PART_WALL_KEY] = repr(now - self._t0_wall)
                 md[PART_FIRST_ROW_KEY] = str(first_row)
@@ -564,7 +711,7 @@ class TrialRecorder:
                 path = self._parts_dir / part_name(index)
                 try:
                     self._parts_dir.mkdir(exist_ok=True)
-                    write_visible(table.replace_schema_metadata(md), path)
+                    write_visible(table.replace_schema_metadata(md), path, encode=_encode_part)
                 except OSError as e:
                     if not is_disk_full(e):
                         raise  # the batch is dropped (the next part's first row shows it)
@@ -579,9 +726,9 @@ class TrialRecorder:
                         raise DiskFullError(self._disk_full_text()) from e
                     return
                 self._parts = index
-                if self._t_index is not None:
+                if self._t_of is not None:
                     with contextlib.suppress(TypeError, ValueError):
-                        self._last_t = float(rows[-1][self._t_index])
+                        self._last_t = float(self._t_of(rows[-1]))
                 self._n_flushed += n
                 self._taken_at = now
                 if self._fsync:
@@ -676,9 +823,10 @@ class TrialRecorder:
         (NaN if unknown), ``t`` of the last row on disk)."""
         rows = list(self._buf)
         seconds = math.nan
-        if rows and self._t_index is not None:
+        t_of = self._t_of
+        if rows and t_of is not None:
             with contextlib.suppress(TypeError, ValueError):
-                t = [float(r[self._t_index]) for r in rows]
+                t = [float(t_of(r)) for r in rows]
                 dt = (t[-1] - t[0]) / (len(t) - 1) if len(t) > 1 else 0.0
                 seconds = t[-1] - t[0] + dt
         return len(rows), seconds, self._last_t
@@ -857,6 +1005,8 @@ class TrialRecorder:
     def _release(self) -> None:
         self._closed = True
         self._getter = None  # log() after close goes to _first_row, which raises
+        if self._block_keys is not None:  # log_block() after close goes to log()
+            self._block_keys = _CLOSED_KEYS
         try:
             self._stop_writer()
         finally:
