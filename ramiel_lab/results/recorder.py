@@ -300,6 +300,12 @@ _KIND_FLOAT, _KIND_BOOL, _KIND_STR = "f", "b", "s"
 _CLOSED_KEYS: tuple[str, ...] = ("<closed recorder>",)
 
 
+def _float_array(a: np.ndarray) -> pa.Array:
+    """A contiguous float64 vector as an Arrow array on the same memory (NaN stays NaN,
+    no nulls: what ``pa.array`` makes of it, without its ~5 µs of per-call checks)."""
+    return pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)])
+
+
 def _tuple_getter(keys: tuple[str, ...]) -> Callable[[Any], tuple]:
     """``itemgetter(*keys)``, a tuple whatever the number of keys."""
     if not keys:
@@ -646,7 +652,7 @@ class TrialRecorder:
         heads, blocks, tails = zip(*rows, strict=True)
         nh, nb = self._n_head, self._n_block
         try:  # one (n_block, rows) array: each column a contiguous row of it, no copy
-            cols = np.ascontiguousarray(np.vstack(blocks).astype(np.float64, copy=False).T)
+            cols = np.ascontiguousarray(np.array(blocks, dtype=np.float64).T)
         except (TypeError, ValueError) as e:
             raise ValueError(f"timeseries block columns: bad values ({e})") from e
         if cols.shape != (nb, len(rows)):
@@ -664,9 +670,9 @@ class TrialRecorder:
         for i, (name, kind, col) in enumerate(zip(names, kinds, columns, strict=False)):
             try:
                 if n_head <= i < n_head + n_block:
-                    arrays.append(pa.array(col))  # a float64 row of the block: no copy
+                    arrays.append(_float_array(col))  # a row of the block: no copy
                 elif kind == _KIND_FLOAT:
-                    arrays.append(pa.array(np.array(col, dtype=np.float64)))
+                    arrays.append(_float_array(np.array(col, dtype=np.float64)))
                 elif kind == _KIND_BOOL:
                     arrays.append(pa.array(col, type=pa.bool_()))
                 else:
