@@ -906,3 +906,41 @@ def test_log_block_rows_that_do_not_match_are_refused(tmp_path):
     assert t.column("t").to_pylist() == [0.0, 0.2] and t.column("c").to_pylist() == [0.0, 7.0]
     with pytest.raises(RuntimeError, match="closed"):
         rec.log_block({"t": 0.3}, _BK, np.zeros(3), {"x": 1.0})
+
+
+def test_finish_streams_the_parts_into_row_groups(tmp_path, monkeypatch):
+    """(issue 15) the parts go into timeseries.parquet a few at a time (row groups of
+    ~ROW_GROUP_ROWS rows), not all read first: the same rows and metadata as merging them."""
+    monkeypatch.setattr(recorder, "ROW_GROUP_ROWS", 5)
+    read_all = []
+    monkeypatch.setattr(recorder, "read_parts_view",
+                        lambda d: read_all.append(d) or read_parts_view(d))
+    run = tmp_path / "run"
+    rec = _rec(run, flush_rows=3)
+    for k in range(20):
+        rec.log({"t": k * 0.25, "phase": "a" if k % 2 else "b", "ok": k % 3 == 0})
+    rec.flush()
+    expected = recorder.merge_parts([read_part_table(p) for p in _parts(run)],
+                                    rec._metadata, None)
+    assert len(_parts(run)) == 7
+    rec.finish({"status": "completed"})
+    assert not read_all  # streamed: the parts were never all in memory at once
+    f = pq.ParquetFile(run / "timeseries.parquet")
+    assert f.metadata.num_row_groups == 4  # parts of 3 rows, groups once >= 5 rows
+    t = f.read()
+    assert t.equals(expected) and t.schema.metadata == expected.schema.metadata
+    assert t.schema.metadata[b"ramiel_lab.config"] == CFG.encode()
+    assert b"ramiel_lab.part_index" not in t.schema.metadata
+
+
+def test_parts_of_different_columns_are_merged_in_memory(tmp_path):
+    run = tmp_path / "run"
+    _rec(run).close()
+    parts = run / "timeseries.parts"
+    parts.mkdir()
+    for i, cols in enumerate(({"t": [0.0, 0.5]}, {"t": [1.0], "x": [2.0]}), start=1):
+        pq.write_table(pa.table(cols), parts / f"part-{i:06d}.parquet")  # an old recorder's
+    assert recorder.consolidate_timeseries(run, None, fsync=False) == (2, 3, [], True)
+    t = pq.read_table(run / "timeseries.parquet")
+    assert t.column("t").to_pylist() == [0.0, 0.5, 1.0] and t.column("x").to_pylist() == \
+        [None, None, 2.0]

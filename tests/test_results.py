@@ -24,7 +24,6 @@ import pytest
 
 from ramiel_lab import provenance as provmod
 from ramiel_lab import results
-from ramiel_lab.results.readers import read_part_schema, read_part_table
 from ramiel_lab.results import (
     EVENT_COLUMNS,
     RECOVERED_REASON,
@@ -38,6 +37,7 @@ from ramiel_lab.results import (
     read_timeseries,
     recover,
 )
+from ramiel_lab.results.readers import read_part_schema, read_part_table
 
 CONFIG = "trial:\n  name: continuous_hop\n  commanded_height: 1.2\nseed: 7\n"
 
