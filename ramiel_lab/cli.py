@@ -127,6 +127,40 @@ def _parse_run_args(argv: list[str]) -> _RunArgs:
     return out
 
 
+_PLUGIN_GROUPS = ("trial", "backend")
+
+
+def _chosen_plugins(run_args: _RunArgs) -> dict[str, str] | None:
+    """The trial and backend a single run composes (the primary config's defaults, then
+    ``trial=``/``backend=`` overrides), so that only their plugins are imported; None
+    (every plugin) for a series, another primary config (``-cp/-cn/-cd``) or any other
+    form of override of those groups."""
+    a = run_args.args
+    if a.multirun or a.config_name or a.config_path is not None or a.config_dir is not None:
+        return None
+    try:
+        from importlib import resources
+
+        import yaml
+
+        text = resources.files("ramiel_lab_conf").joinpath("config.yaml").read_text()
+        defaults = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+        chosen = {k: v for d in defaults["defaults"] if isinstance(d, dict)
+                  for k, v in d.items() if k in _PLUGIN_GROUPS and isinstance(v, str)}
+    except Exception:  # noqa: BLE001 - no shortcut: every plugin
+        return None
+    for o in run_args.first:
+        key, _, value = o.partition("=")
+        head = key.lstrip("+~").replace("@", ".").replace("/", ".").split(".")[0]
+        if key in _PLUGIN_GROUPS and value.replace("_", "").replace("-", "").isalnum():
+            chosen[key] = value
+        elif head in _PLUGIN_GROUPS and not (key == head or key.startswith(head + ".")):
+            return None
+        elif key in _PLUGIN_GROUPS:
+            return None
+    return chosen if set(chosen) == set(_PLUGIN_GROUPS) else None
+
+
 @dataclass
 class _Composed:
     """What the CLI's pre-check composed, for the run to reuse (one composition)."""
@@ -168,7 +202,7 @@ def _validate(argv: list[str], *, check_results: bool = True,
     multirun = bool(args.multirun)
     parser = OverridesParser.create()
     try:
-        session = HydraSession(args)
+        session = HydraSession(args, _chosen_plugins(run_args))
         full = session.compose(first + run_args.hydra, multirun=multirun)
         cfg = _task_config(full)
         out = _Composed(session, full, cfg, run_args)
@@ -677,6 +711,9 @@ def plot(runs: tuple[Path, ...], out_dir: Path | None) -> None:
 def main() -> None:
     """The ``ramiel-lab`` console script."""
     install_sigterm_handler()  # first: a kill during start-up is a clean stop too
+    # MuJoCo's offscreen renderer (GLFW, ~0.1 s to import) is not used by any command (the
+    # viewer is MuJoCo's own window, unaffected); the user's own setting wins
+    os.environ.setdefault("MUJOCO_GL", "disable")
     try:
         rv = cli.main(standalone_mode=False)
     except click.exceptions.Abort:  # Ctrl-C outside a command (while parsing arguments)

@@ -24,10 +24,11 @@ from .errors import (
     fail,
     note_interrupted,
 )
-from .registry import register_all_configs
+from .registry import register_all_configs, register_configs
 from .runner import TRIAL_RECORD_FILES, describe_result, register_resolvers, run_trial
 
-register_all_configs()
+# the schemas go into Hydra's ConfigStore when a session (or Hydra's own main) is set up:
+# all of them, or for a single run only the chosen plugins' (HydraSession's ``choices``)
 register_resolvers()
 
 #: what Hydra writes into a job's folder before the job runs
@@ -153,8 +154,13 @@ CONFIG_NAME = "config"
 
 #: Hydra's own entry point, for what only shows (``--cfg``, ``--help``, ``--info``, shell
 #: completion); runs and series go through :class:`HydraSession` (composed once)
-hydra_main = hydra.main(config_path=CONFIG_PATH, config_name=CONFIG_NAME,
-                        version_base="1.3")(run_hydra_job)
+_hydra_main = hydra.main(config_path=CONFIG_PATH, config_name=CONFIG_NAME,
+                         version_base="1.3")(run_hydra_job)
+
+
+def hydra_main() -> Any:
+    register_all_configs()  # its help lists every plugin's options
+    return _hydra_main()
 
 
 class HydraSession:
@@ -163,9 +169,14 @@ class HydraSession:
     pre-check composes what the run will run, and the run reuses that composition instead
     of composing again (Hydra's own ``main`` composes twice: once for the mode, once for
     the run; each composition costs ~0.3 s). Mirrors ``hydra._internal.utils._run_hydra``
-    and ``Hydra.run`` of hydra-core 1.3 (pinned <1.4 in pyproject.toml)."""
+    and ``Hydra.run`` of hydra-core 1.3 (pinned <1.4 in pyproject.toml).
 
-    def __init__(self, args: Any) -> None:
+    ``choices``: the trial and backend the run uses (config group -> name) if the caller
+    knows them: only those plugins' schemas are stored (the others are not imported);
+    a composition that fails with them stores every plugin's and composes again, so
+    that the result, or the error, is what it would be with all of them."""
+
+    def __init__(self, args: Any, choices: dict[str, str] | None = None) -> None:
         import os
 
         from hydra._internal.hydra import Hydra
@@ -179,6 +190,8 @@ class HydraSession:
         from hydra.core.global_hydra import GlobalHydra
         from hydra.errors import SearchPathException
 
+        self.partial = choices is not None
+        register_configs(choices)
         self.config_name: str = args.config_name or CONFIG_NAME
         config_path = args.config_path if args.config_path is not None else CONFIG_PATH
         calling_file, calling_module = \
@@ -199,10 +212,24 @@ class HydraSession:
 
     def compose(self, overrides: list[str], *, multirun: bool) -> DictConfig:
         """The whole config (with its ``hydra`` node) for these overrides."""
-        return self.hydra.compose_config(
-            config_name=self.config_name, overrides=_with_mode(overrides, multirun),
-            run_mode=RunMode.MULTIRUN if multirun else RunMode.RUN,
-            with_log_configuration=False)
+        def compose() -> DictConfig:
+            return self.hydra.compose_config(
+                config_name=self.config_name, overrides=_with_mode(overrides, multirun),
+                run_mode=RunMode.MULTIRUN if multirun else RunMode.RUN,
+                with_log_configuration=False)
+
+        try:
+            return compose()
+        except Exception:
+            if not self.partial:
+                raise
+        self.store_all()
+        return compose()
+
+    def store_all(self) -> None:
+        """Every plugin's schemas in the ConfigStore (e.g. before a series' jobs compose)."""
+        self.partial = False
+        register_all_configs()
 
     def run(self, cfg: DictConfig) -> None:
         """Run one trial with the config :meth:`compose` made (``multirun=False``)."""
@@ -222,6 +249,7 @@ class HydraSession:
 
     def multirun(self, overrides: list[str]) -> None:
         """Run the series these overrides sweep (Hydra's sweeper and launcher)."""
+        self.store_all()
         self.hydra.multirun(config_name=self.config_name, task_function=run_hydra_job,
                             overrides=_with_mode(overrides, True))
 

@@ -84,24 +84,45 @@ def _has_yaml(config_group: str, name: str) -> bool:
         return False
 
 
+_stored: set[tuple[str, str]] = set()  # (entry-point group, plugin name) in the ConfigStore
+_core_stored = False
+
+
 @functools.cache
 def register_all_configs() -> list[str]:
     """Store core and plugin schemas in the ConfigStore. Returns load errors (not fatal:
     a broken plugin only fails when it is chosen)."""
+    return register_configs(None)
+
+
+def register_configs(only: dict[str, str] | None) -> list[str]:
+    """Store the core schemas and the schemas of the plugins ``only`` names (config group
+    -> plugin name, e.g. ``{"trial": "continuous_hop", "backend": "mujoco"}``), or of
+    every installed plugin (``None``). ``ramiel-lab run`` stores only the chosen ones:
+    importing the others (their modules and libraries, e.g. python-can for the wire
+    modules) is start-up time the run does not need. Returns load errors."""
+    global _core_stored
     from hydra.core.config_store import ConfigStore
 
-    from .config import register_schemas
+    if not _core_stored:
+        from .config import register_schemas
 
-    register_schemas()
+        register_schemas()
+        _core_stored = True
     cs = ConfigStore.instance()
     errors = []
     for group, config_group in _CONFIG_GROUP.items():
-        for name in available(group):
+        names = available(group) if only is None else \
+            [n for n in (only.get(config_group),) if n is not None and n in _eps(group)]
+        for name in names:
+            if (group, name) in _stored:
+                continue
             try:
                 cls = load(group, name)
             except PluginError as e:
                 errors.append(str(e))
                 continue
+            _stored.add((group, name))
             schema = getattr(cls, "config_schema", None)
             if schema is None:
                 continue

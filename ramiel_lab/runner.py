@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import json
 import logging
 import signal
 import time
@@ -295,14 +296,15 @@ def preflight(cfg: DictConfig, *, run_dir: Path | None = None,
     return cal
 
 
-#: the configs (as YAML) :func:`validate_config` passed in this process: ``ramiel-lab run``
-#: checks the config before Hydra starts and the trial gets the same one; checking it
-#: again costs ~0.15 s (the backend compiles its model to check it)
+#: the configs (as JSON of their values) :func:`validate_config` passed in this process:
+#: ``ramiel-lab run`` checks the config before Hydra starts and the trial gets the same
+#: one; checking it again costs ~0.15 s (the backend compiles its model to check it)
 _validated: set[str] = set()
 
 
 def _validate_once(cfg: DictConfig, trial_cls: Any, backend_cls: Any) -> None:
-    key = OmegaConf.to_yaml(cfg)  # ~10 ms; the same text is the same check
+    # the same values are the same check: ~2 ms (OmegaConf.to_yaml, pure-Python YAML: ~30)
+    key = json.dumps(OmegaConf.to_container(cfg), default=repr)
     if key not in _validated:
         validate_config(cfg, trial_cls=trial_cls, backend_cls=backend_cls)
         _validated.add(key)

@@ -60,3 +60,92 @@ def test_a_run_composes_and_checks_its_config_once(tmp_path, extra):
     assert r.returncode == 0, (r.stdout, r.stderr)
     assert "max_duration_s=0.001 s reached" in r.stdout
     assert n == {"compose": 1, "validate": 1}, n
+
+
+IMPORTS_MAIN = textwrap.dedent("""
+    import atexit, sys
+    WATCH = ("cvxpy", "matplotlib", "glfw", "can", "ramiel_lab_plugins.wire_modules",
+             "ramiel_lab_trials.stand", "ramiel_lab_trials.hop", "ramiel_lab_trials.calibration")
+    atexit.register(lambda: print("IMPORTED " + ",".join(m for m in WATCH if m in sys.modules),
+                                  file=sys.stderr))
+    sys.argv = ["ramiel-lab", *sys.argv[1:]]
+    from ramiel_lab.cli import main
+    main()
+""")
+
+
+def imported(*args: str, cwd: Path) -> tuple[subprocess.CompletedProcess, set[str]]:
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "HYDRA_FULL_ERROR")}
+    r = subprocess.run([sys.executable, "-c", IMPORTS_MAIN, *args], cwd=cwd,
+                       capture_output=True, text=True, timeout=300, env=env)
+    m = re.search(r"IMPORTED (\S*)", r.stderr)
+    assert m, (r.stdout, r.stderr)
+    return r, set(filter(None, m.group(1).split(",")))
+
+
+def test_a_run_imports_only_what_it_uses(tmp_path):
+    """(issue 15) A single run imports the chosen trial and backend plugins only (not the
+    wire-modules backend and its python-can, not the other trials), no cvxpy (the QP's
+    test reference), no matplotlib (plots) and no GLFW (MuJoCo's offscreen renderer)."""
+    r, mods = imported("run", "trial=calibration", "trial.max_duration_s=0.001", cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert mods == {"ramiel_lab_trials.calibration"}, mods
+    # a series (or any override of the groups the shortcut does not read) stores them all
+    r, mods = imported("run", "trial=calibration", "--cfg", "job", cwd=tmp_path)
+    assert r.returncode == 0 and "jig_pose" in r.stdout, r.stderr
+    assert {"ramiel_lab_plugins.wire_modules", "ramiel_lab_trials.stand"} <= mods, mods
+
+
+@pytest.mark.parametrize("argv, chosen", [
+    ([], {"trial": "calibration", "backend": "mujoco"}),
+    (["trial=continuous_hop", "seed=3", "trial.max_duration_s=1"],
+     {"trial": "continuous_hop", "backend": "mujoco"}),
+    (["backend=wire_modules", "trial=stand"], {"trial": "stand", "backend": "wire_modules"}),
+    (["-m", "trial=calibration"], None),
+    (["+trial=stand"], None),
+    (["trial@x=stand"], None),
+    (["-cn", "other"], None),
+    (["trial='a b'"], None),
+])
+def test_the_chosen_plugins_are_read_from_the_overrides(argv, chosen):
+    from ramiel_lab.cli import _chosen_plugins, _parse_run_args
+
+    assert _chosen_plugins(_parse_run_args(argv)) == chosen
+
+
+def test_a_composition_the_chosen_plugins_cannot_make_stores_them_all(monkeypatch):
+    """A composition that fails with only the chosen plugins stored (e.g. a config that
+    pulls in another plugin's schema) stores every plugin and composes again, so the
+    result, or the error, is what it is with all of them."""
+    from types import SimpleNamespace
+
+    from ramiel_lab import hydra_app
+
+    stored: list[object] = []
+    some, every = hydra_app.register_configs, hydra_app.register_all_configs
+    monkeypatch.setattr(hydra_app, "register_configs",
+                        lambda only: (stored.append(only), some(only)))
+    monkeypatch.setattr(hydra_app, "register_all_configs",
+                        lambda: (stored.append("all"), every()))
+    args = SimpleNamespace(config_name=None, config_path=None, config_dir=None)
+    session = hydra_app.HydraSession(args, {"trial": "stand", "backend": "mujoco"})
+    real, tries = session.hydra.compose_config, []
+
+    def compose(**kw):
+        tries.append(len(stored))
+        if len(tries) == 1:
+            raise RuntimeError("no base_other_plugin in the ConfigStore")
+        return real(**kw)
+
+    monkeypatch.setattr(session.hydra, "compose_config", compose)
+    try:
+        cfg = session.compose(["trial=stand"], multirun=False)
+        assert cfg.trial.name == "stand" and not session.partial
+        assert stored == [{"trial": "stand", "backend": "mujoco"}, "all"] and tries == [1, 2]
+        # with every plugin stored, an error is the error
+        monkeypatch.setattr(session.hydra, "compose_config",
+                            lambda **kw: (_ for _ in ()).throw(RuntimeError("bad")))
+        with pytest.raises(RuntimeError, match="bad"):
+            session.compose(["trial=stand"], multirun=False)
+    finally:
+        session.close()
