@@ -428,7 +428,11 @@ class TrialRecorder:
     """Writes one trial folder while the trial runs (see :mod:`ramiel_lab.results`).
 
     ``log(row)`` is the 1 kHz hot path: one ``itemgetter`` call, one deque append and
-    one clock read.
+    one clock read; :meth:`log_block` is cheaper still for rows made mostly of float
+    channels (``TrialContext.log_tick``'s): they stay one array until the part is
+    written.  Parts are Arrow IPC files (``part-*.arrow``: ~0.1 ms to encode ~150
+    columns against ~2.5-5 ms as Parquet, measured), streamed into the final Parquet
+    file by :meth:`finish`.
     The column set and each column's type are fixed by the first row: bool -> ``bool``,
     str -> ``string``, any other number (int/float/numpy, or None) -> ``float64``.
     Values are converted when a part is written; a value that does not fit its
