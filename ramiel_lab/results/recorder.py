@@ -293,12 +293,12 @@ def consolidate_timeseries(
     if view is None and merged is None and not final.exists():
         streamed = _stream_parts(run_dir, metadata, fsync=fsync)
         if streamed is not None:
-            n_merged, n_rows, bad = streamed
-            _set_aside(run_dir, bad)
-            return n_merged, n_rows, bad, True
+            _set_aside(run_dir, streamed[2])
+            return streamed[0], streamed[1], streamed[2], True
     if view is None:
         view = read_parts_view(run_dir)
-    n_merged, n_rows, wrote = 0, None, False
+    n_merged, wrote = 0, False
+    n_rows: int | None = None
     if not view.final_is_current:
         if merged is None:
             good = view.good
