@@ -40,6 +40,7 @@ from ._contract import (
     KV_ROBOT_INSTANCE,
     LOCK_FILE,
     META_PREFIX,
+    PART_RE,
     PARTS_DIR,
     PROVENANCE_FILE,
     SUMMARY_COLUMNS,
@@ -284,8 +285,17 @@ def _parts(d: Path) -> list[Path]:
     pd_ = d / PARTS_DIR
     if not pd_.is_dir():
         return []
-    return sorted(p for p in pd_.iterdir()
-                  if p.is_file() and p.name.startswith("part-") and p.suffix == ".parquet")
+    return sorted(p for p in pd_.iterdir() if p.is_file() and PART_RE.match(p.name))
+
+
+def _read_part(p: Path) -> pa.Table:
+    """A part file: Arrow IPC (``part-*.arrow``, the recorder's) or Parquet (older ones)."""
+    with open(p, "rb") as f:
+        parquet = f.read(4) == b"PAR1"
+    if parquet:
+        return pq.read_table(p)
+    with pa.OSFile(str(p)) as f:
+        return pa.ipc.open_file(f).read_all()
 
 
 # --------------------------------------------------------------------------- finding
@@ -403,14 +413,14 @@ def read_trial(d: Path) -> tuple[TrialRecord | None, list[str]]:
     config = None
     for p in parts:
         try:
-            md = pq.read_metadata(p)
+            part = _read_part(p)
         except Exception as e:  # noqa: BLE001
-            warns.append(f"{p}: unreadable Parquet part ({type(e).__name__}: "
+            warns.append(f"{p}: unreadable part ({type(e).__name__}: "
                          f"{_one_line(e)})")
             continue
-        rows += md.num_rows
+        rows += part.num_rows
         if not prov or config is None:
-            kv = _kv(md.metadata)
+            kv = _kv(part.schema.metadata)
             if not prov and KV_PROVENANCE in kv:
                 try:
                     prov = json.loads(kv[KV_PROVENANCE])
@@ -524,7 +534,7 @@ def read_timeseries(run_dir: Path, columns: Sequence[str] | None = None
     tables = []
     for p in _parts(run_dir):
         try:
-            t = pq.read_table(p)
+            t = _read_part(p)
         except Exception:  # noqa: BLE001 - a half-written part is skipped
             continue
         tables.append(t.replace_schema_metadata(None))

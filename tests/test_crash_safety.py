@@ -70,7 +70,7 @@ def test_kill_9_leaves_recoverable_parquet(tmp_path):
     d = _trial_dir(tmp_path)
     time.sleep(3.0)
     parts_before = sorted((d / "timeseries.parts").glob("part-*"))
-    rows_before = sum(pq.read_metadata(f).num_rows for f in parts_before)
+    rows_before = sum(read_part_table(f).num_rows for f in parts_before)
     os.kill(p.pid, signal.SIGKILL)
     p.communicate(timeout=30)
     assert p.returncode == -signal.SIGKILL
@@ -129,7 +129,7 @@ def _hopping(tmp_path: Path, calibrations: Path, hops: int = 30) -> tuple[subpro
         dirs = list(runs.glob("*-continuous_hop-s0")) if runs.exists() else []
         if dirs and (dirs[0] / "timeseries.parts").is_dir():
             parts = list((dirs[0] / "timeseries.parts").glob("part-*"))
-            if sum(pq.read_metadata(f).num_rows for f in parts) > 4000:
+            if sum(read_part_table(f).num_rows for f in parts) > 4000:
                 return p, dirs[0]
         time.sleep(0.1)
     p.kill()

@@ -429,7 +429,10 @@ def damaged(runs, tmp_path) -> dict[str, Path]:
     (killed / "timeseries.parts").mkdir()
     half = ts.num_rows // 2
     for i, part in enumerate((ts.slice(0, half), ts.slice(half)), 1):
-        pq.write_table(part, killed / "timeseries.parts" / f"part-{i:06d}.parquet")
+        # the recorder's parts are Arrow IPC files (issue 15); older ones were Parquet
+        with pa.ipc.new_file(str(killed / "timeseries.parts" / f"part-{i:06d}.arrow"),
+                             part.schema) as w:
+            w.write_table(part)
     (killed / ".ramiel_lab.lock").write_text("pid=1\n")  # the dead recorder's stale lock
     corrupt = root / "corrupt-trial"
     shutil.copytree(src, corrupt)
