@@ -230,15 +230,18 @@ PROBE_CHILD = r"""
 import os, sys, time
 import ramiel_lab.results as results
 
-log = results.TrialRecorder.log
 fd = os.open(sys.argv[1], os.O_WRONLY | os.O_CREAT | os.O_APPEND)
 
-def probed(self, row):  # note when each row was handed to the recorder (wall clock)
-    log(self, row)
-    n = self.__dict__["_probe_rows"] = self.__dict__.get("_probe_rows", 0) + 1
-    os.write(fd, f"{self.run_dir.name} {n} {time.time():.6f}\n".encode())
+def probe(add):
+    def probed(self, entry):  # note when each row was handed to the recorder (wall clock)
+        add(self, entry)
+        n = self.__dict__["_probe_rows"] = self.__dict__.get("_probe_rows", 0) + 1
+        os.write(fd, f"{self.run_dir.name} {n} {time.time():.6f}\n".encode())
+    return probed
 
-results.TrialRecorder.log = probed
+# where every row (log or log_block) enters the buffer: the first, then the others
+results.TrialRecorder._start = probe(results.TrialRecorder._start)
+results.TrialRecorder._append = probe(results.TrialRecorder._append)
 from ramiel_lab.cli import main
 sys.argv = ["ramiel-lab", *sys.argv[2:]]
 main()
