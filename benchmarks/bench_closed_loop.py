@@ -2,7 +2,7 @@
 
 For ``plant=ideal`` and ``plant=lab``: one ordinary ``trial=continuous_hop seed=2`` through
 :func:`ramiel_lab.runner.run_trial` (estimator, attitude, QP, controller at 1 kHz, plant and
-sensor models, the recorder writing Parquet parts: everything a run does), then the
+sensor models, the recorder writing its parts: everything a run does), then the
 raw-physics floor: the same compiled model (the trial's own backend, connected the same
 way: seated start pose) stepped with ``mj_step`` and no controller for as many physics
 steps as the trial's ``duration_s`` holds. The floor is timed before and after the trial

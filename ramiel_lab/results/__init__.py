@@ -8,7 +8,7 @@ Layout of a trial folder ``RUN``::
       summary.parquet       one row (SUMMARY_COLUMNS first, extras after)   -- at finish
       events.parquet        a row per hop (EVENT_COLUMNS first)      -- write_events()
       timeseries.parquet    one row per control tick, flat columns          -- at finish
-      timeseries.parts/     while running: part-000001.parquet, part-000002.parquet, ...
+      timeseries.parts/     while running: part-000001.arrow, part-000002.arrow, ... (Arrow IPC)
       timeseries.corrupt/   only if recovery found an unreadable part (set aside)
       .ramiel_lab.lock      flock held by the live recorder (removed by finish/recover)
       .ramiel_lab.recover.lock   left by recover(); serialises concurrent recoveries
@@ -33,13 +33,13 @@ keys) is :mod:`ramiel_lab.results.contract`.
 
 Crash safety
 ------------
-:meth:`TrialRecorder.log` appends to an in-memory buffer; a writer thread, waking on
-its own timer, writes what is buffered as one complete Parquet part file (encoded in
+:meth:`TrialRecorder.log` (or ``log_block``) appends to an in-memory buffer; a writer thread,
+waking on its own timer, writes what is buffered as one complete part file (Arrow IPC, encoded in
 memory, temp name in the same directory, renamed into place, then fsynced), and
 ``log()`` writes the part itself if the writer is late, so that every logged row is on
 disk within ``flush_interval_s`` (default 0.5 s, at most 1 s) of wall time even on a
 saturated machine — see :mod:`ramiel_lab.results.recorder` — and a trial killed even
-with SIGKILL leaves all of those rows as valid Parquet.  :meth:`TrialRecorder.finish`
+with SIGKILL leaves all of those rows in valid part files.  :meth:`TrialRecorder.finish`
 writes ``summary.parquet`` (atomically), then concatenates the parts into
 ``timeseries.parquet`` (atomically) and removes the parts folder.
 

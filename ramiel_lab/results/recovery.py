@@ -148,7 +148,8 @@ def recover_folder(run_dir: str | os.PathLike[str],
     """Repair a folder left by a killed/crashed trial; harmless on a complete one.
 
     - half-written temp files (``.*.tmp``) are removed, never read;
-    - ``timeseries.parts/part-*.parquet`` are concatenated into ``timeseries.parquet``
+    - ``timeseries.parts/part-*`` (Arrow IPC, or older Parquet) are concatenated into
+      ``timeseries.parquet``
       (atomic) and the parts folder removed; unreadable parts go to ``timeseries.corrupt/``;
     - without ``summary.parquet``, one is written with ``status="fault"``,
       ``status_reason=RECOVERED_REASON``, ``duration_s`` = the last ``t``,
