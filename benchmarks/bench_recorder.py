@@ -3,7 +3,8 @@
 the part writes that follow, measured apart from the loop.
 
 Rows: CPU per ``log_tick`` call (the row as the hop trial logs it: the DESIGN.md §4
-columns, the simulation truth and 22 extra columns, 152 columns in all), CPU per part
+columns, the simulation truth and 21 extra columns: 103 columns, the real trial has 104),
+CPU per part
 write (``_flush_once`` of 150 rows, the ~0.15 s of rows a part holds at real time), the
 final consolidation of a 9 s trial's parts (60 parts) into timeseries.parquet.
 
@@ -93,7 +94,8 @@ def measure(root: Path) -> dict[str, list[float]]:
     c0 = time.thread_time()
     rec.finish({"status": "completed"})
     finish_us = [1e6 * (time.thread_time() - c0)]
-    return {"row": row_us, "part": part_us, "finish": finish_us}
+    return {"row": row_us, "part": part_us, "finish": finish_us,
+            "columns": [float(len(rec._columns or ()))]}
 
 
 def _p99(xs: list[float]) -> float:
@@ -108,7 +110,7 @@ def run() -> list[Row]:
                                                             for x in os.getloadavg()))
     with tempfile.TemporaryDirectory(prefix="bench_recorder_") as tmp:
         m = measure(Path(tmp))
-    rows = [Row("log_tick of one hop-trial row (152 columns), CPU per call",
+    rows = [Row(f"log_tick of one hop-trial row ({m['columns'][0]:.0f} columns), CPU per call",
                 statistics.median(m["row"]), _p99(m["row"]), PARTS * ROWS_PER_PART),
             Row(f"part write of {ROWS_PER_PART} rows (_flush_once), CPU",
                 statistics.median(m["part"]), _p99(m["part"]), PARTS),

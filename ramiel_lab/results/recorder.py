@@ -189,8 +189,8 @@ def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True) -> No
 
 
 def _encode_part(table: pa.Table) -> pa.Buffer:
-    """A part file's bytes: Arrow IPC, its columns' memory as it is (a part of ~150
-    columns: ~0.2 ms against ~2-5 ms as Parquet, measured; docs/benchmarks.md)."""
+    """A part file's bytes: Arrow IPC, its columns' memory as it is (a part of ~100-150
+    columns: ~0.1-0.2 ms against ~2.4-4.7 ms as Parquet, measured; docs/benchmarks.md)."""
     sink = pa.BufferOutputStream()
     with pa.ipc.new_file(sink, table.schema) as w:
         w.write_table(table)
@@ -430,7 +430,7 @@ class TrialRecorder:
     ``log(row)`` is the 1 kHz hot path: one ``itemgetter`` call, one deque append and
     one clock read; :meth:`log_block` is cheaper still for rows made mostly of float
     channels (``TrialContext.log_tick``'s): they stay one array until the part is
-    written.  Parts are Arrow IPC files (``part-*.arrow``: ~0.1 ms to encode ~150
+    written.  Parts are Arrow IPC files (``part-*.arrow``: ~0.1 ms to encode ~100
     columns against ~2.5-5 ms as Parquet, measured), streamed into the final Parquet
     file by :meth:`finish`.
     The column set and each column's type are fixed by the first row: bool -> ``bool``,
