@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import subprocess
 
 import numpy as np
@@ -84,3 +85,15 @@ def one_error_line(r: subprocess.CompletedProcess) -> str:
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("ramiel-lab: error: "), lines[0]
     return lines[0]
+
+
+def udp_bus_overrides(backend: str = "wire_modules", *, group: str = "239.74") -> list[str]:
+    """Overrides for three wire-module buses on udp_multicast groups and ports of their own
+    (random, so tests in parallel do not hear each other)."""
+    base = random.randint(20000, 60000)
+    grp = random.randint(30, 200)
+    buses = ("backend.buses=["
+             f"{{channel: '{group}.{grp}.1', modules: [1], body: true, kwargs: {{port: {base}}}}}, "
+             f"{{channel: '{group}.{grp}.2', modules: [2], kwargs: {{port: {base + 1}}}}}, "
+             f"{{channel: '{group}.{grp}.3', modules: [3], kwargs: {{port: {base + 2}}}}}]")
+    return [f"backend={backend}", "backend.interface=udp_multicast", buses]

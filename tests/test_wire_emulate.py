@@ -8,7 +8,6 @@ trial against it in lock-step (``backend.pacing=lockstep`` on both)."""
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -16,23 +15,13 @@ import time
 
 import pandas as pd
 import pytest
+from conftest import udp_bus_overrides
 
 pytest.importorskip("msgpack")  # python-can's udp_multicast needs it
 
 
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 CLI = [sys.executable, "-m", "ramiel_lab.cli"]
-
-
-def _udp_buses(backend: str = "wire_modules") -> list[str]:
-    """Three buses on udp_multicast groups and ports of their own (tests in parallel)."""
-    base = random.randint(20000, 60000)
-    grp = random.randint(30, 200)
-    buses = ("backend.buses=["
-             f"{{channel: '239.74.{grp}.1', modules: [1], body: true, kwargs: {{port: {base}}}}}, "
-             f"{{channel: '239.74.{grp}.2', modules: [2], kwargs: {{port: {base + 1}}}}}, "
-             f"{{channel: '239.74.{grp}.3', modules: [3], kwargs: {{port: {base + 2}}}}}]")
-    return [f"backend={backend}", "backend.interface=udp_multicast", buses]
 
 
 def _start_emulate(args: list[str]) -> subprocess.Popen:
@@ -47,7 +36,7 @@ def _start_emulate(args: list[str]) -> subprocess.Popen:
 
 
 def test_check_in_another_process_sees_the_served_emulator(tmp_path):
-    common = _udp_buses()
+    common = udp_bus_overrides()
     env = ENV
     emu = _start_emulate(["--duration", "40", *common])
     try:
@@ -77,7 +66,7 @@ def test_continuous_hop_in_another_process_against_emulate_in_lockstep(tmp_path)
     same backend overrides and ``backend.pacing=lockstep``. The trial completes with its
     hops; the emulator says it served one host and stops cleanly on Ctrl-C (SIGINT)."""
     # conf/backend/wire_modules_udp.yaml: udp_multicast, pacing=lockstep, the emulated T265
-    common = _udp_buses("wire_modules_udp")
+    common = udp_bus_overrides("wire_modules_udp")
     res = f"results_dir={tmp_path}"
     # the robot's calibration first (the jig is the emulator's hands: in-process only);
     # it is keyed to the robot (wire_modules-ramiel), not to the interface

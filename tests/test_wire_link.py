@@ -6,11 +6,11 @@ in-process emulator."""
 
 from __future__ import annotations
 
-import random
 import threading
 
 import numpy as np
 import pytest
+from conftest import udp_bus_overrides
 from ramiel_lab_plugins.wire_modules import link as L
 from ramiel_lab_plugins.wire_modules.backend import WireModulesBackend
 from ramiel_lab_plugins.wire_modules.emulator import serve
@@ -77,14 +77,7 @@ def test_t265_sample_round_trips_bit_for_bit():
 
 
 def _udp_overrides() -> list[str]:
-    port = random.randint(20000, 60000)
-    grp = random.randint(30, 200)
-    buses = ("backend.buses=["
-             f"{{channel: '239.75.{grp}.1', modules: [1], body: true, kwargs: {{port: {port}}}}}, "
-             f"{{channel: '239.75.{grp}.2', modules: [2], kwargs: {{port: {port + 1}}}}}, "
-             f"{{channel: '239.75.{grp}.3', modules: [3], kwargs: {{port: {port + 2}}}}}]")
-    return ["backend=wire_modules", "backend.interface=udp_multicast", buses,
-            "backend.pacing=lockstep"]
+    return [*udp_bus_overrides(group="239.75"), "backend.pacing=lockstep"]
 
 
 def _drive(be: WireModulesBackend, n_ticks: int) -> list:

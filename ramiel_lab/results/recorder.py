@@ -175,7 +175,11 @@ def _encode(table: pa.Table) -> pa.Buffer:
 def atomic_write_table(table: pa.Table, path: Path, *, fsync: bool = True) -> None:
     """Write ``table`` to a temp name in the same folder, fsync, rename it over ``path``
     (a crash or power cut leaves the old file or the complete new one)."""
-    data = _encode(table)
+    atomic_write_bytes(_encode(table), path, fsync=fsync)
+
+
+def atomic_write_bytes(data: bytes | pa.Buffer, path: Path, *, fsync: bool = True) -> None:
+    """``data`` to a temp name in ``path``'s folder, (fsync,) renamed over ``path``."""
     tmp = tmp_name(path)
     try:
         write_file(tmp, data, fsync=fsync)
@@ -215,15 +219,7 @@ def write_visible(table: pa.Table, path: Path,
 
 
 def atomic_write_text(text: str, path: Path) -> None:
-    tmp = tmp_name(path)
-    try:
-        write_file(tmp, text.encode("utf-8"), fsync=True)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    fsync_dir(path.parent)
+    atomic_write_bytes(text.encode("utf-8"), path, fsync=True)
 
 
 class FileLock:
@@ -373,18 +369,7 @@ def _stream_parts(run_dir: Path, metadata: Mapping[Any, Any] | None, *,
         if held:
             writer.write_table(pa.concat_tables(held), row_group_size=1 << 30)
             n_rows += n_held
-    final = run_dir / TIMESERIES_FILE
-    data = sink.getvalue()
-    tmp = tmp_name(final)
-    try:
-        write_file(tmp, data, fsync=fsync)
-        os.replace(tmp, final)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    if fsync:
-        fsync_dir(run_dir)
+    atomic_write_bytes(sink.getvalue(), run_dir / TIMESERIES_FILE, fsync=fsync)
     return n_good, n_rows, bad
 
 
