@@ -176,6 +176,10 @@ class TransitFrictionConfig:
     viscous_ns_per_m: float = 0.0  # viscous wire force per wire speed
     coulomb_n: float = 0.0  # tension-independent drag (bearing seal, guide): F_c tanh(v/v_s)
     smooth_speed_mps: float = 0.01  # sign(v) ~ tanh(v / this): no chatter at rest
+    # Stribeck: the friction coefficient falls with the wire's sliding speed v, from
+    # mu + stribeck_mu at rest to mu when fast: mu(v) = mu + stribeck_mu exp(-(v/v_S)^2)
+    stribeck_mu: float = 0.0
+    stribeck_speed_mps: float = 0.5
 
 
 @dataclass
@@ -212,6 +216,13 @@ class TetherConfig:
     contact_duration_s: float = 0.1
     contact_min_air_s: float = 0.1  # a landing: the foot was off the ground this long …
     contact_min_sink_mps: float = 0.5  # … and the body comes down faster than this
+    # per EVENT (each landing, and the start push with contact_at_start): a horizontal
+    # half-sine push of impulse J = min(|N(0, contact_impulse_std_ns)|, contact_impulse_max_ns)
+    # over contact_duration_s, in a direction of its own (uniform), drawn at the event
+    contact_impulse_std_ns: float = 0.0
+    contact_impulse_max_ns: float = 1.0  # bound: the cable's mass x (relative speed + g T)
+    contact_at_start: bool = False  # also at the seated start push (body rising > min_sink)
+    contact_start_impulse_max_ns: float = 0.25  # … bounded by the cable's weight x T only
 
 
 @dataclass

@@ -381,7 +381,8 @@ _HOP_NONNEG = ("min_flight_s", "min_stance_s", "liftoff_min_speed_mps", "kp_att_
                "k_vel_s", "k_pos_per_s", "v_des_max_mps", "align_time_s", "push_time_s",
                "land_min_force_n", "land_leg_hold_m", "seated_hold_s", "sit_time_s",
                "endstop_guard_m", "endstop_k_n_per_m", "k_wire_ns_per_m", "k_slack_per_s",
-               "slack_close_max_mps", "slack_deadband_m", "wire_extra_max_n")
+               "slack_close_max_mps", "slack_deadband_m", "wire_extra_max_n",
+               "energy_adapt_gain", "energy_adapt_deadband", "energy_adapt_max_j")
 _STAND_POSITIVE = ("slide_kp_n_per_m", "slide_kd_ns_per_m", "lqr_r_per_nm2",
                    "max_attitude_torque_nm")
 _STAND_NONNEG = ("slide_ki_n_per_m_s", "slide_ff_ramp_s", "lqr_q_leg_per_rad2",
@@ -478,6 +479,8 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{f}.viscous_ns_per_m", ge=0, unit="N s/m")
     number(cfg, f"{f}.coulomb_n", ge=0, lt=100, unit="N")
     number(cfg, f"{f}.smooth_speed_mps", gt=0)
+    number(cfg, f"{f}.stribeck_mu", ge=0, lt=2, unit="")
+    number(cfg, f"{f}.stribeck_speed_mps", gt=0, unit="m/s")
     number(cfg, f"{p}.rope.elongation_at_max_tension", gt=0, lt=0.1, unit="")
     number(cfg, f"{p}.rope.damping_ratio", ge=0, unit="")
     t = f"{p}.tether"
@@ -493,6 +496,9 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{t}.contact_duration_s", gt=0, le=1.0)
     number(cfg, f"{t}.contact_min_air_s", ge=0)
     number(cfg, f"{t}.contact_min_sink_mps", ge=0)
+    number(cfg, f"{t}.contact_impulse_std_ns", ge=0, lt=50, unit="N s")
+    number(cfg, f"{t}.contact_impulse_max_ns", ge=0, lt=50, unit="N s")
+    number(cfg, f"{t}.contact_start_impulse_max_ns", ge=0, lt=50, unit="N s")
 
 
 # --------------------------------------------------------------------------- all of it

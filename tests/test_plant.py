@@ -24,6 +24,9 @@ from ramiel_lab_plugins.mujoco.plant import (
     LandingDetector,
     cable_contact_force_n,
     capstan_ratio,
+    draw_event_impulse_ns,
+    event_push_amplitude_n,
+    friction_coefficient,
     plant_robot,
     rope_stiffness_n_per_m,
     tether_force_n,
@@ -88,6 +91,71 @@ def test_friction_slope_is_the_derivative():
     num = -(transit_friction_force_n(150.0, v + h, cfg)
             - transit_friction_force_n(150.0, v - h, cfg)) / (2 * h)
     np.testing.assert_allclose(transit_friction_slope_ns_per_m(150.0, v, cfg), num, rtol=1e-6)
+
+
+def test_stribeck_friction_hand_values():
+    """μ(v) = μ + μ_S exp(−(v/v_S)²): μ + μ_S at rest, falling to μ when fast; the capstan
+    ratio uses μ(v); with μ_S = 0 nothing changes."""
+    cfg = TransitFrictionConfig(enabled=True, mu=0.1, stribeck_mu=0.3, stribeck_speed_mps=0.5,
+                                wrap_angle_rad=math.pi / 2, smooth_speed_mps=0.01)
+    np.testing.assert_allclose(friction_coefficient([0.0, 0.5, -0.5, 1.0, 5.0], cfg),
+                               [0.4, 0.1 + 0.3 * math.exp(-1), 0.1 + 0.3 * math.exp(-1),
+                                0.1 + 0.3 * math.exp(-4), 0.1], atol=1e-9)
+    # slow (0.1 m/s, tanh = 1): mu 0.1 + 0.3 exp(-0.04) = 0.388237; fast (5 m/s): 0.1
+    assert capstan_ratio(0.1, cfg) == pytest.approx(math.exp(0.388237 * math.pi / 2), rel=1e-6)
+    assert capstan_ratio(5.0, cfg) == pytest.approx(math.exp(0.1 * math.pi / 2), rel=1e-9)
+    assert transit_friction_force_n(100.0, 5.0, cfg) == pytest.approx(
+        -100.0 * (math.exp(0.1 * math.pi / 2) - 1.0), rel=1e-9)
+    # the relative loss at the leg falls with speed (why the harder jump loses less)
+    r = [capstan_ratio(v, cfg) for v in (0.2, 0.5, 1.0, 2.0)]
+    assert r == sorted(r, reverse=True)
+    flat = TransitFrictionConfig(enabled=True, mu=0.1, stribeck_mu=0.0, wrap_angle_rad=1.5708)
+    assert capstan_ratio(0.3, flat) == pytest.approx(math.exp(0.1 * 1.5708), rel=1e-12)
+
+
+def test_stribeck_slope_is_the_derivative_where_positive():
+    """The implicit damping is −dF/dv where that is positive and 0 on the falling branch
+    of the Stribeck curve (that part stays explicit)."""
+    cfg = TransitFrictionConfig(enabled=True, mu=0.05, stribeck_mu=0.5, stribeck_speed_mps=0.3,
+                                wrap_angle_rad=1.5708, smooth_speed_mps=0.01,
+                                viscous_ns_per_m=0.5)
+    v = np.linspace(-1.0, 1.0, 201)
+    h = 1e-7
+    num = -(transit_friction_force_n(150.0, v + h, cfg)
+            - transit_friction_force_n(150.0, v - h, cfg)) / (2 * h)
+    got = transit_friction_slope_ns_per_m(150.0, v, cfg)
+    np.testing.assert_allclose(got, np.maximum(num, 0.0), rtol=1e-5, atol=1e-4)
+    assert (num < 0).any()  # the falling branch exists at these values
+
+
+def test_plant_step_matches_the_stribeck_formula():
+    """The per-step float arithmetic of Plant.apply against the numpy formula, Stribeck on:
+    the spool force it writes is the formula's at the spool speeds and rope forces."""
+    be = _backend(["plant=lab", "plant.transit_friction.stribeck_mu=0.4",
+                   "plant.transit_friction.stribeck_speed_mps=0.6"])
+    try:
+        be.enable()
+        be.command(Command.tensions(np.full(N_WIRES, 60.0)))
+        for _ in range(50):
+            be.step()
+        d, ix, pl = be.data, be.idx, be.plant
+        assert pl is not None
+        tension = d.sensordata[ix.tension_adr].copy()
+        v = d.qvel[ix.spool_dof].copy()
+        pl.clear(d)
+        pl.apply(d)
+        f = transit_friction_force_n(tension, v, be.plant_cfg.transit_friction)
+        slope = transit_friction_slope_ns_per_m(tension, v, be.plant_cfg.transit_friction)
+        damp = be.model.dof_damping[ix.spool_dof]
+        np.testing.assert_allclose(damp - pl.base_damping, slope, rtol=1e-9, atol=1e-9)
+        # qfrc holds f plus the passive-damping correction of the last step's slope
+        assert np.all(np.isfinite(d.qfrc_applied[ix.spool_dof]))
+        np.testing.assert_allclose(pl.motor_side_tension_n,
+                                   tension * capstan_ratio(v, be.plant_cfg.transit_friction),
+                                   rtol=1e-9)
+        assert np.any(np.abs(f) > 0)
+    finally:
+        be.shutdown()
 
 
 def _held_wire_tensions(be: MujocoBackend, slide_speed_mps: float) -> tuple[float, float]:
@@ -251,6 +319,66 @@ def test_cable_contact_force_hand_values():
     np.testing.assert_array_equal(
         cable_contact_force_n(0.05, 20.0, d, TetherConfig(enabled=False)), np.zeros(3))
     np.testing.assert_array_equal(cable_contact_force_n(0.05, 0.0, d, t), np.zeros(3))
+
+
+def test_event_impulse_is_bounded_and_integrates():
+    """A per-event push: impulse |N(0, std)| capped at the cable's bound (landing) or its
+    weight-only bound (start); the half-sine of that peak integrates to the impulse."""
+    t = TetherConfig(enabled=True, contact_impulse_std_ns=5.0, contact_impulse_max_ns=1.0,
+                     contact_start_impulse_max_ns=0.25, contact_duration_s=0.1)
+    rng = np.random.default_rng(0)
+    land = [draw_event_impulse_ns(rng, t, "landing") for _ in range(2000)]
+    start = [draw_event_impulse_ns(rng, t, "start") for _ in range(2000)]
+    assert max(land) == pytest.approx(1.0) and min(land) >= 0.0
+    assert max(start) == pytest.approx(0.25)
+    small = TetherConfig(enabled=True, contact_impulse_std_ns=0.1, contact_impulse_max_ns=1.0)
+    js = np.array([draw_event_impulse_ns(rng, small) for _ in range(4000)])
+    assert js.mean() == pytest.approx(0.1 * math.sqrt(2 / math.pi), rel=0.05)  # |N| mean
+    a = event_push_amplitude_n(0.8, t)
+    tt = np.linspace(0.0, 0.1, 10001)
+    assert np.trapezoid(a * np.sin(np.pi * tt / 0.1), tt) == pytest.approx(0.8, rel=1e-6)
+
+
+def test_event_pushes_drawn_per_landing():
+    """The plant draws a new impulse and direction at every landing and once at the start
+    push (contact_at_start), each a half-sine over contact_duration_s, none in between."""
+    be = _backend(["plant=lab", "plant.tether.contact_impulse_std_ns=0.5",
+                   "plant.tether.contact_at_start=true"], seed=3)
+    try:
+        pl = be.plant
+        assert pl is not None
+        dur = pl.tether.contact_duration_s
+        # seated, then the start push (body rising), a flight, two landings
+        f_seat = pl._event_push(0.0, True, 0.0)
+        f_start = pl._event_push(0.5, True, 1.0)
+        f_mid = pl._event_push(0.5 + dur / 2, True, 1.5)
+        f_after = pl._event_push(0.5 + dur + 0.01, True, 1.5)
+        pl._event_push(0.8, False, 2.0)  # lift-off
+        f_land1 = pl._event_push(1.2, True, -2.0)
+        f_land1_mid = pl._event_push(1.2 + dur / 2, True, -1.0)
+        pl._event_push(1.5, False, 2.0)
+        pl._event_push(1.9, True, -2.0)
+        f_land2_mid = pl._event_push(1.9 + dur / 2, True, -1.0)
+        ev = pl.draws.events
+        assert [e[1] for e in ev] == ["start", "landing", "landing"], ev
+        assert f_seat == (0.0, 0.0) and f_after == (0.0, 0.0)
+        assert f_start == (0.0, 0.0)  # sin(0) at the event itself
+        for (_t0, _k, j, ang), f in zip(ev, (f_mid, f_land1_mid, f_land2_mid), strict=True):
+            peak = event_push_amplitude_n(j, pl.tether)
+            np.testing.assert_allclose(f, (peak * math.cos(ang), peak * math.sin(ang)),
+                                       rtol=1e-9, atol=1e-12)
+        assert ev[0][2] <= pl.tether.contact_start_impulse_max_ns
+        assert len({e[2] for e in ev}) == 3 and len({e[3] for e in ev}) == 3  # each its own
+        assert f_land1 == (0.0, 0.0) or abs(f_land1[0]) < 1e-9
+        assert pl.describe()["tether_events"][1][1] == "landing"
+    finally:
+        be.shutdown()
+    # off (std 0): no event stream, no draws
+    be = _backend(["plant=lab", "plant.tether.contact_impulse_std_ns=0"])
+    try:
+        assert be.plant is not None and not be.plant._event_on
+    finally:
+        be.shutdown()
 
 
 def test_landing_detector():

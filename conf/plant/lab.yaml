@@ -1,7 +1,8 @@
 # The lab's RAMIEL as the paper reports it: transit-point friction, a compliant rope,
 # the power cable hung from 2 m, sensor biases, latency and drift. Each value below is
 # marked FITTED (analysis/fit_lab_plant.py against the paper's Sec. V; result and rerun
-# command in docs/plant.md "Fit", output in docs/fit/), DATA SHEET or ASSUMED.
+# command in docs/plant.md "Fit", every evaluated point in docs/fit/), DATA / DATA SHEET
+# or ASSUMED.
 defaults:
   - base_plant
   - _self_
@@ -27,15 +28,19 @@ sensors:
   t265_vel_bias_std_mps: 0.01
   t265_pos_drift_mps_per_sqrt_s: 0.002
 # ---- losses and disturbances (plugins/mujoco/plant.py; sources in docs/plant.md) ----
-# Transit-point friction, capstan + viscous: the paper (Sec. V-A) blames it for jumping
-# 0.3-0.4 m short of the command.
+# Transit-point friction, capstan with a Stribeck coefficient mu(v) = mu + stribeck_mu
+# exp(-(v/stribeck_speed)^2): the paper (Sec. V-A) blames it for jumping 0.3-0.4 m short.
+# FITTED = analysis/fit_lab_plant.py stage A (bounded Nelder-Mead on both jumps' true
+# rises, docs/fit/fit_points.csv point 6; docs/plant.md "Fit": not both reachable)
 transit_friction:
   enabled: true
-  mu: 0.24                       # FITTED: 1 m jump (truth, the paper's motion capture) 0.73 m
+  mu: 0.1333                     # FITTED (stage A, bounds 0-0.4): mu at speed
   wrap_angle_rad: 1.5708         # a quarter turn around the transit bearing (not published)
-  viscous_ns_per_m: 0.0          # FITTED at 0: not needed once the T265 lag is modelled
+  viscous_ns_per_m: 0.0          # ASSUMED 0 (issue 14: viscous drag costs the 2 m jump most)
   coulomb_n: 0.0                 # ASSUMED 0 (> 8 N breaks the 0.5 N calibration, plant.md)
   smooth_speed_mps: 0.01         # ASSUMED (numerical smoothing of the slip direction)
+  stribeck_mu: 0.2667            # FITTED (stage A, bounds 0-0.6): extra mu at rest
+  stribeck_speed_mps: 0.6111     # FITTED (stage A, bounds 0.2-3 m/s): where the extra has fallen to 1/e
 # DATA SHEET (Table I): ~1 % elongation at 230 N (stiffness EA/L of the current free length)
 rope:
   compliance_enabled: true
@@ -53,10 +58,14 @@ tether:
   attach_body_m: [0.0, 0.0, 0.1] # ASSUMED
   anchor_offset_std_m: 0.2       # ASSUMED (where the cable hangs varies by trial)
   swing_force_std_n: 0.1         # ASSUMED (2 N fells stand and both jumps, plant.md)
-  # FITTED (the 16-seed hop distribution): the cable's push at every landing, amplitude
-  # |N(0, this)| per trial, away from the hanging point (see docs/plant.md: a lumped
-  # disturbance, larger than a cable's weight alone explains)
-  contact_force_std_n: 150.0
+  # the per-trial landing push of the earlier fit: off (replaced by the per-event one)
+  contact_force_std_n: 0.0
+  # The cable's contact per EVENT (every landing and the seated start push), drawn at the
+  # event: impulse |N(0, std)| capped by what a 0.255 kg cable (1.7 m x 0.15 kg/m) can give
+  contact_impulse_std_ns: 0.65   # FITTED (stage B grid 0.1-0.65 N s, the hop-count distribution)
+  contact_impulse_max_ns: 1.0    # ASSUMED bound: 0.255 kg x (3 m/s relative speed) + 0.255 kg x g x 0.1 s
+  contact_at_start: true         # DATA (Sec. V-B: the cable is there from the start; Table II has a 0)
+  contact_start_impulse_max_ns: 0.25  # ASSUMED bound: the cable at rest, its weight over 0.1 s
   contact_duration_s: 0.1        # ASSUMED (about a stance)
   contact_min_air_s: 0.1
   contact_min_sink_mps: 0.5

@@ -85,11 +85,20 @@ def plant_robot(robot: RobotParams, plant_cfg: PlantConfig) -> RobotParams:
 # --------------------------------------------------------------------------- transit friction
 
 
-def capstan_ratio(winding_speed_mps: Any, cfg: TransitFrictionConfig) -> np.ndarray:
-    """T_motor / T_leg = exp(μ θ tanh(v / v_s)): > 1 while winding in (the motor drags the
-    wire through the bearing), < 1 while paying out (the leg does), 1 at rest."""
+def friction_coefficient(winding_speed_mps: Any, cfg: TransitFrictionConfig) -> np.ndarray:
+    """μ(v) = μ + μ_S·exp(−(v/v_S)²): the Stribeck curve of a lubricated sliding contact,
+    ``mu`` when the wire runs fast, ``mu + stribeck_mu`` at rest (``stribeck_mu`` 0: a
+    constant μ)."""
     v = np.asarray(winding_speed_mps, float)
-    return np.exp(cfg.mu * cfg.wrap_angle_rad * np.tanh(v / cfg.smooth_speed_mps))
+    return cfg.mu + cfg.stribeck_mu * np.exp(-(v / cfg.stribeck_speed_mps) ** 2)
+
+
+def capstan_ratio(winding_speed_mps: Any, cfg: TransitFrictionConfig) -> np.ndarray:
+    """T_motor / T_leg = exp(μ(v) θ tanh(v / v_s)): > 1 while winding in (the motor drags
+    the wire through the bearing), < 1 while paying out (the leg does), 1 at rest."""
+    v = np.asarray(winding_speed_mps, float)
+    return np.exp(friction_coefficient(v, cfg) * cfg.wrap_angle_rad
+                  * np.tanh(v / cfg.smooth_speed_mps))
 
 
 def transit_friction_force_n(tension_n: Any, winding_speed_mps: Any,
@@ -98,11 +107,12 @@ def transit_friction_force_n(tension_n: Any, winding_speed_mps: Any,
 
     ``tension_n``: rope force on the leg side T (>= 0); ``winding_speed_mps``: the spool's
     speed v (+ = winding in). The capstan (Euler-Eytelwein) equation for a rope wrapped θ
-    around a bearing with friction coefficient μ gives the motor side T·exp(±μθ); the sign
-    of the motion is smoothed as tanh(v / v_s). Plus a viscous force c·v and a drag F_c
-    that does not depend on the tension (the bearing's own friction, seals, wire guides)::
+    around a bearing with friction coefficient μ(v) (:func:`friction_coefficient`: falls
+    with speed, Stribeck) gives the motor side T·exp(±μθ); the sign of the motion is
+    smoothed as tanh(v / v_s). Plus a viscous force c·v and a drag F_c that does not
+    depend on the tension (the bearing's own friction, seals, wire guides)::
 
-        F = -T · (exp(μθ·tanh(v/v_s)) - 1) - c·v - F_c·tanh(v/v_s)
+        F = -T · (exp(μ(v)θ·tanh(v/v_s)) - 1) - c·v - F_c·tanh(v/v_s)
 
     Zero with ``cfg.enabled`` false."""
     t = np.maximum(np.asarray(tension_n, float), 0.0)
@@ -115,17 +125,24 @@ def transit_friction_force_n(tension_n: Any, winding_speed_mps: Any,
 
 def transit_friction_slope_ns_per_m(tension_n: Any, winding_speed_mps: Any,
                                     cfg: TransitFrictionConfig) -> np.ndarray:
-    """-dF/dv of :func:`transit_friction_force_n` (>= 0), integrated implicitly as the
-    spool's dof damping: near v = 0 it is T·μθ/v_s, thousands of N s/m, which explicit
-    integration at 2 kHz would not survive."""
+    """-dF/dv of :func:`transit_friction_force_n`, floored at 0 (the falling part of a
+    Stribeck curve has a negative slope; that part stays explicit), integrated implicitly
+    as the spool's dof damping: near v = 0 it is T·μθ/v_s, thousands of N s/m, which
+    explicit integration at 2 kHz would not survive."""
     t = np.maximum(np.asarray(tension_n, float), 0.0)
     v = np.asarray(winding_speed_mps, float)
     if not cfg.enabled:
         return np.zeros(np.broadcast(t, v).shape)
-    mt, vs = cfg.mu * cfg.wrap_angle_rad, cfg.smooth_speed_mps
+    th_w, vs = cfg.wrap_angle_rad, cfg.smooth_speed_mps
     th = np.tanh(v / vs)
-    return ((t * mt * np.exp(mt * th) + cfg.coulomb_n) * (1.0 - th * th) / vs
-            + cfg.viscous_ns_per_m)
+    vst = cfg.stribeck_speed_mps
+    strib = cfg.stribeck_mu * np.exp(-(v / vst) ** 2)
+    mu = cfg.mu + strib
+    dmu = -2.0 * v / (vst * vst) * strib
+    e = np.exp(mu * th_w * th)
+    slope = (t * e * th_w * (mu * (1.0 - th * th) / vs + dmu * th)
+             + cfg.coulomb_n * (1.0 - th * th) / vs + cfg.viscous_ns_per_m)
+    return np.maximum(slope, 0.0)
 
 
 # --------------------------------------------------------------------------- rope
@@ -231,6 +248,24 @@ def cable_contact_force_n(t_since_landing_s: float, amplitude_n: float,
     return np.array([a * d[0] / n, a * d[1] / n, 0.0])
 
 
+def event_push_amplitude_n(impulse_ns: float, cfg: TetherConfig) -> float:
+    """Peak force of a half-sine push of impulse ``impulse_ns`` over
+    ``cfg.contact_duration_s``: ∫ A sin(πt/T) dt = 2AT/π = J."""
+    return math.pi * float(impulse_ns) / (2.0 * cfg.contact_duration_s)
+
+
+def draw_event_impulse_ns(rng: np.random.Generator, cfg: TetherConfig,
+                          kind: str = "landing") -> float:
+    """One cable contact's impulse: |N(0, ``contact_impulse_std_ns``)|, never above the
+    bound a cable of its mass can give (docs/plant.md): ``contact_impulse_max_ns`` at a
+    landing (the loop's momentum at the relative speed plus its weight over the contact),
+    ``contact_start_impulse_max_ns`` at the seated start (the cable at rest: its weight
+    only)."""
+    j = abs(float(rng.normal(0.0, cfg.contact_impulse_std_ns)))
+    bound = cfg.contact_start_impulse_max_ns if kind == "start" else cfg.contact_impulse_max_ns
+    return min(j, float(bound))
+
+
 class LandingDetector:
     """A landing, as the plant's physics sees it (the simulator's foot contact, not the
     robot's estimate): the foot touches the floor after ``min_air_s`` off it, while the
@@ -280,9 +315,13 @@ class PlantDraws:
     swing_phase_rad: np.ndarray = field(default_factory=lambda: np.zeros(2))
     contact_amplitude_n: float = 0.0  # the cable's push at every landing
     contact_direction: np.ndarray = field(default_factory=lambda: np.zeros(2))  # unit x, y
+    #: per-event pushes drawn so far: (time s, kind "start"/"landing", impulse N s, angle rad)
+    events: list[tuple[float, str, float, float]] = field(default_factory=list)
 
     def describe(self) -> dict[str, Any]:
         return {
+            "tether_events": [[round(t, 4), k, round(j, 4), round(a, 4)]
+                              for t, k, j, a in self.events],
             "tether_hang_point_m": [float(x) for x in self.hang_point_m],
             "tether_swing_amplitude_n": [float(x) for x in self.swing_amplitude_n],
             "tether_swing_phase_rad": [float(x) for x in self.swing_phase_rad],
@@ -336,8 +375,16 @@ class Plant:
                     a = rng.uniform(0.0, 2.0 * np.pi)
                     away = np.array([math.cos(a), math.sin(a)])
                 self.draws.contact_direction = away / float(np.linalg.norm(away))
+        # per-event pushes: their own stream (one draw from the trial rng, only when on)
+        self._event_on = bool(self.tether.enabled and self.tether.contact_impulse_std_ns > 0.0)
+        self._event_rng = (np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
+                           if self._event_on else None)
+        self._event = (-math.inf, 0.0, 0.0, 0.0)  # start t, amplitude N, unit x, y
+        self._started = False
         self.landing = LandingDetector(self.tether.contact_min_air_s,
                                        self.tether.contact_min_sink_mps)
+        self._event_landing = LandingDetector(self.tether.contact_min_air_s,
+                                              self.tether.contact_min_sink_mps)
         self.landing_t = -math.inf
         self.landings = 0
         self.swing_omega = 2.0 * np.pi * tether_swing_frequency_hz(self.tether)
@@ -356,6 +403,9 @@ class Plant:
         fr = self.friction
         self._fric_consts = (float(fr.mu * fr.wrap_angle_rad), float(fr.smooth_speed_mps),
                              float(fr.viscous_ns_per_m), float(fr.coulomb_n))
+        # Stribeck part: θ·μ_S and 1/v_S² (μ_S = 0: the constant-μ arithmetic exactly)
+        self._strib = (float(fr.stribeck_mu * fr.wrap_angle_rad),
+                       1.0 / float(fr.stribeck_speed_mps) ** 2)
         self._base_damping_l = [float(x) for x in self.base_damping]
         self._invweight_l = [float(x) for x in self.invweight]
         self._zero3 = np.zeros(3)
@@ -374,6 +424,10 @@ class Plant:
         self.landing = LandingDetector(self.tether.contact_min_air_s,
                                        self.tether.contact_min_sink_mps)
         self.landing_t = -math.inf
+        self._event = (-math.inf, 0.0, 0.0, 0.0)
+        self._started = False
+        self._event_landing = LandingDetector(self.tether.contact_min_air_s,
+                                              self.tether.contact_min_sink_mps)
         if self.rope.compliance_enabled:
             d = ROPE_IMPEDANCE
             self.model.tendon_solimp_lim[self.idx.tendon, :3] = [d, d, 0.001]
@@ -445,16 +499,25 @@ class Plant:
         new = np.zeros(self.model.nv)
         if self._fric_on:
             v_l = self._v_qvel[sdof].tolist()
-            mt, vs, cv, fc = self._fric_consts
+            mt0, vs, cv, fc = self._fric_consts
+            ms, inv_vst2 = self._strib
             base = self._base_damping_l
             prev_damp = self._v_damp[sdof].tolist()
             force, damp, motor = [], [], []
             for t_raw, v, b, pd in zip(tension, v_l, base, prev_damp, strict=True):
                 t = t_raw if t_raw > 0.0 else 0.0
                 th = math.tanh(v / vs)
+                if ms > 0.0:  # θ·μ(v), Stribeck, and its derivative
+                    sx = ms * math.exp(-v * v * inv_vst2)
+                    mt, dmt = mt0 + sx, -2.0 * v * inv_vst2 * sx
+                else:
+                    mt, dmt = mt0, 0.0
                 e = math.exp(mt * th)  # capstan ratio T_motor / T_leg
                 f = -t * (e - 1.0) - cv * v - fc * th
-                slope = (t * mt * e + fc) * (1.0 - th * th) / vs + cv
+                slope = (t * e * (mt * (1.0 - th * th) / vs + dmt * th)
+                         + fc * (1.0 - th * th) / vs + cv)
+                if slope < 0.0:  # the falling Stribeck branch stays explicit
+                    slope = 0.0
                 # MuJoCo's passive force of this step used the damping set last step; add
                 # it back so the net force is f, and hand the new slope to the implicit
                 # integrator
@@ -498,8 +561,39 @@ class Plant:
                 ft += cable_contact_force_n(t_s - self.landing_t,
                                             self.draws.contact_amplitude_n,
                                             self.draws.contact_direction, self.tether)
+        if self._event_on:
+            fx, fy = self._event_push(t_s, self._foot_contact(data), vz)
+            ft[0] += fx
+            ft[1] += fy
         self.tether_force_n = ft
         mujoco.mj_applyFT(self.model, data, ft, self._zero3, np.array([ax, ay, az]), b, new)
+
+    def _event_push(self, t_s: float, foot_contact: bool, vz: float) -> tuple[float, float]:
+        """The cable's push per event (``contact_impulse_std_ns`` > 0): at each landing
+        (:class:`LandingDetector`, the physics' contact) and, with ``contact_at_start``, when
+        the seated body first rises faster than ``contact_min_sink_mps`` (the start push), a
+        new impulse and direction are drawn; the half-sine force it gives now."""
+        tc = self.tether
+        if self._event_landing.step(t_s, foot_contact, vz):
+            self._new_event(t_s, "landing")
+        elif (tc.contact_at_start and not self._started and foot_contact
+              and vz > tc.contact_min_sink_mps):
+            self._new_event(t_s, "start")
+        if foot_contact and vz > tc.contact_min_sink_mps:
+            self._started = True
+        t0, a, ux, uy = self._event
+        dt = t_s - t0
+        if not 0.0 <= dt < tc.contact_duration_s:
+            return 0.0, 0.0
+        f = a * math.sin(math.pi * dt / tc.contact_duration_s)
+        return f * ux, f * uy
+
+    def _new_event(self, t_s: float, kind: str) -> None:
+        assert self._event_rng is not None
+        j = draw_event_impulse_ns(self._event_rng, self.tether, kind)
+        ang = float(self._event_rng.uniform(0.0, 2.0 * math.pi))
+        self._event = (t_s, event_push_amplitude_n(j, self.tether), math.cos(ang), math.sin(ang))
+        self.draws.events.append((t_s, kind, j, ang))
 
     def _foot_contact(self, data: mujoco.MjData) -> bool:
         """The foot touches the floor (the physics' contact list)."""

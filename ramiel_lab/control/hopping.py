@@ -51,6 +51,13 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 
     ẋ_des = √(2 g h) · (M / m_B) / cos α,   α = leg tilt from the vertical (estimate).
 
+Hop-to-hop energy adaptation (``energy_adapt_gain``, :meth:`HopController._adapt_energy`):
+the stance target is E_des + δ; at each lift-off δ grows by gain × the shortfall of the
+estimated lift-off energy against a reference (E_des after the first lift-off, the first
+hop's own lift-off energy after later ones), outside a deadband. It makes up, hop by hop,
+the losses the energy law does not know (under ``plant=lab``: wire friction makes the force
+at the leg lower than commanded), so the hop height holds; the first stance is unchanged.
+
 Take-off and the end stop: once flight is declared the slide PD (kd_slide) stops the leg
 relative to the body; with the leg's and spools' inertia that takes ≈ 0.1 m at the
 retraction force limit, so x₀ + overshoot must stay below the stroke end (the robot's
@@ -268,6 +275,8 @@ class HopController:
         self._warn_since: dict[str, float] = {}
         self._q_soft = robot.q_max[:2] - float(gains.warn_joint_margin_rad)  # (> 0)
         self._q_soft_lo = robot.q_min[:2] + float(gains.warn_joint_margin_rad)
+        self.energy_offset_j = 0.0  # δ of the hop-to-hop energy adaptation
+        self.liftoff_energy_j: list[float] = []  # estimated E at each lift-off
 
     # ---- helpers ---------------------------------------------------------------------
     def m_eff(self, x: float) -> float:
@@ -364,6 +373,7 @@ class HopController:
         elif self.mode == "stance":
             if (x > self.x_lo and xd > g.liftoff_min_speed_mps and t_in >= g.min_stance_s):
                 self.hops += 1
+                self._adapt_energy(x, xd, cos_a)
                 self._set_mode("flight", t)
             elif self.finishing and self.hops == 0:
                 self._set_mode("land", t)
@@ -408,7 +418,7 @@ class HopController:
             vdes = self.desired_slide_speed(cos_a)
             e_des = 0.5 * self.m_eff(self.x_lo) * vdes * vdes
             e = self.energy(x, xd)
-            f_b = g.k_energy * (e_des - e) * xd
+            f_b = g.k_energy * (e_des + self.energy_offset_j - e) * xd
             tau[2] = max(g.ff_force_n + f_b, g.stance_min_force_n)
             log.update(energy_j=e, energy_des_j=e_des, slide_speed_des_mps=vdes)
         elif mode == "flight":
@@ -466,6 +476,32 @@ class HopController:
         log.update(hop_index=float(self.hops), pos_est_x_m=float(self.p_est[0]),
                    pos_est_y_m=float(self.p_est[1]))
         return HopCommand(tau, mode, touchdown, extra, log)
+
+    def _adapt_energy(self, x: float, xd: float, cos_a: float) -> None:
+        """Hop-to-hop energy adaptation (``energy_adapt_gain`` > 0), estimates only.
+
+        The lift-off energy E_lo = E(x̂, ẋ̂) at the lift-off tick (≈ the kinetic energy)
+        against a reference: after the first lift-off E_des (the first stance's shortfall
+        measures the losses the energy law does not know: wire friction at the transit
+        points makes the force at the leg lower than commanded), after later ones the
+        first hop's own E_lo (≤ E_des): the gait holds the height the start reached
+        instead of climbing past it. A shortfall beyond ``energy_adapt_deadband`` · E_des
+        raises the next stances' target by gain × shortfall (an integral over hops), an
+        excess lowers it (never below E_des). The first stance itself is the paper's
+        energy shaping unchanged (so are single jumps)."""
+        g = self.g
+        e_lo = self.energy(x, xd)
+        self.liftoff_energy_j.append(e_lo)
+        if g.energy_adapt_gain <= 0.0:
+            return
+        vdes = self.desired_slide_speed(cos_a)
+        e_des = 0.5 * self.m_eff(self.x_lo) * vdes * vdes
+        ref = e_des if len(self.liftoff_energy_j) == 1 else min(e_des,
+                                                                 self.liftoff_energy_j[0])
+        err = ref - e_lo
+        if abs(err) > g.energy_adapt_deadband * e_des:
+            self.energy_offset_j = _clip(self.energy_offset_j + g.energy_adapt_gain * err,
+                                         0.0, g.energy_adapt_max_j)
 
     def _gimbal_for_leg(self, rot: np.ndarray, s_xy: np.ndarray) -> np.ndarray:
         """Gimbal (roll, pitch) that points the leg (down) at horizontal direction

@@ -96,6 +96,12 @@ class HopGains:
     f_slide_max_n: float = 2000.0  # |slide force| clip before the QP (the QP saturates)
     stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
     use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
+    # hop-to-hop energy adaptation (0 = off): after each lift-off the estimated lift-off
+    # energy E_lo is compared with E_des; the stance target becomes E_des + δ with
+    # δ ← clip(δ + gain·(E_des − E_lo), 0, max) when |E_des − E_lo| > deadband·E_des
+    energy_adapt_gain: float = 1.5
+    energy_adapt_deadband: float = 0.1
+    energy_adapt_max_j: float = 150.0
     # ---- flight ------------------------------------------------------------------
     kp_slide_n_per_m: float = 4000.0  # hold x0
     kd_slide_ns_per_m: float = 150.0

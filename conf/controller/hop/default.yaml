@@ -17,6 +17,9 @@ kp_att_nm_per_rad: 60.0
 kd_att_nms_per_rad: 10.0
 ff_force_n: 450.0
 k_energy: 8.0
+energy_adapt_gain: 1.5       # hop-to-hop energy adaptation (hopping.py _adapt_energy; 0 = off)
+energy_adapt_deadband: 0.1
+energy_adapt_max_j: 150.0
 f_slide_max_n: 2000.0
 stance_min_force_n: 20.0
 use_spool_mass: true
