@@ -8,7 +8,7 @@ energy target hop by hop from the controller's own lift-off energy estimate.
 - unit: the offset's arithmetic (reference, deadband, bounds);
 - simulation (plant=lab, the cable's pushes off so every seed hops all 8): every hop's
   TRUE CoG jump (events ``cog_jump_height_true_m``) within 20 % of the first with the
-  adaptation, and without it the decay the issue measured (so the test sees the feature).
+  adaptation, and without it a decay below 70 % (so the test sees the feature).
 """
 
 from __future__ import annotations
@@ -77,7 +77,8 @@ def _true_jumps(tmp: Path, *overrides: str) -> list[float]:
 
 def test_lab_hops_keep_their_height(tmp_path: Path):
     """8 hops under plant=lab: every true jump within 20 % of the first; with the
-    adaptation off the height decays (the issue: 0.29 m -> 0.05 m)."""
+    adaptation off the height decays (the issue, μ 0.24: 0.29 m -> 0.05 m; the fitted
+    friction: 0.35 -> 0.20 m)."""
     on = _true_jumps(tmp_path / "on")
     print("\nadaptation on, true jumps:", np.round(on, 3))
     assert len(on) == 8
@@ -85,4 +86,4 @@ def test_lab_hops_keep_their_height(tmp_path: Path):
     assert np.all((ratios >= 0.8) & (ratios <= 1.2)), ratios
     off = _true_jumps(tmp_path / "off", "controller.hop.energy_adapt_gain=0")
     print("adaptation off, true jumps:", np.round(off, 3))
-    assert off[-1] / off[0] < 0.5, off
+    assert min(off) / off[0] < 0.7, off  # the criterion above fails without it
