@@ -379,6 +379,13 @@ def _echo(msg: str) -> None:
     print(msg, flush=True)
 
 
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad value list {text!r}: expected a,b,c") from None
+
+
 def _seeds(text: str) -> tuple[int, ...]:
     try:
         if "-" in text:
@@ -386,7 +393,7 @@ def _seeds(text: str) -> tuple[int, ...]:
             return tuple(range(int(a), int(b) + 1))
         return tuple(int(s) for s in text.split(",") if s.strip())
     except ValueError:
-        raise SystemExit(f"bad seed list {text!r}: expected A-B or a,b,c") from None
+        raise argparse.ArgumentTypeError(f"bad seed list {text!r}: expected A-B or a,b,c") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -403,7 +410,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--hop-seeds", type=int, default=16, help="training hop seeds 0..N-1 (16)")
     ap.add_argument("--stage-a-evals", type=int, default=12,
                     help="Nelder-Mead evaluations of stage A (12)")
-    ap.add_argument("--stage-b-grid", type=lambda s: tuple(float(x) for x in s.split(",")),
+    ap.add_argument("--stage-b-grid", type=_floats,
                     default=STAGE_B_GRID, help="impulse scales of stage B, N s")
     ap.add_argument("--heldout-seeds", type=_seeds, default=HELDOUT_SEEDS,
                     help="held-out seeds (100-115)")
@@ -414,10 +421,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="folder for fit_points.csv/.json, fit_lab_plant.json/.md")
     args = ap.parse_args(argv)
     if args.workers < 1 or args.stage_a_evals < 0 or not 0 < args.hop_seeds <= 16:
-        raise SystemExit("--workers >= 1, --stage-a-evals >= 0, --hop-seeds in 1..16")
+        ap.error("--workers >= 1, --stage-a-evals >= 0, --hop-seeds in 1..16")
     lo_b, hi_b = STAGE_B_BOUNDS
     if any(not lo_b <= v <= hi_b for v in args.stage_b_grid):
-        raise SystemExit(f"--stage-b-grid values must lie in [{lo_b}, {hi_b}] N s")
+        ap.error(f"--stage-b-grid values must lie in [{lo_b}, {hi_b}] N s")
     args.out.mkdir(parents=True, exist_ok=True)
     tmp = tempfile.TemporaryDirectory(prefix="fit_lab_plant_")
     t0 = time.monotonic()
