@@ -66,7 +66,7 @@ STAGE_B_BOUNDS = (0.0, 1.0)  # the physical bound: contact_impulse_max_ns (docs/
 KEEP = ("status", "status_reason", "end_reason", "end_state", "hop_count",
         "hop_count_detector", "takeoff_cog_height_m", "apex_cog_height_m",
         "cog_jump_height_m", "takeoff_cog_height_true_m", "apex_cog_height_true_m",
-        "cog_jump_height_true_m")
+        "cog_jump_height_true_m", "takeoff_cog_height_t265_m")
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,9 @@ def jump_stats(trials: list[dict[str, Any]]) -> dict[str, Any]:
                 "rise_sensed_m": _mean([r.get("cog_jump_height_m") for r in rows]),
                 "takeoff_true_m": _mean([r.get("takeoff_cog_height_true_m") for r in rows]),
                 "takeoff_sensed_m": _mean([r.get("takeoff_cog_height_m") for r in rows]),
+                # the paper's 0.57 m: the take-off as the T265 reads it, in its odometry
+                # frame (origin at the seated start-up pose), not the estimator's CoG
+                "takeoff_t265_m": _mean([r.get("takeoff_cog_height_t265_m") for r in rows]),
                 "rises_true_m": [r.get("cog_jump_height_true_m") for r in rows],
                 "sat": sum(1 for r in rows if r.get("status") == "completed"
                            and r.get("end_state") == "seated"),
@@ -326,7 +329,9 @@ def targets_table(h: dict[str, Any], js: dict[str, Any]) -> list[str]:
             f"| 2 m jump true rise (mean of {j2.get('n')}) | 1.59 ± 0.10 m | "
             f"{f3(j2.get('rise_true_m'))} m |",
             f"| 2 m jump sensed rise | true ± 0.03 m | {f3(j2.get('rise_sensed_m'))} m |",
-            f"| 2 m jump sensed take-off | 0.57 ± 0.05 m | {f3(j2.get('takeoff_sensed_m'))} m |"]
+            f"| 2 m jump take-off in the T265's frame | 0.57 ± 0.05 m | "
+            f"{f3(j2.get('takeoff_t265_m'))} m (the estimator's CoG: "
+            f"{f3(j2.get('takeoff_sensed_m'))} m) |"]
     if h:
         rows += [f"| hop counts | Table II {', '.join(map(str, PAPER_HOPS))} | "
                  f"{', '.join(map(str, h['counts']))} |",

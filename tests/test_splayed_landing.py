@@ -2,8 +2,9 @@
 holds the slide above the controller's seated slide, so its ``sit`` never comes, while the
 body already sits level on its landing legs. Before: the landing push crept the leg out
 for 8 s to the joint range (``high_jump 1 m plant=lab seed=1``: fell at t = 11.2 s, landed
-at 2.8 s) or ran to the time limit. Now the trial sees it seated (estimates and the T265
-only) and ends within ``trial.splayed_seated_s`` of that, seated."""
+at 2.8 s) or ran to the time limit. On today's plant seed 3 lands splayed (and 11). Now
+the trial sees it seated (estimates and the T265 only) and ends within
+``trial.splayed_seated_s`` of that, seated."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ pytestmark = pytest.mark.slow
 
 def test_a_splayed_landing_ends_seated_within_two_seconds(tmp_path):
     cfg = compose_config([f"results_dir={tmp_path}", "plant=lab", "trial=high_jump",
-                          "trial.commanded_height=1.0", "seed=1"])
+                          "trial.commanded_height=1.0", "seed=3"])
     d = run_trial(cfg, echo=lambda *a: None).run_dir
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     ts = pd.read_parquet(d / "timeseries.parquet")

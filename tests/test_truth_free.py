@@ -119,8 +119,9 @@ def _same(a: Any, b: Any) -> bool:
 
 
 CASES = {
-    # a fall: the landing drives the gimbal to its range (limp, on the estimate)
-    "fall": ("trial=high_jump", "trial.commanded_height=1.0", "seed=4"),
+    # a fall: the landing drives the gimbal to its range (limp, on the estimate); on the
+    # refitted plant 1 m jumps land (seeds 0-11 all sat), so a 2 m one
+    "fall": ("trial=high_jump", "trial.commanded_height=2.0", "seed=3"),
     # until_failure: the early-warning detector stops the hopping (horizontal speed);
     # the landing then tips the body past the tilt limit (limp, on the estimate)
     "until_failure": ("trial=continuous_hop", "trial.hops=8", "trial.until_failure=true",
