@@ -46,11 +46,20 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..robot import N_WIRES, RETRACT_WIRES
 from ..schemas import as_dataclass
 from .schemas import EstimatorConfig
+
+try:  # LAPACK dgesv through numpy's own gufunc: what np.linalg.solve calls, without its
+    # ~5 µs of Python checks; scipy.linalg's dgesv (used before) gives the same bits but
+    # importing scipy.linalg costs a run ~20 MB and ~0.15 s (issue 15)
+    from numpy.linalg._umath_linalg import solve as _gesv_ufunc
+
+    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _gesv_ufunc(a, b, signature="dd->d")  # type: ignore[no-any-return]
+except ImportError:  # pragma: no cover - a numpy without the private module
+    _solve = np.linalg.solve
 
 __all__ = ["EstimatorConfig", "JointEKF", "measurement_model"]
 
@@ -310,9 +319,11 @@ class JointEKF:
         # update, information form for diagonal R:  P⁺ = (I + P HᵀR⁻¹H)⁻¹ P
         h, H = self._model(x)
         HtRi = H.T / rdiag  # (6, 12)
-        _, _, P, info = _dgesv(self._I6 + P @ (HtRi @ H), P)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"JointEKF update: singular system (dgesv info={info})")
+        A = self._I6 + P @ (HtRi @ H)
+        P = _solve(A, P)
+        # a singular system comes back as NaN (numpy's gufunc; np.linalg.solve raises)
+        if not math.isfinite(P[0, 0]) and np.isfinite(A).all():
+            raise np.linalg.LinAlgError("JointEKF update: singular system (dgesv)")
         P = 0.5 * (P + P.T)
         x = x + P @ (HtRi @ (z - h))  # K = P⁺ Hᵀ R⁻¹
         self._x = x
