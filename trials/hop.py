@@ -117,6 +117,8 @@ class _HopTrial(ClosedLoopTrial):
     _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
     _t265_z = float("nan")  # the last logged tick's T265 height (odometry frame)
     _splayed = ""  # the splayed-leg seated ending's reason ('' otherwise)
+    _mem_rows: list[tuple[Any, ...]] | None = None  # _log's in-memory copy (_MEM_KEYS)
+    _foot_height: FootHeight | None = None
 
     supports_viewer = True
 
@@ -273,30 +275,32 @@ class _HopTrial(ClosedLoopTrial):
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         tr = self._last_truth = reading.truth
         self._t265_z = float(reading.body_pos_m[2])  # odometry frame: 0 = the start-up height
-        # what summarize() needs, kept in memory (the recorder streams to disk)
-        mem = self.__dict__.setdefault("_mem", {k: [] for k in _MEM_KEYS})
-        mem["t"].append(float(reading.t_s))
-        mem["phase"].append(phase)
-        mem["foot_contact"].append(bool(tr.foot_contact) if tr is not None else None)
         # the CoG the robot measures (T265 + joint estimate; NaN before the estimator
-        # runs), and the truth's beside it
-        cog = state.cog_m if state is not None else _NAN3
-        cog_true = tr.cog_m if tr is not None else _NAN3
-        for k, x in zip(_MEM_COG, [*np.asarray(cog, float).tolist(),
-                                   *np.asarray(cog_true, float).tolist()], strict=True):
-            mem[k].append(x)
-        # the foot's height as the robot measures it (the event detector's signal)
+        # runs), and the truth's beside it; the foot's height as the robot measures it
+        # (the event detector's signal)
         foot = _NAN
         if state is not None:
-            fh = self.__dict__.get("_foot_height")
+            cog = np.asarray(state.cog_m, float).tolist()
+            fh = self._foot_height
             if fh is None:
                 fh = self._foot_height = FootHeight(self.ctx.robot)
-            foot = fh(float(state.cog_m[2]), state.q, reading.body_quat)
-        mem[FOOT_HEIGHT_COLUMN].append(foot)
-        extra = {**extra, FOOT_HEIGHT_COLUMN: foot}
-        # the true gimbal-centre height (how high the body is; NaN without truth)
+            foot = fh(cog[2], state.q, reading.body_quat)
+        else:
+            cog = _NAN3
+        # what summarize() needs, kept in memory (the recorder streams to disk): one tuple
+        # a tick (_MEM_KEYS), turned into columns once at the end (issue 15: this runs
+        # every tick; ten list appends and a fresh dict of lists each time cost more)
+        rows = self._mem_rows
+        if rows is None:
+            rows = self._mem_rows = []
         if tr is not None:
-            extra["body_z_true"] = float(tr.body_pos_m[2])
+            rows.append((float(reading.t_s), phase, bool(tr.foot_contact), *cog,
+                         *np.asarray(tr.cog_m, float).tolist(), foot))
+            extra = {**extra, FOOT_HEIGHT_COLUMN: foot,
+                     "body_z_true": float(tr.body_pos_m[2])}  # the true gimbal-centre height
+        else:
+            rows.append((float(reading.t_s), phase, None, *cog, *_NAN3, foot))
+            extra = {**extra, FOOT_HEIGHT_COLUMN: foot}
         super()._log(reading, applied, phase, f, tau, sol, state, extra)
 
     def _finish(self, status: str, reason: str, end_reason: str,
@@ -320,7 +324,9 @@ class _HopTrial(ClosedLoopTrial):
         return {}
 
     def _timeseries(self) -> pd.DataFrame:
-        mem = dict(self.__dict__.get("_mem", {}))
+        rows = self._mem_rows
+        mem = dict(zip(_MEM_KEYS, map(list, zip(*rows, strict=True)), strict=True)) \
+            if rows else {}
         if mem and all(x is None for x in mem["foot_contact"]):
             del mem["foot_contact"]  # hardware: no truth
             for k in _MEM_COG[3:]:

@@ -157,19 +157,20 @@ class ClosedLoopTrial(Trial):
     def _log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
         """One time-series row: :meth:`TrialContext.log_tick`'s DESIGN.md §4 columns (with
         the estimator's calibrated lengths), then the loop's own columns."""
-        tau3 = tau if tau is not None else _NAN3
-        ach3 = sol.tau_achieved if sol is not None else _NAN3
-        vals = np.concatenate((tau3, ach3)).tolist()
-        row: dict[str, Any] = dict(zip(_KEYS_TAU, vals, strict=True))
-        row["qp_feasible"] = True if sol is None else bool(sol.feasible)
+        # one dict display, no concatenate/zip: this runs every tick (issue 15)
+        t0, t1, t2 = _NAN3L if tau is None else np.asarray(tau, float).tolist()
+        a0, a1, a2 = _NAN3L if sol is None else np.asarray(sol.tau_achieved, float).tolist()
         alloc = getattr(self, "alloc", None)
-        row["qp_infeasible_count"] = float(alloc.infeasible_ticks if alloc is not None else 0)
-        row["body_roll_est"] = _NAN if state is None else float(state.body_roll_rad)
-        row["body_pitch_est"] = _NAN if state is None else float(state.body_pitch_rad)
+        k = _KEYS_TAU
+        row: dict[str, Any] = {
+            k[0]: t0, k[1]: t1, k[2]: t2, k[3]: a0, k[4]: a1, k[5]: a2,
+            "qp_feasible": True if sol is None else bool(sol.feasible),
+            "qp_infeasible_count": float(alloc.infeasible_ticks if alloc is not None else 0),
+            "body_roll_est": _NAN if state is None else float(state.body_roll_rad),
+            "body_pitch_est": _NAN if state is None else float(state.body_pitch_rad)}
         tr = reading.truth
         if tr is not None:
-            r, p = roll_pitch_rad(tr.body_quat)
-            row["body_roll_true"], row["body_pitch_true"] = float(r), float(p)
+            row["body_roll_true"], row["body_pitch_true"] = roll_pitch_rad(tr.body_quat)
         if self.extra_columns:
             row.update(self.extra_columns)
         if extra:
@@ -191,5 +192,5 @@ class ClosedLoopTrial(Trial):
             self.ctx.log_tick(reading, applied, phase=phase, tension_cmd_n=f, extra=row)
 
 
-_NAN3 = np.full(3, _NAN)
+_NAN3L = (_NAN, _NAN, _NAN)
 _KEYS_TAU = tuple(f"tau_cmd_{n}" for n in JOINT_NAMES) + tuple(f"tau_ach_{n}" for n in JOINT_NAMES)

@@ -44,7 +44,19 @@ class FootHeight:
         self.foot_z_leg_m = float(robot.cfg.leg.foot_z_m)  # leg frame (negative)
 
     def __call__(self, cog_z_m: float, q: Any, quat: Any) -> float:
-        return foot_height_m(self.cog, self.foot_z_leg_m, cog_z_m, q, quat)
+        # :func:`foot_height_m` with :meth:`CogModel.body_frame_xyz` inlined, the same
+        # operations on the same floats: the hop trial logs it every tick (issue 15)
+        r, p, s = np.asarray(q, float).tolist()[:3]
+        w, x, y, z = np.asarray(quat, float).tolist()
+        length = s - self.foot_z_leg_m
+        cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+        fx, fy, fz = -sp * length, sr * cp * length, -cr * cp * length
+        cog = self.cog
+        zl = (cog._com_z - s) * cog._leg
+        bx, by, bz = cog._body_l
+        dx, dy, dz = fx - (bx + sp * zl), fy - (by + -sr * cp * zl), fz - (bz + cr * cp * zl)
+        return float(cog_z_m) + (2 * (x * z - w * y) * dx + 2 * (y * z + w * x) * dy
+                                 + (1 - 2 * (x * x + y * y)) * dz)
 
 
 def foot_height_m(cog: Any, foot_z_leg_m: float, cog_z_m: float, q: Any, quat: Any) -> float:
