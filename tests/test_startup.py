@@ -65,7 +65,8 @@ def test_a_run_composes_and_checks_its_config_once(tmp_path, extra):
 IMPORTS_MAIN = textwrap.dedent("""
     import atexit, sys
     WATCH = ("cvxpy", "matplotlib", "glfw", "can", "ramiel_lab_plugins.wire_modules",
-             "ramiel_lab_trials.stand", "ramiel_lab_trials.hop", "ramiel_lab_trials.calibration")
+             "ramiel_lab_trials.stand", "ramiel_lab_trials.hop", "ramiel_lab_trials.calibration",
+             "scipy", "filterpy")
     atexit.register(lambda: print("IMPORTED " + ",".join(m for m in WATCH if m in sys.modules),
                                   file=sys.stderr))
     sys.argv = ["ramiel-lab", *sys.argv[1:]]
@@ -149,3 +150,17 @@ def test_a_composition_the_chosen_plugins_cannot_make_stores_them_all(monkeypatc
             session.compose(["trial=stand"], multirun=False)
     finally:
         session.close()
+
+
+def test_a_hop_run_imports_no_scipy(tmp_path):
+    """(issue 15) A single hop trial (the EKF, the tension QP, the hop controller, the
+    events) runs without scipy: importing ``scipy.linalg`` for the EKF's 6×6 solve cost a
+    run ~20 MB of its peak memory and ~0.15 s; numpy's own LAPACK ``dgesv`` gives the
+    same bits. (filterpy, which imports scipy, is the EKF's test reference only.)"""
+    r, mods = imported("run", "trial=calibration", cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert mods == {"ramiel_lab_trials.calibration"}, mods
+    r, mods = imported("run", "trial=continuous_hop", "trial.max_duration_s=0.05", cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert "max_duration_s=0.05 s reached" in r.stdout, r.stdout
+    assert mods == {"ramiel_lab_trials.hop"}, mods
