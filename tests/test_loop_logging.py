@@ -104,18 +104,30 @@ def _run(overrides: list[str], root: Path) -> tuple[pd.DataFrame, pd.DataFrame, 
     # one hop with simulator truth: seated, pretension, push, flight, landing, limp
     ["trial=continuous_hop", "trial.hops=1", "seed=2", "plant=ideal"],
     # stopped by the time limit mid-hop (the limp ticks after the loop's last)
-    ["trial=high_jump", "seed=0", "trial.max_duration_s=0.5"],
+    ["trial=high_jump", "seed=0", "trial.max_duration_s=2.0"],
 ])
 def test_the_row_records_what_the_straightforward_row_did(overrides, tmp_path, monkeypatch):
     from ramiel_lab.control.loop import ClosedLoopTrial
     from ramiel_lab_trials.hop import _HopTrial
 
-    new_ts, new_sum, new_ev = _run(overrides, tmp_path / "new")
+    mem: dict[str, pd.DataFrame] = {}  # the in-memory copy summarize() reads
+
+    def kept(fn: Any, name: str) -> Any:
+        def timeseries(self: Any) -> pd.DataFrame:
+            mem[name] = fn(self)
+            return mem[name]
+        return timeseries
+
+    with monkeypatch.context() as m:
+        m.setattr(_HopTrial, "_timeseries", kept(_HopTrial._timeseries, "new"))
+        new_ts, new_sum, new_ev = _run(overrides, tmp_path / "new")
     with monkeypatch.context() as m:
         m.setattr(_HopTrial, "_log", _old_hop_log)
-        m.setattr(_HopTrial, "_timeseries", _old_timeseries)
+        m.setattr(_HopTrial, "_timeseries", kept(_old_timeseries, "old"))
         m.setattr(ClosedLoopTrial, "_log", _old_loop_log)
         old_ts, old_sum, old_ev = _run(overrides, tmp_path / "old")
+    assert len(mem["new"]) == len(new_ts) and "foot_height_est_m" in mem["new"]
+    pd.testing.assert_frame_equal(mem["new"], mem["old"], check_exact=True)
     assert len(new_ts) > 300 and len(new_ts.columns) > 100
     assert list(new_ts.columns) == list(old_ts.columns)
     pd.testing.assert_frame_equal(new_ts, old_ts, check_exact=True)
