@@ -347,3 +347,20 @@ def test_attitude_helpers():
     est.reset([2.0, 0.0, 0.0, 0.0])
     np.testing.assert_allclose(est.quat, [1.0, 0.0, 0.0, 0.0])
     assert est.tilt_rad() == 0.0
+
+
+def test_the_update_solve_is_lapacks_and_flags_a_singular_system():
+    """The fast EKF's 6×6 solve (numpy's LAPACK dgesv gufunc, no scipy: issue 15) gives
+    np.linalg.solve's bits, and a singular system comes back as NaN (the update then
+    raises LinAlgError) rather than as numbers."""
+    from ramiel_lab.estimation import ekf
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        m = rng.normal(size=(6, 6))
+        p = m @ m.T * rng.uniform(1e-6, 10.0)
+        a = np.eye(6) + p @ rng.normal(size=(6, 6))
+        np.testing.assert_array_equal(ekf._solve(a, p), np.linalg.solve(a, p))
+    with np.errstate(invalid="ignore"):
+        out = ekf._solve(np.zeros((6, 6)), np.eye(6))
+    assert np.isnan(out).all()

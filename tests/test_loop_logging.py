@@ -107,8 +107,9 @@ def _run(overrides: list[str], root: Path) -> tuple[pd.DataFrame, pd.DataFrame, 
     ["trial=high_jump", "seed=0", "trial.max_duration_s=2.0"],
 ])
 def test_the_row_records_what_the_straightforward_row_did(overrides, tmp_path, monkeypatch):
-    from ramiel_lab.control.loop import ClosedLoopTrial
     from ramiel_lab_trials.hop import _HopTrial
+
+    from ramiel_lab.control.loop import ClosedLoopTrial
 
     mem: dict[str, pd.DataFrame] = {}  # the in-memory copy summarize() reads
 
