@@ -57,7 +57,7 @@ try:  # LAPACK dgesv through numpy's own gufunc: what np.linalg.solve calls, wit
     from numpy.linalg._umath_linalg import solve as _gesv_ufunc
 
     def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return _gesv_ufunc(a, b, signature="dd->d")  # type: ignore[no-any-return]
+        return _gesv_ufunc(a, b, signature="dd->d")
 except ImportError:  # pragma: no cover - a numpy without the private module
     _solve = np.linalg.solve
 
