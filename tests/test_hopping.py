@@ -43,10 +43,12 @@ G = 9.81
 README_HIGH_JUMP = {0.5: 0.482, 1.0: 0.992, 1.5: 1.478, 2.0: 1.991}
 README_BOUND_M = 2.07  # "2.07 m for this model"
 README_MOTOR_SPEED_BOUND_M = 10.6  # "the torque-speed limit alone would allow 10.6 m"
-# continuous_hop (0.4 m commanded), measured over seeds 0-15 on 2026-12-16: best hop
-# (the first, from seated) 0.3848-0.3853 m (seed 0: 0.385), every hop 0.371-0.385 m,
-# take-off CoG 0.874-0.876 m, drift 0.147-0.226 m (README: 0.14-0.23 m).
-CONT_BEST_M = 0.385  # the robot's measurement of it: the truth ± 6 mm (seed 0: 0.389)
+# continuous_hop (0.4 m commanded), measured over seeds 0-15 on 2026-12-18 (the merged
+# code: the T265 in its odometry frame, the robot's events, the energy adaptation): every
+# hop's true (contact-timed) jump 0.382-0.394 m, the first (from seated) 0.394 m in every
+# seed; the true jump of the hop the robot measured best 0.3867-0.3938 m, its measured
+# one 0.3878-0.3932 m; take-off CoG 0.873-0.878 m, drift 0.134-0.246 m (README: 0.13-0.25 m).
+CONT_BEST_M = 0.390  # the truth's; the robot's is checked against it within its tolerance
 CONT_HOP_BAND_M = (0.37, 0.40)
 CONT_TAKEOFF_BAND_M = (0.855, 0.895)
 CONT_DRIFT_MAX_M = 0.30
@@ -389,7 +391,11 @@ def _check_continuous(d: Path) -> tuple[dict, pd.DataFrame]:
     fl = _check_events_against_truth(ts, events, s)
     _check_detector(ts, fl, s)
     jump = fl["apex"] - fl["z_ground"]
-    assert s["cog_jump_height_m"] == pytest.approx(CONT_BEST_M, rel=0.02)
+    # the figure is the truth's (contact-timed) best hop; the robot's best is the largest
+    # of 7 noisy measurements (each checked against its truth above), so it reads high by
+    # up to that tolerance (seed 2: 0.393 m), not within 2 % of the figure
+    assert s["cog_jump_height_true_m"] == pytest.approx(CONT_BEST_M, rel=0.02)
+    assert abs(s["cog_jump_height_m"] - CONT_BEST_M) < _sensed_height_tol_m(CONT_BEST_M)
     lo, hi = CONT_HOP_BAND_M
     assert jump.between(lo, hi).all(), jump.tolist()
     lo, hi = CONT_TAKEOFF_BAND_M
