@@ -23,6 +23,7 @@ from .errors import (
     exit_interrupted,
     fail,
     note_interrupted,
+    was_interrupted,
 )
 from .registry import register_all_configs, register_configs
 from .runner import TRIAL_RECORD_FILES, describe_result, register_resolvers, run_trial
@@ -119,7 +120,10 @@ def run_hydra_job(cfg: DictConfig) -> dict | None:
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     multirun = hc.mode == RunMode.MULTIRUN
-    if not multirun and release_held_stops():  # a series handles its stops itself
+    held = release_held_stops() if not multirun else False
+    # a stop held while Hydra set the job up, or one that library code swallowed during
+    # start-up (noted by the handler): either way nothing runs (a series handles its own)
+    if not multirun and (held or was_interrupted()):
         remove_unrecorded_job_dir(run_dir, multirun=multirun)
         note_interrupted()
         exit_interrupted("interrupted (Ctrl-C/SIGTERM) before the trial started; nothing "
@@ -220,8 +224,11 @@ class HydraSession:
 
         try:
             return compose()
-        except Exception:
-            if not self.partial:
+        except Exception as e:
+            # a stop that library code wrapped (e.g. a KeyboardInterrupt raised while a
+            # plugin's schema class is created becomes a RuntimeError) is not a reason to
+            # compose again: that would swallow it and run the trial
+            if not self.partial or was_interrupted(e):
                 raise
         self.store_all()
         return compose()

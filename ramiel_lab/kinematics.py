@@ -116,6 +116,12 @@ class CogModel:
         self._leg = m_l / (m_b + m_l)
         self._com_z = float(c.leg.com_z_m)
 
+    @property
+    def terms(self) -> tuple[tuple[float, float, float], float, float]:
+        """(the body's CoM share (3,), the leg's mass share, the leg CoM's z in the leg
+        frame): c(q) = body + leg·Rx(r)Ry(p)(0, 0, com_z − s), for callers that inline it."""
+        return self._body_l, self._leg, self._com_z
+
     def body_frame_m(self, q: np.ndarray) -> np.ndarray:
         return np.array(self.body_frame_xyz(q))
 

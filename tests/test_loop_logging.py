@@ -52,7 +52,7 @@ _MEM_COG = ("cog_x", "cog_y", "cog_z", "cog_true_x", "cog_true_y", "cog_true_z")
 
 
 def _old_hop_log(self, reading, applied, phase, f, tau, sol, state, extra) -> None:
-    from ramiel_lab.estimation.phase import FOOT_HEIGHT_COLUMN, FootHeight
+    from ramiel_lab.estimation.phase import FOOT_HEIGHT_COLUMN, FootHeight, foot_height_m
 
     keys = ("t", "phase", "foot_contact", *_MEM_COG, FOOT_HEIGHT_COLUMN)
     tr = self._last_truth = reading.truth
@@ -71,7 +71,9 @@ def _old_hop_log(self, reading, applied, phase, f, tau, sol, state, extra) -> No
         fh = self.__dict__.get("_old_foot_height")
         if fh is None:
             fh = self._old_foot_height = FootHeight(self.ctx.robot)
-        foot = fh(float(state.cog_m[2]), state.q, reading.body_quat)
+        # the reference formula, not the inlined FootHeight the new row uses
+        foot = foot_height_m(fh.cog, fh.foot_z_leg_m, float(state.cog_m[2]), state.q,
+                             reading.body_quat)
     mem[FOOT_HEIGHT_COLUMN].append(foot)
     extra = {**extra, FOOT_HEIGHT_COLUMN: foot}
     if tr is not None:

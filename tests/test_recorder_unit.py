@@ -944,3 +944,17 @@ def test_parts_of_different_columns_are_merged_in_memory(tmp_path):
     t = pq.read_table(run / "timeseries.parquet")
     assert t.column("t").to_pylist() == [0.0, 0.5, 1.0] and t.column("x").to_pylist() == \
         [None, None, 2.0]
+
+
+def test_the_disk_full_count_comes_from_the_consolidated_file_when_the_parts_are_gone():
+    """Review: with the parts consolidated (and gone) and the marker's final rewrite lost,
+    its early ``rows_lost`` over-counted the rows the held part brought to disk."""
+    from ramiel_lab.results.readers import PartsView, disk_full_gap
+
+    info = {"rows_logged": 100, "rows_lost": 30, "lost_s": 0.03, "t_before": 0.069}
+    t = pa.table({"t": np.arange(100) * 1e-3})
+    assert disk_full_gap(info, PartsView(), t) is None  # all 100 on disk: none lost
+    gap = disk_full_gap(info, PartsView(), t.slice(0, 90))
+    assert gap is not None and gap.rows == 10
+    assert gap.t_before == pytest.approx(0.089) and gap.seconds == pytest.approx(0.010)
+    assert disk_full_gap(info, PartsView()).rows == 30  # nothing to count from: the marker

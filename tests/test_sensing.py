@@ -322,3 +322,29 @@ def test_without_truth_every_trial_runs_the_same(tmp_path, monkeypatch, override
     assert len(own) >= 30
     assert len(ta) == len(tb)
     pd.testing.assert_frame_equal(ta[own], tb[own])
+
+
+def test_a_stale_t265_pose_is_not_extrapolated(cfg):
+    """Review: the CoG brought the pose forward by v·age + ½·a·age² whatever its age, so a
+    pose source that stopped (or pose_source=none, stamped 0) drifted the CoG by metres
+    in seconds. Within MAX_POSE_EXTRAPOLATION_S it is brought forward; beyond, used as is."""
+    from types import SimpleNamespace
+
+    from ramiel_lab.control.pipeline import MAX_POSE_EXTRAPOLATION_S, measured_cog_m
+    from ramiel_lab.kinematics import CogModel
+
+    cog = CogModel(robot_params(cfg.robot))
+    q = np.array([0.0, 0.0, 0.16])
+    tilt = [np.cos(0.015), np.sin(0.015), 0.0, 0.0]  # 0.03 rad: gravity leaks into a
+
+    def at(t_s: float, stamp_s: float) -> np.ndarray:
+        r = SimpleNamespace(t_s=t_s, t265_t_s=stamp_s, body_pos_m=[0.0, 0.0, 0.0],
+                            body_quat=tilt, body_vel_mps=[0.1, 0.0, 0.2],
+                            imu_acc_mps2=[0.04, 0.0, 9.81])
+        return measured_cog_m(cog, r, q)
+
+    still = at(0.0, 0.0)
+    fresh = at(0.01, 0.0)  # 10 ms old: brought forward by ~v·age
+    assert fresh[2] - still[2] == pytest.approx(0.2 * 0.01, abs=2e-4)
+    np.testing.assert_allclose(at(5.0, 0.0), still, atol=1e-12)  # 5 s old: as it is
+    np.testing.assert_allclose(at(MAX_POSE_EXTRAPOLATION_S + 1e-3, 0.0), still, atol=1e-12)

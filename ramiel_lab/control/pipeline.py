@@ -15,8 +15,9 @@ estimate run away (it down-weights the wires that disagree with a wrong estimate
 
 The CoG the robot measures of itself: the T265's body pose — in its odometry frame, whose
 origin is the seated start pose, so the seated gimbal height
-(``estimator.t265_origin_height_m``) is added; brought forward to the tick by its velocity
-× the sample's age (``t_s − t265_t_s``) — and the body-frame CoG at the estimated joints
+(``estimator.t265_origin_height_m``) is added; brought forward to the tick over the
+sample's age (``t_s − t265_t_s``) by v·age + ½·a·age², unless older than
+MAX_POSE_EXTRAPOLATION_S — and the body-frame CoG at the estimated joints
 (:class:`ramiel_lab.kinematics.CogModel`). The gyro bias is estimated while the robot
 sits still (:meth:`StateEstimator.set_gyro_bias`) and removed before the attitude filter.
 A wire that is wound far shorter than its path at q̂ is snapped (:class:`SnapDetector`).
@@ -38,6 +39,10 @@ from ..sensing import SnapDetector
 from .tension import TensionSolution, make_tension_solver
 
 GRAVITY_MPS2 = 9.81
+#: the oldest T265 pose that is brought forward to the tick (10 samples at 200 Hz): an
+#: older one is stale (a pose source that stopped, or none: ``pose_source=none`` stamps 0)
+#: and is used as it is, since v·age + ½·a·age² over seconds is not a pose but a drift
+MAX_POSE_EXTRAPOLATION_S = 0.05
 
 
 @dataclass
@@ -114,12 +119,13 @@ def measured_cog_m(cog: CogModel, reading: Any, q: np.ndarray,
     start-up position ``origin_m`` in the world; brought forward to ``reading.t_s`` by its
     velocity and the IMU's acceleration over its age ``t_s − t265_t_s`` +
     ``t265_latency_s``, the pose's age the stamp does not hold; an unstamped pose:
-    ``t265_latency_s`` alone) and the body-frame CoG at the joint estimate ``q``."""
+    ``t265_latency_s`` alone; a pose older than MAX_POSE_EXTRAPOLATION_S as it is) and the
+    body-frame CoG at the joint estimate ``q``."""
     px, py, pz = np.asarray(reading.body_pos_m, float).tolist()
     w, x, y, z = np.asarray(reading.body_quat, float).tolist()
     age = float(reading.t_s) - float(reading.t265_t_s)
     age = (age if math.isfinite(age) and age > 0 else 0.0) + t265_latency_s
-    if age > 0:
+    if 0 < age <= MAX_POSE_EXTRAPOLATION_S:
         # p(t) = p + v·age + ½·a·age², a the body's acceleration now: the IMU's specific
         # force turned to the world, less gravity (at a 6 g push-off the velocity term
         # alone leaves ½·a·age² ≈ 4 mm at 11 ms, and the foot height then jumps at lift-off)

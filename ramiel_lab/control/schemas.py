@@ -97,8 +97,9 @@ class HopGains:
     stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
     use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
     # hop-to-hop energy adaptation (0 = off): after each lift-off the estimated lift-off
-    # energy E_lo is compared with E_des; the stance target becomes E_des + δ with
-    # δ ← clip(δ + gain·(E_des − E_lo), 0, max) when |E_des − E_lo| > deadband·E_des
+    # energy E_lo is compared with a reference E_ref (E_des at the first lift-off, then
+    # the first hop's own E_lo: docs/hopping.md); the stance target becomes E_des + δ with
+    # δ ← clip(δ + gain·(E_ref − E_lo), 0, max) when |E_ref − E_lo| > deadband·E_ref
     energy_adapt_gain: float = 1.5
     energy_adapt_deadband: float = 0.1
     energy_adapt_max_j: float = 150.0

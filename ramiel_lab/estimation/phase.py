@@ -41,6 +41,7 @@ class FootHeight:
         from ..kinematics import CogModel
 
         self.cog = CogModel(robot)
+        self._body_l, self._leg, self._com_z = self.cog.terms
         self.foot_z_leg_m = float(robot.cfg.leg.foot_z_m)  # leg frame (negative)
 
     def __call__(self, cog_z_m: float, q: Any, quat: Any) -> float:
@@ -51,9 +52,8 @@ class FootHeight:
         length = s - self.foot_z_leg_m
         cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
         fx, fy, fz = -sp * length, sr * cp * length, -cr * cp * length
-        cog = self.cog
-        zl = (cog._com_z - s) * cog._leg
-        bx, by, bz = cog._body_l
+        zl = (self._com_z - s) * self._leg
+        bx, by, bz = self._body_l
         dx, dy, dz = fx - (bx + sp * zl), fy - (by + -sr * cp * zl), fz - (bz + cr * cp * zl)
         return float(cog_z_m) + (2 * (x * z - w * y) * dx + 2 * (y * z + w * x) * dy
                                  + (1 - 2 * (x * x + y * y)) * dz)

@@ -448,24 +448,35 @@ def _count(v: Any) -> int | None:
     return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else None
 
 
-def disk_full_gap(info: Mapping[str, Any], view: PartsView | None = None) -> DataGap | None:
+def disk_full_gap(info: Mapping[str, Any], view: PartsView | None = None,
+                  merged: pa.Table | None = None) -> DataGap | None:
     """The rows a full disk lost at the end of the recording (they never reached a part,
     so the parts cannot show them), from :func:`disk_full_info`.
 
     The recorder writes the marker before the rows it held back get the room it freed,
     so the marker's ``rows_lost`` may predate rows that fitted after it; its
-    ``rows_logged`` does not.  With the parts on disk, the lost rows are the logged rows
-    past the last part's end (exact whatever fitted later)."""
+    ``rows_logged`` does not.  The lost rows are the logged rows past the last part's end
+    (with the parts on disk) or past the consolidated ``merged`` timeseries' rows (with
+    them gone): exact whatever fitted later."""
     rows, secs, before = _count(info.get("rows_lost")), info.get("lost_s"), info.get("t_before")
     logged = _count(info.get("rows_logged"))
     last = view.good[-1] if view is not None and view.good else None
-    if view is not None and logged is not None and last is not None \
-            and last.first_row is not None and not view.final_is_current:
+    if logged is not None and last is not None and last.first_row is not None:
         tail = max(0, logged - (last.first_row + last.rows))
         if tail != rows:  # the marker predates rows that fitted: count from the parts
+            assert view is not None
             dt = _typical_dt(view.good)
             rows, before = tail, last.t_bounds()[1]
             secs = tail * dt if math.isfinite(dt) else math.nan
+    elif logged is not None and merged is not None and last is None:
+        tail = max(0, logged - merged.num_rows)
+        if tail != rows:  # the same, counted from the consolidated file
+            t = (merged.column("t").to_numpy(zero_copy_only=False).astype(float)
+                 if "t" in merged.column_names and merged.num_rows else np.array([]))
+            d = np.diff(t)
+            d = d[np.isfinite(d) & (d > 0)]
+            rows, before = tail, (float(t[-1]) if len(t) else None)
+            secs = tail * float(np.median(d)) if len(d) else math.nan
     if rows is None or rows <= 0:
         return None
     return DataGap(
@@ -598,7 +609,7 @@ def recovered_view(
     reason = RECOVERED_REASON
     if full is not None:  # not killed: the disk filled up; the rows it lost at the end
         reason = DISK_FULL_REASON.format(disk=full.get("disk") or "the trial's disk")
-        tail = disk_full_gap(full, parts)
+        tail = disk_full_gap(full, parts, ts)
         if tail is not None and not any(g.t_after is None and g.t_before is not None
                                         for g in gaps):
             gaps.append(tail)
