@@ -6,6 +6,7 @@ in-process emulator."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 
 import numpy as np
@@ -30,10 +31,17 @@ def _mark(link: L.Link, bus: int, tick: int, frames: int, from_id: int = L.TOCK_
     assert link.on_rx(bus, from_id, True, L.encode_mark(tick, frames))
 
 
+def _cam(link: L.Link, bus: int = 0) -> None:
+    for k, part in enumerate(L.encode_t265(0.5, np.zeros(3), np.array([1.0, 0, 0, 0]),
+                                           np.zeros(3))):
+        assert link.on_rx(bus, L.T265_BASE_ID + k, True, part)
+
+
 def test_marker_waits_for_every_bus_and_every_announced_frame():
     host = L.Link(2, "host")
     _proto(host, 0, 3)
-    _mark(host, 0, 5, 3)
+    _cam(host, 0)  # the period's camera sample, counted with bus 0's frames
+    _mark(host, 0, 5, 14)
     assert host.ready() is None  # bus 1 has no marker yet
     _mark(host, 1, 5, 2)
     _proto(host, 1, 1)
@@ -71,9 +79,51 @@ def test_t265_sample_round_trips_bit_for_bit():
     assert all(len(p) == 8 for p in parts)
     for k, part in enumerate(parts):
         assert host.on_rx(0, L.T265_BASE_ID + k, True, part)
+    assert host.t265 is None  # decoded when its period closes, not before
+    _mark(host, 0, 3, 11)  # the camera pieces are counted in the TOCK
+    assert host.ready() == 3
+    host.take()
     t, p2, q2, v2 = host.t265
     assert t == 1.2345678901 and (p2 == pos).all() and (q2 == quat).all() and (v2 == vel).all()
-    assert host.rx == [0]  # camera frames are the link's, not protocol frames
+    assert host.t265_tick == 3 and host.rx == [0]
+
+
+@pytest.mark.parametrize("lost", [5, 10])  # a middle piece, the last piece
+def test_a_lost_t265_piece_is_a_lost_frame_never_stale_or_mixed_data(lost: int):
+    host = L.Link(1, "host")
+    a = L.encode_t265(1.0, np.ones(3), np.array([1.0, 0, 0, 0]), np.ones(3))
+    b = L.encode_t265(2.0, np.full(3, 2.0), np.array([0.0, 1, 0, 0]), np.full(3, 2.0))
+    for k, part in enumerate(a):
+        host.on_rx(0, L.T265_BASE_ID + k, True, part)
+    _proto(host, 0, 2)
+    _mark(host, 0, 1, 13)
+    assert host.ready() == 1
+    host.take()
+    for k, part in enumerate(b):  # tick 2: one piece lost
+        if k != lost:
+            host.on_rx(0, L.T265_BASE_ID + k, True, part)
+    _proto(host, 0, 2)
+    _mark(host, 0, 2, 13)
+    assert host.ready() is None  # the host waits for the lost piece, it does not decode
+    assert "bus 0: tick 2, 12 of 13 frames (1 lost)" in host.waiting_for()
+    _proto(host, 0, 1)  # a stray extra frame makes the count, but not the sample
+    assert host.ready() == 2
+    with pytest.raises(L.LinkError, match=rf"tick 2: the T265 sample lacks piece\(s\) \[{lost}\]"):
+        host.take()
+    assert host.t265 is not None and host.t265[0] == 1.0 and host.t265_tick == 1
+
+
+def test_hello_carries_the_seed_and_plant_hash_counted_in_tick_0():
+    emu = L.Link(1, "emulator")
+    assert emu.on_rx(0, L.HELLO_ID, True, L.encode_seed(12345))
+    assert emu.on_rx(0, L.PLANT_ID, True, L.plant_hash(None))
+    assert emu.ready() is None
+    _mark(emu, 0, 0, 2, from_id=L.TICK_ID)
+    assert emu.ready() == 0
+    emu.take()
+    assert emu.hello_seed == 12345 and emu.hello_plant == L.plant_hash(None)
+    assert L.plant_hash(compose_config(["plant=lab"]).plant) != L.plant_hash(None)
+    assert L.plant_hash(compose_config([]).plant) == L.plant_hash(None)
 
 
 def _udp_overrides() -> list[str]:
@@ -140,3 +190,93 @@ def test_lockstep_host_without_an_emulator_says_so():
                             rng=np.random.default_rng(0), plant=cfg.plant)
     with pytest.raises(BackendFault, match="no emulator answered on udp_multicast"):
         be.connect()
+
+
+class _Served:
+    """``serve`` in a thread for the duration of a ``with``: its echo lines."""
+
+    def __init__(self, cfg) -> None:
+        self.cfg, self.lines, self.stop = cfg, [], threading.Event()
+        self.th = threading.Thread(target=serve, args=(cfg,),
+                                   kwargs={"echo": self.lines.append, "stop": self.stop},
+                                   daemon=True)
+
+    def __enter__(self) -> _Served:
+        self.th.start()
+        for _ in range(200):  # the host's hello is repeated by nothing: wait for it
+            if self.lines:
+                break
+            threading.Event().wait(0.05)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.th.join(timeout=30)
+        assert not self.th.is_alive()
+
+
+def _host(cfg, seed: int) -> WireModulesBackend:
+    return WireModulesBackend(cfg.backend, robot_params(cfg.robot), control_rate_hz=1000.0,
+                              rng=np.random.default_rng(seed), plant=cfg.plant)
+
+
+def test_each_host_session_gets_the_hosts_seed_not_the_emulators():
+    pytest.importorskip("msgpack")
+    n = 40
+    ov = _udp_overrides()
+    cfg_x = compose_config([*ov, "seed=7"])  # the emulator's own seed: not used
+    with _Served(cfg_x) as s:
+        one = _drive(_host(cfg_x, 1), n)
+        two = _drive(_host(cfg_x, 2), n)
+    assert any("host 1 connected: robot powered on (seed 1)" in ln for ln in s.lines), s.lines
+    assert any("host 2 connected: robot powered on (seed 2)" in ln for ln in s.lines), s.lines
+    # different seeds, different noise at the same tick
+    assert not np.array_equal(one[-1].imu_acc_mps2, two[-1].imu_acc_mps2)
+    # and each is the in-process run of its seed, bit for bit
+    cfg_v = compose_config(["backend=wire_modules", "backend.interface=virtual"])
+    local = _drive(WireModulesBackend(cfg_v.backend, robot_params(cfg_v.robot),
+                                      control_rate_hz=1000.0, rng=np.random.default_rng(2),
+                                      plant=cfg_v.plant), n)
+    for a, b in zip(local, two, strict=True):
+        np.testing.assert_array_equal(a.imu_acc_mps2, b.imu_acc_mps2)
+        np.testing.assert_array_equal(a.winding_m, b.winding_m)
+
+
+def test_an_emulator_with_another_plant_refuses_the_host_naming_both():
+    pytest.importorskip("msgpack")
+    ov = _udp_overrides()
+    with _Served(compose_config([*ov, "plant=lab"])) as s:
+        be = _host(compose_config([*ov, "backend.link_timeout_s=5"]), 0)
+        with pytest.raises(BackendFault, match=r"the emulator refused this host: its plant "
+                           r"is lab-[0-9a-f]{8}, this trial's is ideal-[0-9a-f]{8}"):
+            be.connect()
+    assert any("refused a host" in ln for ln in s.lines), s.lines
+
+
+@pytest.mark.parametrize("lost", [5, 10])  # a middle piece of the camera sample, the last
+def test_a_camera_frame_lost_on_the_bus_stops_the_host(monkeypatch, lost: int):
+    pytest.importorskip("msgpack")
+    from ramiel_lab_plugins.wire_modules.bus import CanBuses
+
+    sent = {"n": 0}
+    real = CanBuses.send_link
+
+    def lossy(self, bus_index: int, arbitration_id: int, data: bytes) -> None:
+        if arbitration_id == L.T265_BASE_ID + lost:
+            sent["n"] += 1
+            if sent["n"] == 20:  # the 20th sample's piece never arrives
+                return
+        real(self, bus_index, arbitration_id, data)
+
+    monkeypatch.setattr(CanBuses, "send_link", lossy)
+    ov = _udp_overrides()
+    cfg = compose_config([*ov, "backend.link_timeout_s=0.5"])
+    be = _host(cfg, 0)
+    with _Served(cfg):
+        try:
+            with pytest.raises(BackendFault, match=r"did not finish tick 19 within 0.5 s: "
+                               r"bus 0: tick 19, \d+ of \d+ frames \(1 lost\)"):
+                _drive(be, 40)
+        finally:
+            with contextlib.suppress(BackendFault):
+                be.shutdown()

@@ -211,6 +211,7 @@ class WireModulesBackend(Backend):
             from .link import Link
 
             self.buses.link = Link(len(self.buses.buses), "host")
+            self._hello()
             self._tick_link(0, float(c.link_timeout_s))  # hello: the emulator powers on
         if self.virtual:
             from .emulator import Emulator
@@ -239,6 +240,25 @@ class WireModulesBackend(Backend):
             raise BackendFault(f"{self.name}: configure failed (no-go): {'; '.join(problems)}")
         self._reading = self._make_reading()
 
+    def _hello(self) -> None:
+        """Before TICK 0: this trial's seed and plant hash to the emulator (link.py), so
+        it powers on the host's robot, not one of its own config."""
+        from .link import HELLO_ID, PLANT_ID, encode_seed, plant_hash
+
+        assert self.buses is not None and self.buses.link is not None
+        # the runner's generator is default_rng(cfg.seed): its entropy is the seed
+        seed = getattr(self.rng.bit_generator, "seed_seq", None)
+        entropy = getattr(seed, "entropy", None)
+        if not isinstance(entropy, int) or not 0 <= entropy < 2 ** 64:
+            raise ConfigError(f"{self.name}: backend.pacing=lockstep across processes needs "
+                              "a generator made by numpy.random.default_rng(seed), "
+                              "0 <= seed < 2**64 (the emulator draws the same noise)")
+        self.link_seed = entropy
+        for arb, data in ((HELLO_ID, encode_seed(entropy)),
+                          (PLANT_ID, plant_hash(self.plant_cfg))):
+            self.buses.send_link(0, arb, data)
+            self.buses.link.count_tx(0)  # counted in TICK 0: a lost one is found
+
     def _tick_link(self, tick: int, timeout_s: float) -> None:
         """Lock-step across processes: TICK ``tick`` on every bus, then take frames
         until the emulator's TOCK of it and every frame it announces are here."""
@@ -253,13 +273,25 @@ class WireModulesBackend(Backend):
         t_end = time.monotonic() + timeout_s
         while True:
             self._receive()
+            if link.refused is not None:
+                from .link import plant_label
+
+                raise BackendFault(
+                    f"{self.name}: the emulator refused this host: its plant is "
+                    f"{link.refused_name or '?'}-{link.refused.hex()[:8]}, this trial's is "
+                    f"{plant_label(self.plant_cfg)} (start `ramiel-lab emulate` with the "
+                    "same plant=... and plant.* overrides as the run)")
             try:
                 done = link.ready()
             except LinkError as e:
                 raise BackendFault(f"{self.name}: lock-step with the emulator lost: {e}") \
                     from None
             if done is not None:
-                link.take()
+                try:
+                    link.take()
+                except LinkError as e:
+                    raise BackendFault(f"{self.name}: lock-step with the emulator lost: "
+                                       f"{e}") from None
                 if done != tick:
                     raise BackendFault(f"{self.name}: lock-step with the emulator lost: "
                                        f"answer to tick {done}, expected {tick}")

@@ -408,11 +408,21 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
                     echo: Any, duration_s: float | None, stop: Any) -> None:
     """Wait for the host's TICK on every bus (with the frames it announces), run that
     period, answer with the T265 sample and a TOCK on every bus. TICK 0 (a host's hello)
-    powers a fresh robot on: every trial starts from the seated pose, as in-process."""
+    powers a fresh robot on with the host's seed: every trial starts from the seated pose
+    and draws its own noise, as in-process; a host with another plant is refused."""
     import time
 
     from .clock import LockstepClock
-    from .link import T265_BASE_ID, TOCK_ID, Link, encode_t265
+    from .link import (
+        REFUSE_ID,
+        REFUSE_NAME_ID,
+        T265_BASE_ID,
+        TOCK_ID,
+        Link,
+        encode_t265,
+        plant_hash,
+        plant_label,
+    )
 
     clock = LockstepClock(1.0 / rate)
     bus_cfgs = [replace(b, interface=None) for b in c.buses]
@@ -421,6 +431,8 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
     link = buses.link = Link(len(buses.buses), "emulator")
     emu: Emulator | None = None
     sessions = 0
+    own_plant = plant_hash(cfg.get("plant"))
+    own_name = plant_label(cfg.get("plant")).rsplit("-", 1)[0].encode("ascii", "replace")[:8]
     echo(f"emulating modules {sorted(int(n) for b in c.buses for n in b.modules)} and the "
          f"body node on {c.interface} {', '.join(b.channel for b in c.buses)}, in lock-step "
          f"with the host (one {1e3 / rate:g} ms period per host tick); Ctrl-C stops")
@@ -434,19 +446,31 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
                 buses.wait(0.05)
                 continue
             link.take()
-            if k == 0:  # a host's hello: power a fresh robot on
+            if k == 0:  # a host's hello: power a fresh robot on, with the host's seed
+                seed, host_plant = link.hello_seed, link.hello_plant
                 buses.discard_held()
                 link.reset()
                 if emu is not None:
                     emu.shutdown()
+                    emu = None
+                if seed is None or host_plant is None:
+                    echo("a host's TICK 0 without its seed and plant hash: ignored")
+                    continue
+                if host_plant != own_plant:
+                    # not our robot: say so (the host stops naming both plants), no TOCK
+                    buses.send_link(0, REFUSE_ID, own_plant)
+                    buses.send_link(0, REFUSE_NAME_ID, own_name)
+                    echo(f"refused a host with plant hash {host_plant.hex()[:8]}: this "
+                         f"emulator's plant is {plant_label(cfg.get('plant'))}")
+                    continue
                 sessions += 1
                 clock.ticks = 0
                 emu = Emulator(c, robot, control_rate_hz=rate,
-                               rng=np.random.default_rng(int(cfg.seed)),
+                               rng=np.random.default_rng(seed),
                                plant=cfg.get("plant"), channels=[b.channel for b in c.buses],
                                clock=clock, interface=c.interface, buses=buses)
                 emu.start()
-                echo(f"host {sessions} connected: robot powered on")
+                echo(f"host {sessions} connected: robot powered on (seed {seed})")
             elif emu is None:
                 buses.discard_held()  # a host from before this emulator: it must say hello
                 continue
@@ -456,6 +480,7 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
             t, pos, quat, vel = emu.t265()
             for j, part in enumerate(encode_t265(t, pos, quat, vel)):
                 buses.send_link(0, T265_BASE_ID + j, part)
+                link.count_tx(0)  # counted in the TOCK: the host finds a lost piece
             for i in range(len(buses.buses)):
                 buses.send_link(i, TOCK_ID, link.marker(i, k))
     except KeyboardInterrupt:

@@ -13,9 +13,17 @@ a real module ignores:
   power-on frames.
 - ``TOCK(k, n)`` emulator → host, on every bus, after the period's feedback, IMU and
   heartbeats: "period k is done; n frames on this bus since your TICK".
-- ``T265`` emulator → host, eleven 8-byte frames on the first bus before its TOCK: the
-  emulated camera's sample (USB on the robot, so not a CAN message; here it rides the
-  link so the host gets it in step).
+- ``HELLO(seed)`` and ``PLANT(hash)`` host → emulator, on the first bus before TICK 0
+  (and counted in it): the host's trial seed and the first 8 bytes of a SHA-256 of its
+  plant's parameters. The emulator powers on with the host's seed (so ``run -m seed=0,1,2``
+  gives three draws of the noise, as in-process), and refuses a host whose plant is not
+  its own: it answers with ``REFUSE(its hash)`` and ``REFUSE_NAME(its plant's name)``
+  instead of a TOCK, and the host stops naming both plants.
+- ``T265`` emulator → host, eleven 8-byte frames on the first bus before its TOCK, and
+  counted in it: the emulated camera's sample (USB on the robot, so not a CAN message;
+  here it rides the link so the host gets it in step). A lost piece is a lost frame like
+  any other; the host decodes the sample only when the period closes with all eleven
+  pieces of that period, so it never keeps the last period's sample or mixes two.
 
 Each side waits at the marker until it has the marker of every bus *and* the n frames it
 announces (so a frame that arrived late is still in its period, and a lost one is found:
@@ -30,6 +38,7 @@ from __future__ import annotations
 import struct
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,12 +47,43 @@ TOCK_ID = 0x1FE00002  # emulator -> host
 T265_BASE_ID = 0x1FE00010  # + 0..10: the camera sample in eleven 8-byte pieces
 _T265_PARTS = 11
 T265_IDS = frozenset(range(T265_BASE_ID, T265_BASE_ID + _T265_PARTS))
-LINK_IDS = frozenset({TICK_ID, TOCK_ID}) | T265_IDS
+HELLO_ID = 0x1FE00003  # host -> emulator: the host's seed (uint64)
+PLANT_ID = 0x1FE00004  # host -> emulator: 8 bytes of a SHA-256 of the host's plant
+REFUSE_ID = 0x1FE00005  # emulator -> host: the emulator's plant hash (it is not the host's)
+REFUSE_NAME_ID = 0x1FE00006  # emulator -> host: its plant's name (8 ASCII bytes)
+LINK_IDS = frozenset({TICK_ID, TOCK_ID, HELLO_ID, PLANT_ID, REFUSE_ID, REFUSE_NAME_ID}) \
+    | T265_IDS
 
 _MARK = struct.Struct("<IH")  # tick (uint32), frames since the last marker (uint16)
 # t [s], pos xyz [m], quat wxyz, vel xyz [m/s] as float64 (88 bytes): bit for bit what
 # the in-process pose source hands over
 _T265 = struct.Struct("<11d")
+
+
+def plant_hash(plant: Any = None) -> bytes:
+    """The first 8 bytes of a SHA-256 of the plant's resolved parameters (the default
+    plant included): both sides must emulate the same robot."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    from ramiel_lab.schemas import plant_config
+
+    params = json.dumps(asdict(plant_config(plant)), sort_keys=True, default=str)
+    return hashlib.sha256(params.encode()).digest()[:8]
+
+
+def plant_label(plant: Any = None) -> str:
+    """``lab-1a2b3c4d``: the plant's name and its hash, for messages."""
+    from ramiel_lab.schemas import plant_config
+
+    return f"{plant_config(plant).name}-{plant_hash(plant).hex()[:8]}"
+
+
+def encode_seed(seed: int) -> bytes:
+    if not 0 <= int(seed) < 2 ** 64:
+        raise ValueError(f"seed {seed}: the link carries 0 <= seed < 2**64")
+    return struct.pack("<Q", int(seed))
 
 
 class LinkError(Exception):
@@ -91,8 +131,14 @@ class Link:
         self.tx = [0] * n_buses  # protocol frames sent on bus i since our last marker
         self.rx = [0] * n_buses  # the peer's protocol frames on bus i not yet accounted
         self.marks: list[deque[Marker]] = [deque() for _ in range(n_buses)]
+        # the camera pieces heard since the last period closed (host side)
         self._t265_parts: list[bytes | None] = [None] * _T265_PARTS
         self.t265: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.t265_tick: int | None = None  # the period whose sample ``t265`` is
+        self.hello_seed: int | None = None  # emulator side: the host's hello
+        self.hello_plant: bytes | None = None
+        self.refused: bytes | None = None  # host side: the emulator's plant hash
+        self.refused_name = ""
         self.frames_sent = 0  # totals, for the report
         self.frames_received = 0
 
@@ -110,12 +156,20 @@ class Link:
             return False
         if arbitration_id == self.hear_id:
             self.marks[bus].append(decode_mark(data))
-        elif arbitration_id in T265_IDS and self.role == "host":
-            k = arbitration_id - T265_BASE_ID
-            self._t265_parts[k] = bytes(data)
-            if k == _T265_PARTS - 1 and all(p is not None for p in self._t265_parts):
-                self.t265 = decode_t265([p for p in self._t265_parts if p is not None])
-                self._t265_parts = [None] * _T265_PARTS
+        elif self.role == "host":
+            if arbitration_id in T265_IDS:
+                self.rx[bus] += 1  # counted in the TOCK: a lost piece is a lost frame
+                self._t265_parts[arbitration_id - T265_BASE_ID] = bytes(data)
+            elif arbitration_id == REFUSE_ID:
+                self.refused = bytes(data)
+            elif arbitration_id == REFUSE_NAME_ID:
+                self.refused_name = bytes(data).rstrip(b"\0").decode("ascii", "replace")
+        elif arbitration_id in (HELLO_ID, PLANT_ID):  # emulator: counted in TICK 0
+            self.rx[bus] += 1
+            if arbitration_id == HELLO_ID:
+                self.hello_seed = int(struct.unpack("<Q", bytes(data[:8]))[0])
+            else:
+                self.hello_plant = bytes(data)
         return True  # our own markers / camera frames heard back: ignored
 
     # ------------------------------------------------------------------ markers
@@ -138,16 +192,28 @@ class Link:
         return heads[0]
 
     def take(self) -> None:
-        """Close the period :meth:`ready` returned: its frames are accounted."""
+        """Close the period :meth:`ready` returned: its frames are accounted. Host side,
+        the period's camera sample is decoded now, from this period's pieces only;
+        LinkError if one is missing (never the last period's sample, never two mixed)."""
+        tick = self.marks[0][0].tick
         for i, q in enumerate(self.marks):
             m = q.popleft()
             self.rx[i] -= m.frames
+        if self.role == "host":
+            parts, self._t265_parts = self._t265_parts, [None] * _T265_PARTS
+            missing = [j for j, part in enumerate(parts) if part is None]
+            if missing:
+                raise LinkError(f"tick {tick}: the T265 sample lacks piece(s) {missing} "
+                                f"of {_T265_PARTS}")
+            self.t265 = decode_t265([part for part in parts if part is not None])
+            self.t265_tick = tick
 
     def reset(self) -> None:
         """A new session (the host's hello): nothing before it counts."""
         self.rx = [0] * len(self.rx)
         for q in self.marks:
             q.clear()
+        self.hello_seed = self.hello_plant = None
 
     def waiting_for(self) -> str:
         """What is missing, for an error message."""
