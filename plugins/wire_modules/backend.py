@@ -257,7 +257,7 @@ class WireModulesBackend(Backend):
         for arb, data in ((HELLO_ID, encode_seed(entropy)),
                           (PLANT_ID, plant_hash(self.plant_cfg))):
             self.buses.send_link(0, arb, data)
-            self.buses.link.count_tx(0)  # counted in TICK 0: a lost one is found
+            self.buses.link.count_link_tx(0)  # counted in TICK 0: a lost one is found
 
     def _tick_link(self, tick: int, timeout_s: float) -> None:
         """Lock-step across processes: TICK ``tick`` on every bus, then take frames

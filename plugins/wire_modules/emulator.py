@@ -480,7 +480,7 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
             t, pos, quat, vel = emu.t265()
             for j, part in enumerate(encode_t265(t, pos, quat, vel)):
                 buses.send_link(0, T265_BASE_ID + j, part)
-                link.count_tx(0)  # counted in the TOCK: the host finds a lost piece
+                link.count_link_tx(0)  # counted in the TOCK: the host finds a lost piece
             for i in range(len(buses.buses)):
                 buses.send_link(i, TOCK_ID, link.marker(i, k))
     except KeyboardInterrupt:

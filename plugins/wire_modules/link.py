@@ -147,6 +147,11 @@ class Link:
         self.tx[bus] += 1
         self.frames_sent += 1
 
+    def count_link_tx(self, bus: int) -> None:
+        """A link frame the peer counts too (camera pieces, the hello): in the marker's
+        count, not in the protocol totals."""
+        self.tx[bus] += 1
+
     def on_rx(self, bus: int, arbitration_id: int, is_extended_id: bool,
               data: bytes) -> bool:
         """Account one received frame; True if it was a link frame (consumed here)."""
