@@ -276,6 +276,11 @@ class WireModulesBackend(Backend):
             if link.refused is not None:
                 from .link import plant_label
 
+                for _ in range(20):  # its name is sent first; a late one, a moment more
+                    if link.refused_name:
+                        break
+                    buses.wait(0.01)
+                    self._receive()
                 raise BackendFault(
                     f"{self.name}: the emulator refused this host: its plant is "
                     f"{link.refused_name or '?'}-{link.refused.hex()[:8]}, this trial's is "

@@ -458,8 +458,9 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
                     continue
                 if host_plant != own_plant:
                     # not our robot: say so (the host stops naming both plants), no TOCK
-                    buses.send_link(0, REFUSE_ID, own_plant)
+                    # the name first: the host stops when the hash is here
                     buses.send_link(0, REFUSE_NAME_ID, own_name)
+                    buses.send_link(0, REFUSE_ID, own_plant)
                     echo(f"refused a host with plant hash {host_plant.hex()[:8]}: this "
                          f"emulator's plant is {plant_label(cfg.get('plant'))}")
                     continue
