@@ -280,3 +280,26 @@ def test_a_camera_frame_lost_on_the_bus_stops_the_host(monkeypatch, lost: int):
         finally:
             with contextlib.suppress(BackendFault):
                 be.shutdown()
+
+
+def test_an_emulator_that_loses_lock_step_says_so_and_serves_the_next_host(monkeypatch):
+    """Two hosts at once (a parallel series) make the buses' markers disagree: `emulate`
+    died with a LinkError traceback. It now drops the session in one line and serves the
+    next host's hello."""
+    pytest.importorskip("msgpack")
+    ready, raised = L.Link.ready, []
+
+    def once_out_of_step(self):
+        if self.role == "emulator" and not raised:
+            raised.append(True)
+            raise L.LinkError("the buses' markers disagree: ticks [3, 4]")
+        return ready(self)
+
+    monkeypatch.setattr(L.Link, "ready", once_out_of_step)
+    cfg = compose_config(_udp_overrides())
+    with _Served(cfg) as s:
+        out = _drive(_host(cfg, 0), 20)
+    assert raised and len(out) == 21
+    lost = [ln for ln in s.lines if ln.startswith("lock-step lost")]
+    assert len(lost) == 1 and "ticks [3, 4]" in lost[0] and "n_jobs=1" in lost[0], s.lines
+    assert any("host 1 connected" in ln for ln in s.lines), s.lines

@@ -419,6 +419,7 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
         T265_BASE_ID,
         TOCK_ID,
         Link,
+        LinkError,
         encode_t265,
         plant_hash,
         plant_label,
@@ -441,7 +442,19 @@ def _serve_lockstep(cfg: Any, c: WireModulesBackendConfig, robot: RobotParams, r
         while (t_end is None or time.monotonic() < t_end) and \
                 not (stop is not None and stop.is_set()):
             buses.poll()
-            k = link.ready()
+            try:
+                k = link.ready()
+            except LinkError as e:
+                # e.g. two hosts at once (a parallel series): this session is over, the
+                # host stops on its own timeout; the emulator keeps serving the next hello
+                echo(f"lock-step lost ({e}); the session is dropped, waiting for a host's "
+                     "hello (one host at a time: run a series with hydra.launcher.n_jobs=1)")
+                buses.discard_held()
+                link.reset()
+                if emu is not None:
+                    emu.shutdown()
+                    emu = None
+                continue
             if k is None:
                 buses.wait(0.05)
                 continue
