@@ -8,6 +8,7 @@ trial against it in lock-step (``backend.pacing=lockstep`` on both)."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -74,13 +75,26 @@ def test_continuous_hop_in_another_process_against_emulate_in_lockstep(tmp_path)
                           "backend.interface=virtual", res], capture_output=True, text=True,
                          timeout=300, env=ENV)
     assert cal.returncode == 0, cal.stdout + cal.stderr
-    emu = _start_emulate(common)
-    try:
-        run = subprocess.run([*CLI, "run", "trial=continuous_hop", "trial.hops=2", *common,
-                              res], capture_output=True, text=True, timeout=600, env=ENV)
-    finally:
-        emu.send_signal(signal.SIGINT)
-        out, _ = emu.communicate(timeout=60)
+    # udp_multicast on loopback loses frames under load (measured 0.5-0.6 %: the plugin
+    # README); lock-step never runs on a lost frame: the trial stops with a fault naming
+    # it. Such a stop is the design, not this test's subject: then a fresh emulator and
+    # one more attempt (three in all); any other ending fails at once
+    for attempt in range(3):
+        emu = _start_emulate(common)
+        try:
+            run = subprocess.run([*CLI, "run", "trial=continuous_hop", "trial.hops=2",
+                                  *common, res], capture_output=True, text=True,
+                                 timeout=600, env=ENV)
+        finally:
+            emu.send_signal(signal.SIGINT)
+            out, _ = emu.communicate(timeout=60)
+        if (run.returncode == 0 and "status=completed" in run.stdout) or attempt == 2:
+            break
+        assert "status=fault (wire_modules: the emulator did not finish tick" in run.stdout, \
+            run.stdout + run.stderr  # a frame lost on the bus, found and named
+        for d in tmp_path.iterdir():  # that attempt's folder: the next one is the trial
+            if d.name.endswith("continuous_hop-s0"):
+                shutil.rmtree(d)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "status=completed hops=2" in run.stdout, run.stdout
     trial_dirs = [d for d in tmp_path.iterdir() if d.name.endswith("continuous_hop-s0")]
