@@ -584,7 +584,10 @@ class MujocoBackend(Backend):
         cur = sn.currents(self._applied_current)
         acc, gyro = sn.imu(t, sens[ix.acc_adr:ix.acc_adr + 3],
                            sens[ix.gyro_adr:ix.gyro_adr + 3])
-        cam = sn.t265(t, d.xpos[ix.body], d.xquat[ix.body], self._body_vel_world())
+        if sn.t265_due(t):  # a sample every 5th tick: the true state only then
+            cam = sn.t265(t, d.xpos[ix.body], d.xquat[ix.body], self._body_vel_world())
+        else:
+            cam = sn.t265(t, None, None, None)
         # one copy of the small fields (views of it), not five
         buf = np.concatenate((acc, gyro, cam.vel_mps, cam.pos_m, cam.quat))
         self._reading = SensorReading(

@@ -126,48 +126,61 @@ class SensorModel:
     # ---- per tick -----------------------------------------------------------------
     def encoders(self, winding_m: np.ndarray, winding_speed_mps: np.ndarray,
                  offset_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # on Python floats (six-element numpy calls cost more than their arithmetic);
+        # round() is round-half-even, as np.rint; the rng draws are the same arrays
         c, rng = self.cfg, self.rng
-        enc = np.asarray(winding_m, float) + offset_m
+        enc = [w + o for w, o in zip(np.asarray(winding_m, float).tolist(),
+                                     np.asarray(offset_m, float).tolist(), strict=True)]
         if c.encoder_quantise:
             res = self.encoder_resolution_m
-            enc = np.rint(enc / res) * res  # = np.round(., 0), without its wrapper
+            enc = [round(e / res) * res for e in enc]
         if c.encoder_noise_m > 0:
-            enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
-        speed = np.asarray(winding_speed_mps, float).copy()
+            enc = [e + n for e, n in zip(enc, rng.normal(0.0, c.encoder_noise_m, N_WIRES)
+                                         .tolist(), strict=True)]
         if c.encoder_speed_noise_mps > 0:
-            speed = speed + rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
-        return enc, speed
+            speed = np.asarray(winding_speed_mps, float) \
+                + rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
+        else:
+            speed = np.array(winding_speed_mps, float)
+        return np.array(enc), speed
 
     def currents(self, applied_a: np.ndarray) -> np.ndarray:
-        cur = np.asarray(applied_a, float).copy()
         if self.cfg.current_noise_a > 0:
-            cur = cur + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
-        return cur
+            return np.asarray(applied_a, float) \
+                + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
+        return np.array(applied_a, float)
 
     def imu(self, t_s: float, acc_true: np.ndarray,
             gyro_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The latest IMU sample at ``t_s`` (a new one when its period has passed)."""
         if self._imu is None or t_s >= self._imu_next_t - 1e-9:
             c, rng = self.cfg, self.rng
-            acc = np.asarray(acc_true, float) + self.acc_bias \
-                + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
-            gyro = np.asarray(gyro_true, float) + self.gyro_bias \
+            # (true + bias) + noise, in numpy's order; one array op each, the draws as before
+            acc = (acc_true + self.acc_bias) + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
+            gyro = (gyro_true + self.gyro_bias) \
                 + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
             self._imu = (acc, gyro)
             self._imu_next_t = max(self._imu_next_t + self._imu_period_s, t_s + 1e-9)
         return self._imu
 
-    def t265(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
-             vel_mps: np.ndarray) -> T265Sample:
+    def t265_due(self, t_s: float) -> bool:
+        """Whether :meth:`t265` at ``t_s`` takes a new sample (needs the true state then)."""
+        return t_s >= self._t265_next_t - 1e-9
+
+    def t265(self, t_s: float, pos_m: np.ndarray | None, quat: np.ndarray | None,
+             vel_mps: np.ndarray | None) -> T265Sample:
         """The T265 sample delivered by ``t_s``: one is taken every period (of the true
         world state ``pos_m``, ``quat``, ``vel_mps`` then, reported in the odometry frame)
-        and arrives ``t265_latency_s`` later."""
+        and arrives ``t265_latency_s`` later. The true state may be None when no sample
+        is due (:meth:`t265_due`): the caller need not compute it."""
         c, rng = self.cfg, self.rng
         while t_s >= self._t265_next_t - 1e-9:
             # the drift walks between samples; its mean rate is the velocity bias
             step = self._t265_period_s
             self._drift_m = (self._drift_m + self.vel_bias * step
                              + rng.normal(0.0, c.t265_pos_drift_mps_per_sqrt_s * np.sqrt(step), 3))
+            if pos_m is None or quat is None or vel_mps is None:
+                raise ValueError("SensorModel.t265: a sample is due, the true state is needed")
             r0 = self._yaw0_rot
             self._t265_queue.append(T265Sample(
                 t_s,

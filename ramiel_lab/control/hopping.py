@@ -216,12 +216,16 @@ def as_gains(cfg: Any) -> HopGains:
     return as_dataclass(cfg, HopGains)
 
 
+def _quat_to_rot_flat(q: Any) -> tuple[float, ...]:
+    """The rotation matrix of quaternion (w, x, y, z), row-major, as nine floats."""
+    w, x, y, z = np.asarray(q, float).tolist()
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
 def _quat_to_rot(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(_quat_to_rot_flat(q)).reshape(3, 3)
 
 
 #: time-series columns the hop controller adds (idle values for the other phases)
@@ -277,6 +281,8 @@ class HopController:
         self._q_soft_lo = robot.q_min[:2] + float(gains.warn_joint_margin_rad)
         self.energy_offset_j = 0.0  # δ of the hop-to-hop energy adaptation
         self.liftoff_energy_j: list[float] = []  # estimated E at each lift-off
+        self._m_eff_lo = self.m_eff(self.x_lo)  # m_eff at stance's end (every stance tick)
+        self._sin_foot_max = math.sin(self.g.max_foot_angle_rad)
 
     # ---- helpers ---------------------------------------------------------------------
     def m_eff(self, x: float) -> float:
@@ -330,6 +336,12 @@ class HopController:
         return None
 
     @staticmethod
+    def _leg_world_z(rot: tuple[float, ...], r: float, p: float) -> float:
+        """The z component of :meth:`_leg_world` from the flat rotation, on floats."""
+        cp = math.cos(p)
+        return rot[6] * -math.sin(p) + rot[7] * (math.sin(r) * cp) + rot[8] * (-math.cos(r) * cp)
+
+    @staticmethod
     def _leg_world(rot: np.ndarray, q: np.ndarray) -> np.ndarray:
         r, p = float(q[0]), float(q[1])
         d_b = np.array([-math.sin(p), math.sin(r) * math.cos(p), -math.cos(r) * math.cos(p)])
@@ -337,25 +349,31 @@ class HopController:
 
     # ---- one tick ----------------------------------------------------------------------
     def step(self, st: Any) -> HopCommand:
+        # the laws on Python floats: a dozen 2- and 3-element numpy calls a tick cost more
+        # than their arithmetic (issue 15); the same formulas
         g = self.g
         t = float(st.t_s)
         if self.t_start is None:
             self.t_start = t
             self._t_mode0 = t
         q, qd = st.q, st.qd
-        x, xd = float(q[2]), float(qd[2])
-        rot = _quat_to_rot(st.quat)
-        vel = np.asarray(st.body_vel_mps, float)
-        self.p_est += vel[:2] * self.dt
-        leg_w = self._leg_world(rot, q)
-        cos_a = max(-float(leg_w[2]), 1e-3)
+        q0, q1, x = np.asarray(q, float).tolist()
+        qd0, qd1, xd = np.asarray(qd, float).tolist()
+        rot = _quat_to_rot_flat(st.quat)
+        vx, vy, _vz = np.asarray(st.body_vel_mps, float).tolist()
+        pe = self.p_est
+        pe_x, pe_y = pe.tolist()
+        pe_x, pe_y = pe_x + vx * self.dt, pe_y + vy * self.dt
+        pe[0], pe[1] = pe_x, pe_y
+        cos_a = max(-self._leg_world_z(rot, q0, q1), 1e-3)
         t_in = t - self._t_mode0
         touchdown = False
         log: dict[str, Any] = {}
 
         # ---- until failure: a failing hop seen coming ends the hopping ----------------
         if self.until_failure and self.end_cause is None and self.mode in ("stance", "flight"):
-            why = self.failing_hop(t, q, rot, vel)
+            why = self.failing_hop(t, np.asarray(q, float), np.array(rot).reshape(3, 3),
+                                   np.asarray(st.body_vel_mps, float))
             if why is not None:
                 self.end_cause, self.end_detail = why
                 self.end_t = t
@@ -399,67 +417,71 @@ class HopController:
         mode = self.mode
 
         # ---- control laws ---------------------------------------------------------------
-        tau = np.zeros(3)
         roll_b, pitch_b = float(st.body_roll_rad), float(st.body_pitch_rad)
-        w_b = np.asarray(st.body_rate_radps, float)
-        level = np.array([g.kp_att_nm_per_rad * roll_b + g.kd_att_nms_per_rad * w_b[0],
-                          g.kp_att_nm_per_rad * pitch_b + g.kd_att_nms_per_rad * w_b[1]])
+        w0, w1, _w2 = np.asarray(st.body_rate_radps, float).tolist()
+        lvl0 = g.kp_att_nm_per_rad * roll_b + g.kd_att_nms_per_rad * w0
+        lvl1 = g.kp_att_nm_per_rad * pitch_b + g.kd_att_nms_per_rad * w1
+        t0 = t1 = t2 = 0.0
         if mode == "align":
             # seated, body on the landing legs: gimbal PD to a vertical leg (world)
-            q_des = self._gimbal_for_leg(rot, np.zeros(2))
-            tau[0] = g.kp_leg_nm_per_rad * (q_des[0] - q[0]) - g.kd_leg_nms_per_rad * qd[0]
-            tau[1] = g.kp_leg_nm_per_rad * (q_des[1] - q[1]) - g.kd_leg_nms_per_rad * qd[1]
-            tau[2] = g.align_slide_force_n
+            r_des, p_des = self._gimbal_for_leg_f(rot, 0.0, 0.0)
+            t0 = g.kp_leg_nm_per_rad * (r_des - q0) - g.kd_leg_nms_per_rad * qd0
+            t1 = g.kp_leg_nm_per_rad * (p_des - q1) - g.kd_leg_nms_per_rad * qd1
+            t2 = g.align_slide_force_n
         elif mode == "push":
-            tau[:2] = level
-            tau[2] = g.push_force_n
+            t0, t1 = lvl0, lvl1
+            t2 = g.push_force_n
         elif mode == "stance":
-            tau[:2] = level
+            t0, t1 = lvl0, lvl1
             vdes = self.desired_slide_speed(cos_a)
-            e_des = 0.5 * self.m_eff(self.x_lo) * vdes * vdes
+            e_des = 0.5 * self._m_eff_lo * vdes * vdes
             e = self.energy(x, xd)
             f_b = g.k_energy * (e_des + self.energy_offset_j - e) * xd
-            tau[2] = max(g.ff_force_n + f_b, g.stance_min_force_n)
+            t2 = max(g.ff_force_n + f_b, g.stance_min_force_n)
             log.update(energy_j=e, energy_des_j=e_des, slide_speed_des_mps=vdes)
         elif mode == "flight":
             # foot placement p0 = k v_H + k_v (v_H - v_des), v_des from the position loop
-            v_h = vel[:2]
-            v_des = -g.k_pos_per_s * self.p_est
-            n = float(np.linalg.norm(v_des))
+            vd_x, vd_y = -g.k_pos_per_s * pe_x, -g.k_pos_per_s * pe_y
+            n = math.hypot(vd_x, vd_y)
             if n > g.v_des_max_mps:
-                v_des *= g.v_des_max_mps / n
-            p0 = g.k_foot_s * v_h + g.k_vel_s * (v_h - v_des)
+                sc = g.v_des_max_mps / n
+                vd_x, vd_y = vd_x * sc, vd_y * sc
+            p0x = g.k_foot_s * vx + g.k_vel_s * (vx - vd_x)
+            p0y = g.k_foot_s * vy + g.k_vel_s * (vy - vd_y)
             length = x - self.foot_z
-            q_des = self._gimbal_for_leg(rot, p0 / length)
+            r_des, p_des = self._gimbal_for_leg_f(rot, p0x / length, p0y / length)
             if self.end_cause is not None:  # landing next: keep the gimbal off its range
-                q_des = np.clip(q_des, self._q_soft_lo, self._q_soft)
-            tau[0] = g.kp_leg_nm_per_rad * (q_des[0] - q[0]) - g.kd_leg_nms_per_rad * qd[0]
-            tau[1] = g.kp_leg_nm_per_rad * (q_des[1] - q[1]) - g.kd_leg_nms_per_rad * qd[1]
-            tau[2] = g.kp_slide_n_per_m * (g.x0_m - x) - g.kd_slide_ns_per_m * xd
-            log.update(foot_target_x_m=float(p0[0]), foot_target_y_m=float(p0[1]))
+                lo, hi = self._q_soft_lo, self._q_soft
+                r_des = _clip(r_des, float(lo[0]), float(hi[0]))
+                p_des = _clip(p_des, float(lo[1]), float(hi[1]))
+            t0 = g.kp_leg_nm_per_rad * (r_des - q0) - g.kd_leg_nms_per_rad * qd0
+            t1 = g.kp_leg_nm_per_rad * (p_des - q1) - g.kd_leg_nms_per_rad * qd1
+            t2 = g.kp_slide_n_per_m * (g.x0_m - x) - g.kd_slide_ns_per_m * xd
+            log.update(foot_target_x_m=p0x, foot_target_y_m=p0y)
         elif mode in ("land", "sit"):
             if x > self.seated_slide + g.land_leg_hold_m:
-                tau[:2] = level if g.land_level else 0.0
+                t0, t1 = (lvl0, lvl1) if g.land_level else (0.0, 0.0)
             else:  # nearly seated: the landing legs carry the body; let the gimbal go
-                tau[:2] = -g.kd_leg_nms_per_rad * qd[:2]
-            tau[2] = max(g.land_min_force_n, -g.land_kd_ns_per_m * (xd + g.land_descent_mps))
+                t0, t1 = -g.kd_leg_nms_per_rad * qd0, -g.kd_leg_nms_per_rad * qd1
+            t2 = max(g.land_min_force_n, -g.land_kd_ns_per_m * (xd + g.land_descent_mps))
             if self.end_cause is not None and x <= self.seated_slide + g.land_leg_hold_m:
                 # the body sits on its landing legs: hold the seated slide gently (a
                 # pressing foot would drive a trailing leg out along the floor)
-                tau[2] = _clip(g.kp_slide_n_per_m * (self.seated_slide - x)
-                               - g.kd_slide_ns_per_m * xd,
-                               -g.land_min_force_n, g.land_min_force_n)
+                t2 = _clip(g.kp_slide_n_per_m * (self.seated_slide - x)
+                           - g.kd_slide_ns_per_m * xd,
+                           -g.land_min_force_n, g.land_min_force_n)
         # end-stop guard (any phase): brake hard near the end of the stroke
         room = self.slide_max - x
         if room < g.endstop_guard_m and xd > 0:
-            tau[2] = min(tau[2], -g.endstop_k_n_per_m * (g.endstop_guard_m - room)
-                         - g.kd_slide_ns_per_m * xd)
-        tau[2] = _clip(float(tau[2]), -g.f_slide_max_n, g.f_slide_max_n)
+            t2 = min(t2, -g.endstop_k_n_per_m * (g.endstop_guard_m - room)
+                     - g.kd_slide_ns_per_m * xd)
+        t2 = _clip(float(t2), -g.f_slide_max_n, g.f_slide_max_n)
+        tau = np.array((float(t0), float(t1), t2))
 
         # ---- wire-level speed tracking (slack wires) ---------------------------------
         extra = None
         # only while a wire reads slack (measured tension below the EKF's threshold)
-        if g.k_wire_ns_per_m > 0 and bool(np.asarray(st.slack).any()):
+        if g.k_wire_ns_per_m > 0 and any(np.asarray(st.slack).tolist()):
             jac = getattr(st, "jac_m", None)
             if jac is None:
                 path, jac = self.kin.lengths_and_jacobian(q)
@@ -473,8 +495,7 @@ class HopController:
             extra = np.where(slack > g.slack_deadband_m,
                              np.clip(g.k_wire_ns_per_m * (w_des - w), 0.0,
                                      g.wire_extra_max_n), 0.0)
-        log.update(hop_index=float(self.hops), pos_est_x_m=float(self.p_est[0]),
-                   pos_est_y_m=float(self.p_est[1]))
+        log.update(hop_index=float(self.hops), pos_est_x_m=pe_x, pos_est_y_m=pe_y)
         return HopCommand(tau, mode, touchdown, extra, log)
 
     def _adapt_energy(self, x: float, xd: float, cos_a: float) -> None:
@@ -514,6 +535,20 @@ class HopController:
         p_des = math.asin(_clip(-float(d_b[0]), -1.0, 1.0))
         r_des = math.atan2(float(d_b[1]), float(-d_b[2]))
         return np.array([r_des, p_des])
+
+    def _gimbal_for_leg_f(self, rot: tuple[float, ...], s_x: float,
+                          s_y: float) -> tuple[float, float]:
+        """:meth:`_gimbal_for_leg` on floats (rot row-major flat): (roll, pitch)."""
+        lim = self._sin_foot_max
+        sx = _clip(s_x, -lim, lim)
+        sy = _clip(s_y, -lim, lim)
+        sz = -math.sqrt(max(1.0 - sx * sx - sy * sy, 0.0))
+        d0 = rot[0] * sx + rot[3] * sy + rot[6] * sz  # rotᵀ d_w
+        d1 = rot[1] * sx + rot[4] * sy + rot[7] * sz
+        d2 = rot[2] * sx + rot[5] * sy + rot[8] * sz
+        p_des = math.asin(_clip(-d0, -1.0, 1.0))
+        r_des = math.atan2(d1, -d2)
+        return r_des, p_des
 
     def _set_mode(self, mode: str, t: float) -> None:
         self.mode = mode

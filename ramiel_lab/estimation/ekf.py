@@ -150,25 +150,28 @@ class _MeasurementModel:
         return np.array(rows).reshape(24, 4)
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Returns (h (12,), H (12, 6)); both are internal buffers, overwritten next call."""
+        """Returns (h (12,), H (12, 6)); both are internal buffers, overwritten next call.
+
+        Every product needed is an entry of one Gram matrix per wire, G = TᵀT over the
+        xyz components of the eight quantities (with p − b in place of p): g² = G₀₀,
+        g·J_m = G₀,₁..₃, g·ġ = G₀₄, g·(u·∂w/∂q) = G₀,₅..₇, ∂p/∂q·w = G₄,₁..₃ — one batched
+        product instead of an einsum and two (issue 15: fewer small numpy calls)."""
         M = self.affine_maps(x)
         v = self._a_aug - float(x[2]) * self._ez_aug  # (n, 4)
         T = (v @ M.T).reshape(self.n, 3, 8)  # (wire, xyz, quantity)
-        d = T[:, :, 0] - self.b
-        g = np.sqrt(np.einsum("wi,wi->w", d, d))
-        u = d / g[:, None]
-        # u · [∂p/∂q (3), w, ∂w/∂q (3)]  →  J_m (3), ġ, u·∂w/∂q (3)
-        U = (u[:, None, :] @ T[:, :, 1:]).reshape(self.n, 7)
-        jac = U[:, 0:3]
-        gd = U[:, 3:4]
-        dpw = (T[:, None, :, 4] @ T[:, :, 1:4]).reshape(self.n, 3)  # ∂p/∂q_k · w
+        T[:, :, 0] -= self.b  # d = p − b
+        G = T.transpose(0, 2, 1) @ T  # (wire, quantity, quantity)
         n = self.n
         h, H = self.h, self.H
+        g = np.sqrt(G[:, 0, 0])
         h[:n] = g
+        gu = G[:, 0, 1:] / g[:, None]  # u · [∂p/∂q, w, ∂w/∂q]  (n, 7)
+        jac = gu[:, 0:3]
+        gd = gu[:, 3:4]
         h[n:] = gd[:, 0]
         H[:n, :3] = jac
         H[n:, 3:] = jac
-        H[n:, :3] = (dpw - jac * gd) / g[:, None] + U[:, 4:7]
+        H[n:, :3] = (G[:, 4, 1:4] - jac * gd) / g[:, None] + gu[:, 4:7]
         return h, H
 
 
@@ -222,6 +225,7 @@ class JointEKF:
         self._model = _MeasurementModel(kin)
         self._z = np.empty(2 * n)
         self._I6 = np.eye(6)
+        self._rhs = np.empty((6, 7))  # the update's right-hand side [P | P y]
         if impl == "filterpy":
             from filterpy.kalman import ExtendedKalmanFilter
 
@@ -313,19 +317,25 @@ class JointEKF:
         return self._step_fast(z, rdiag)
 
     def _step_fast(self, z: np.ndarray, rdiag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # predict
+        # predict (F = [[I, dt I], [0, I]]: x's q part moves by dt q̇)
         x = self.F @ self._x
         P = self.F @ self._P @ self._FT + self.Q
-        # update, information form for diagonal R:  P⁺ = (I + P HᵀR⁻¹H)⁻¹ P
+        # update, information form for diagonal R:  P⁺ = (I + P HᵀR⁻¹H)⁻¹ P, and
+        # x⁺ = x + P⁺ HᵀR⁻¹ (z − h) = x + (I + P HᵀR⁻¹H)⁻¹ P y: both from one solve with
+        # the right-hand side [P | P y]
         h, H = self._model(x)
         HtRi = H.T / rdiag  # (6, 12)
         A = self._I6 + P @ (HtRi @ H)
-        P = _solve(A, P)
+        rhs = self._rhs
+        rhs[:, :6] = P
+        rhs[:, 6] = P @ (HtRi @ (z - h))
+        sol = _solve(A, rhs)
         # a singular system comes back as NaN (numpy's gufunc; np.linalg.solve raises)
-        if not math.isfinite(P[0, 0]) and np.isfinite(A).all():
+        if not math.isfinite(sol[0, 0]) and np.isfinite(A).all():
             raise np.linalg.LinAlgError("JointEKF update: singular system (dgesv)")
+        P = sol[:, :6]
         P = 0.5 * (P + P.T)
-        x = x + P @ (HtRi @ (z - h))  # K = P⁺ Hᵀ R⁻¹
+        x = x + sol[:, 6]
         self._x = x
         self._P = P
         return x[:3].copy(), x[3:].copy()
