@@ -1,22 +1,23 @@
-"""The closed loop gives the same results before and after the speed work (issue 15).
+"""The closed loop keeps its behaviour through the speed work (issue 15).
 
-``tests/data/loop_summaries.json`` holds the summaries of five fixed-seed trials under
-``plant=ideal`` and ``plant=lab`` (continuous hop, high jump, stand) as main's code gave
-them before the loop was optimised (recorded with ``tests/data/make_loop_summaries.py``
-from commit 2845857: main with issue 16's hardening merged, which calibrates a
-``plant=lab`` trial on the lab plant itself and so changes the lab cases, and without the
-speed work; the first recording, from 76ec88b, differed from it only in those lab cases).
-The same trials must give the same status, status reason, hop count and tick count;
-every height, duration and last-tick estimate or truth within ``ABS_TOL`` (1e-4 m,
-1e-4 rad, 1e-4 s) and every tension within ``TENSION_ABS_TOL_N`` (0.01 N). The rewrites
-keep the arithmetic but not always its last bit (Python's ``math.tanh`` for numpy's, a dot
-product summed in another order), and a closed loop carries such differences along:
-measured after the plant/backend rewrite, ``plant=ideal`` reproduced the fixture bit for
-bit and ``plant=lab`` to ~1e-6 m and ~1e-5 N (re-measured on the final code: the
-same). The tolerances are far below anything a summary reports (heights in mm).
-(``trial=stand`` under ``plant=lab`` was dropped from the fixture: seeds 0 and 1 end
-exactly on the tilt limit, 0.250 rad > 0.25, so the last bit decides the tick the trial
-ends on.)
+``tests/data/loop_summaries.json`` holds the summaries of fixed-seed trials as main's code
+(dc8efdf, before this round's arithmetic changes; the five single cases are the values
+recorded from 2845857, unchanged since) gave them: five single cases under
+``plant=ideal`` and ``plant=lab`` (continuous hop, high jump, stand) and a seed set (four
+``plant=lab`` continuous hops of three hops). The same trials must show the same
+behaviour within the tolerances of ``tests/data/loop_tolerance.py`` (its docstring says
+what each is and why): status, reason and hop count exactly, ticks within ±10, heights
+within 0.1 mm, the seed set's outcomes and mean heights. Round-off is allowed to move a
+trajectory: any rewrite of the per-tick arithmetic changes last bits, and the closed loop
+carries them along (a leaner EKF, equal to 2e-13, once ended a trial one tick later).
+
+Why these tolerances (measured, ``tests/data/roundoff_spread.py``, stored in
+``tests/data/loop_roundoff.json``): the start state moved by ±1e-12 / 1e-11 m or rad moved
+heights by ≤ 4e-8 m and ticks by ≤ 3; a 1 % change of the feed-forward slide force moved
+every case's heights by ≥ 5.4e-4 m, and swapped roll/pitch torques made every hop trial
+fall. :func:`test_tolerances_accept_roundoff_and_reject_real_changes` checks the comparator
+against those stored runs (no simulation), so a loosened tolerance that would let a real
+change through fails here.
 """
 
 from __future__ import annotations
@@ -29,23 +30,52 @@ import pytest
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
-from make_loop_summaries import run_case  # noqa: E402
+from loop_tolerance import case_mismatches, seed_set_mismatches  # noqa: E402
+from make_loop_summaries import CASES, SEED_SET, run_case  # noqa: E402
 
-ABS_TOL = 1e-4  # m, rad, s
-TENSION_ABS_TOL_N = 1e-2
 EXPECTED: dict = json.loads((DATA / "loop_summaries.json").read_text())
+VARIANTS: dict = json.loads((DATA / "loop_roundoff.json").read_text())
+ROUNDOFF = ("z+1e-12", "z-1e-12", "z+1e-11", "roll+1e-12")
+REAL = ("kp_att+1%", "ff_force+1%", "swap_roll_pitch")
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_fixed_seed_summary_unchanged(name: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", [n for n, _ in CASES])
+def test_fixed_seed_behaviour_unchanged(name: str, tmp_path: Path) -> None:
     want = EXPECTED[name]
     got = run_case(want["overrides"], tmp_path)
-    for key, exp in want.items():
-        if key == "overrides":
-            continue
-        val = got[key]
-        if isinstance(exp, str) or exp is None or key in ("hop_count", "ticks"):
-            assert val == exp, f"{name}: {key} = {val!r}, before {exp!r}"
-        else:
-            tol = TENSION_ABS_TOL_N if "tension" in key else ABS_TOL
-            assert val == pytest.approx(exp, abs=tol), f"{name}: {key}"
+    bad = case_mismatches(want, got)
+    assert not bad, f"{name}: " + "; ".join(bad)
+
+
+def test_seed_set_behaviour_unchanged(tmp_path: Path) -> None:
+    names = [n for n, _ in SEED_SET]
+    got = [run_case(EXPECTED[n]["overrides"], tmp_path / n) for n in names]
+    bad = seed_set_mismatches([EXPECTED[n] for n in names], got)
+    assert not bad, "seed set: " + "; ".join(bad)
+
+
+def test_tolerances_accept_roundoff_and_reject_real_changes() -> None:
+    """Every stored round-off run passes the comparator; the stored real changes fail it
+    (the stand trial has no hop controller: they do not act on it), and in the seed set."""
+    caught: dict[str, list[str]] = {v: [] for v in REAL}
+    for name, _ in CASES:
+        runs = VARIANTS[name]
+        for v in ROUNDOFF:
+            assert not case_mismatches(EXPECTED[name], runs[v]), (name, v)
+        for v in REAL:
+            if v in runs and case_mismatches(EXPECTED[name], runs[v]):
+                caught[v].append(name)
+    hop_cases = [n for n, _ in CASES if n.startswith(("hop", "jump"))]
+    # the thrust change and the swapped torques: in every case; the 1 % attitude gain in
+    # the continuous hops (in the ideal high jump it moves the apex by 0.3 µm and the
+    # last tick's roll by 6e-4 rad: nothing a summary can tell from round-off)
+    assert caught["ff_force+1%"] == hop_cases
+    assert caught["swap_roll_pitch"] == hop_cases
+    assert caught["kp_att+1%"] == [n for n in hop_cases if n.startswith("hop")]
+    names = [n for n, _ in SEED_SET]
+    want = [EXPECTED[n] for n in names]
+    assert not seed_set_mismatches(want, [VARIANTS[n]["z+1e-12"] for n in names])
+    assert seed_set_mismatches(want, [VARIANTS[n]["ff_force+1%"] for n in names])
+    # each seed alone, too: the thrust change moves every one beyond the height tolerance
+    for n in names:
+        assert case_mismatches(EXPECTED[n], VARIANTS[n]["ff_force+1%"]), n

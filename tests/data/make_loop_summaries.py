@@ -2,9 +2,11 @@
 
 Run once from the code *before* a change that must not alter behaviour
 (``.venv/bin/python tests/data/make_loop_summaries.py``); tests/test_loop_regression.py
-then runs the same cases and compares. Each case is one trial with a fixed seed under
-``plant=ideal`` or ``plant=lab``; stored: the summary's deterministic columns and a few
-time-series fingerprints (the last tick's estimate and truth, the tick count).
+then runs the same cases and compares them within tests/data/loop_tolerance.py's
+tolerances (``CASES`` one by one, ``SEED_SET`` as a whole). Each case is one trial with a
+fixed seed under ``plant=ideal`` or ``plant=lab``; stored: the summary's deterministic
+columns and a few time-series fingerprints (the last tick's estimate and truth, the tick
+count).
 """
 
 from __future__ import annotations
@@ -27,6 +29,12 @@ CASES: list[tuple[str, list[str]]] = [
     # (stand under plant=lab ends on the tilt limit itself, 0.250 rad > 0.25 for seeds 0
     # and 1: the last bit of any arithmetic decides when; a poor regression case)
     ("stand_ideal_s1", ["trial=stand", "seed=1", "plant=ideal"]),
+]
+#: the seed set judged as a whole (tests/data/loop_tolerance.py: seed_set_mismatches):
+#: plant=lab, where round-off matters most, three hops each (one of them falls)
+SEED_SET: list[tuple[str, list[str]]] = [
+    (f"hop3_lab_s{s}", ["trial=continuous_hop", f"seed={s}", "plant=lab", "trial.hops=3"])
+    for s in (0, 1, 3, 5)
 ]
 #: summary columns that must not change (wall time, ids and paths do)
 NUMERIC = ["hop_count", "commanded_cog_height_m", "takeoff_cog_height_m",
@@ -62,7 +70,7 @@ def run_case(overrides: list[str], root: Path) -> dict[str, Any]:
 
 def main() -> int:
     res = {}
-    for name, ov in CASES:
+    for name, ov in CASES + SEED_SET:
         with tempfile.TemporaryDirectory() as tmp:
             res[name] = {"overrides": ov, **run_case(ov, Path(tmp))}
             print(name, res[name], flush=True)

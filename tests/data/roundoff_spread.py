@@ -12,8 +12,11 @@ of ``make_loop_summaries.CASES`` (and the extra seeds of ``EXTRA``) is run
   feed-forward slide force 1 % up, roll and pitch torque swapped.
 
 ``.venv/bin/python tests/data/roundoff_spread.py [OUT.json] [--cases a,b] [--variants x,y]``
-writes every run's summary values (``run_case``'s dict) per case and variant; the tolerance
-derivation in the test's docstring quotes the spreads it prints.
+writes every run's summary values (``run_case``'s dict) per case and variant (run it from
+the code *before* a change); ``… OUT.json --fixtures`` then writes the regression fixture
+``loop_summaries.json`` (the base runs) and ``loop_roundoff.json`` (the other variants:
+tests/test_loop_regression.py checks that loop_tolerance.py accepts every round-off one and
+rejects every real change).
 """
 
 from __future__ import annotations
@@ -30,15 +33,12 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
-from make_loop_summaries import CASES, run_case
+from make_loop_summaries import CASES, SEED_SET, run_case
 
-#: more seeds (plant=lab, where chaos matters most) for the statistical check
-EXTRA: list[tuple[str, list[str]]] = [
-    (f"hop3_lab_s{s}", ["trial=continuous_hop", f"seed={s}", "plant=lab", "trial.hops=3"])
-    for s in (0, 1, 3, 5)
-] + [
+#: more seeds for the statistical check (the fixture's seed set), and two under plant=ideal
+EXTRA: list[tuple[str, list[str]]] = SEED_SET + [
     (f"hop3_ideal_s{s}", ["trial=continuous_hop", f"seed={s}", "plant=ideal", "trial.hops=3"])
-    for s in (0, 1, 3, 5)
+    for s in (0, 1)
 ]
 
 #: variant -> (qpos field, offset) for the round-off perturbations
@@ -113,12 +113,34 @@ def run_variant(ov: list[str], variant: str) -> dict[str, Any]:
     raise SystemExit(f"unknown variant {variant!r}")
 
 
+def write_fixtures(res: dict[str, dict[str, Any]]) -> None:
+    """``loop_summaries.json`` (the base runs of CASES and SEED_SET: what the regression
+    test compares with) and ``loop_roundoff.json`` (every other variant of those cases:
+    what the comparator must accept or reject) from one measured ``res``."""
+    here = Path(__file__).parent
+    fixture, variants = {}, {}
+    for name, ov in CASES + SEED_SET:
+        runs = res[name]
+        fixture[name] = {"overrides": ov, **runs["base"]}
+        variants[name] = {v: r for v, r in runs.items() if v != "base"}
+    (here / "loop_summaries.json").write_text(json.dumps(fixture, indent=1, sort_keys=True)
+                                              + "\n")
+    (here / "loop_roundoff.json").write_text(json.dumps(variants, indent=1, sort_keys=True)
+                                             + "\n")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("out", nargs="?", default="roundoff_spread.json")
     ap.add_argument("--cases", default="")
     ap.add_argument("--variants", default="")
+    ap.add_argument("--fixtures", action="store_true",
+                    help="only write tests/data/loop_summaries.json and loop_roundoff.json "
+                         "from OUT (measured before)")
     a = ap.parse_args()
+    if a.fixtures:
+        write_fixtures(json.loads(Path(a.out).read_text()))
+        return 0
     cases = dict(CASES + EXTRA)
     names = a.cases.split(",") if a.cases else list(cases)
     variants = (a.variants.split(",") if a.variants
