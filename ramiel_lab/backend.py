@@ -68,10 +68,16 @@ class AppliedCommand:
     clipped: np.ndarray  # (6,) bool: the request was limited (current or torque-speed)
 
 
-@dataclass(frozen=True)
+@dataclass
 class SimTruth:
     """Simulator ground truth. For logging and judging results only: controllers,
-    estimators and fault detectors never read it (a reading without it runs the same)."""
+    estimators and fault detectors never read it (a reading without it runs the same).
+
+    Not frozen (nor :class:`SensorReading`): one of each is built every control tick, and
+    a frozen dataclass's ``__init__`` (``object.__setattr__`` per field) cost 3.6–6.8 µs
+    against 1.0 µs for these 13 fields (issue 15). Nothing assigns to either after it is
+    built (their arrays were always mutable; ``dataclasses.replace`` makes changed copies,
+    as the truth-free tests do): treat them as values."""
 
     q: np.ndarray  # (3,) roll, pitch [rad], slide [m]
     qd: np.ndarray  # (3,)
@@ -89,7 +95,7 @@ class SimTruth:
     motor_side_tension_n: np.ndarray | None = None  # (6,) wire force at the spool (friction)
 
 
-@dataclass(frozen=True)
+@dataclass
 class SensorReading:
     """Everything the robot's own sensors give at one control tick, and nothing else.
 

@@ -122,6 +122,7 @@ class MujocoBackend(Backend):
         self._cmd_current = np.zeros(N_WIRES)
         self._applied_current = np.zeros(N_WIRES)
         self._snapped = np.zeros(N_WIRES, bool)
+        self._any_snapped = False
         self._faults: list[str] = []
         self._plant_events: list[str] = []
         self._jig = False
@@ -181,6 +182,7 @@ class MujocoBackend(Backend):
         d.eq_active[:] = 0
         m.tendon_limited[ix.tendon] = 1  # reconnect cut/snapped wires
         self._snapped[:] = False
+        self._any_snapped = False  # (the truth's per-tick tuple is () until one snaps)
         self._faults = []
         self._plant_events = []
         self._jig = False
@@ -412,6 +414,7 @@ class MujocoBackend(Backend):
         self._require_model()
         if not self._snapped[i]:
             self._snapped[i] = True
+            self._any_snapped = True
             self.model.tendon_limited[self.idx.tendon[i]] = 0
             self._plant_events.append(f"wire {i} {reason}")
 
@@ -628,7 +631,8 @@ class MujocoBackend(Backend):
             wire_path_m=d.ten_length[self._ten_ix] - ix.d0_m - s,
             winding_m=s,
             body_contact=body,
-            snapped=tuple(i for i, cut in enumerate(self._snapped.tolist()) if cut),
+            snapped=(tuple(i for i, cut in enumerate(self._snapped.tolist()) if cut)
+                     if self._any_snapped else ()),
             **self._plant_truth(),
         )
 

@@ -126,26 +126,20 @@ class SensorModel:
     # ---- per tick -----------------------------------------------------------------
     def encoders(self, winding_m: np.ndarray, winding_speed_mps: np.ndarray,
                  offset_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # on Python floats (six-element numpy calls cost more than their arithmetic);
-        # round() is round-half-even, as np.rint; the rng draws are the same arrays
         c, rng = self.cfg, self.rng
-        enc = [w + o for w, o in zip(np.asarray(winding_m, float).tolist(),
-                                     np.asarray(offset_m, float).tolist(), strict=True)]
+        enc = np.asarray(winding_m, float) + offset_m
         if c.encoder_quantise:
             res = self.encoder_resolution_m
-            enc = [round(e / res) * res for e in enc]
+            enc = np.rint(enc / res) * res  # = np.round(., 0), without its wrapper
         if c.encoder_noise_m > 0:
-            enc = [e + n for e, n in zip(enc, rng.normal(0.0, c.encoder_noise_m, N_WIRES)
-                                         .tolist(), strict=True)]
+            enc = enc + rng.normal(0.0, c.encoder_noise_m, N_WIRES)
+        speed = np.asarray(winding_speed_mps, float).copy()
         if c.encoder_speed_noise_mps > 0:
-            speed = np.asarray(winding_speed_mps, float) \
-                + rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
-        else:
-            speed = np.array(winding_speed_mps, float)
-        return np.array(enc), speed
+            speed = speed + rng.normal(0.0, c.encoder_speed_noise_mps, N_WIRES)
+        return enc, speed
 
     def currents(self, applied_a: np.ndarray) -> np.ndarray:
-        if self.cfg.current_noise_a > 0:
+        if self.cfg.current_noise_a > 0:  # (a new array either way: no copy first)
             return np.asarray(applied_a, float) \
                 + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
         return np.array(applied_a, float)
@@ -155,9 +149,9 @@ class SensorModel:
         """The latest IMU sample at ``t_s`` (a new one when its period has passed)."""
         if self._imu is None or t_s >= self._imu_next_t - 1e-9:
             c, rng = self.cfg, self.rng
-            # (true + bias) + noise, in numpy's order; one array op each, the draws as before
-            acc = (acc_true + self.acc_bias) + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
-            gyro = (gyro_true + self.gyro_bias) \
+            acc = np.asarray(acc_true, float) + self.acc_bias \
+                + rng.normal(0.0, c.imu_acc_noise_std_mps2, 3)
+            gyro = np.asarray(gyro_true, float) + self.gyro_bias \
                 + rng.normal(0.0, c.imu_gyro_noise_std_radps, 3)
             self._imu = (acc, gyro)
             self._imu_next_t = max(self._imu_next_t + self._imu_period_s, t_s + 1e-9)
