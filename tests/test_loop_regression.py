@@ -30,7 +30,7 @@ import pytest
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
-from loop_tolerance import case_mismatches, seed_set_mismatches  # noqa: E402
+from loop_tolerance import HEIGHTS, case_mismatches, seed_set_mismatches  # noqa: E402
 from make_loop_summaries import CASES, SEED_SET, run_case  # noqa: E402
 
 EXPECTED: dict = json.loads((DATA / "loop_summaries.json").read_text())
@@ -72,6 +72,11 @@ def test_tolerances_accept_roundoff_and_reject_real_changes() -> None:
     assert caught["ff_force+1%"] == hop_cases
     assert caught["swap_roll_pitch"] == hop_cases
     assert caught["kp_att+1%"] == [n for n in hop_cases if n.startswith("hop")]
+    # the heights alone see the thrust change, in every hop case and every seed: the
+    # height tolerance is what stands between a 1 % thrust change and a pass
+    for name in hop_cases + [n for n, _ in SEED_SET]:
+        bad = case_mismatches(EXPECTED[name], VARIANTS[name]["ff_force+1%"])
+        assert any(m.startswith(HEIGHTS) for m in bad), (name, bad)
     names = [n for n, _ in SEED_SET]
     want = [EXPECTED[n] for n in names]
     assert not seed_set_mismatches(want, [VARIANTS[n]["z+1e-12"] for n in names])
