@@ -139,10 +139,10 @@ class SensorModel:
         return enc, speed
 
     def currents(self, applied_a: np.ndarray) -> np.ndarray:
-        cur = np.asarray(applied_a, float).copy()
-        if self.cfg.current_noise_a > 0:
-            cur = cur + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
-        return cur
+        if self.cfg.current_noise_a > 0:  # (a new array either way: no copy first)
+            return np.asarray(applied_a, float) \
+                + self.rng.normal(0.0, self.cfg.current_noise_a, N_WIRES)
+        return np.array(applied_a, float)
 
     def imu(self, t_s: float, acc_true: np.ndarray,
             gyro_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,17 +157,24 @@ class SensorModel:
             self._imu_next_t = max(self._imu_next_t + self._imu_period_s, t_s + 1e-9)
         return self._imu
 
-    def t265(self, t_s: float, pos_m: np.ndarray, quat: np.ndarray,
-             vel_mps: np.ndarray) -> T265Sample:
+    def t265_due(self, t_s: float) -> bool:
+        """Whether :meth:`t265` at ``t_s`` takes a new sample (needs the true state then)."""
+        return t_s >= self._t265_next_t - 1e-9
+
+    def t265(self, t_s: float, pos_m: np.ndarray | None, quat: np.ndarray | None,
+             vel_mps: np.ndarray | None) -> T265Sample:
         """The T265 sample delivered by ``t_s``: one is taken every period (of the true
         world state ``pos_m``, ``quat``, ``vel_mps`` then, reported in the odometry frame)
-        and arrives ``t265_latency_s`` later."""
+        and arrives ``t265_latency_s`` later. The true state may be None when no sample
+        is due (:meth:`t265_due`): the caller need not compute it."""
         c, rng = self.cfg, self.rng
         while t_s >= self._t265_next_t - 1e-9:
             # the drift walks between samples; its mean rate is the velocity bias
             step = self._t265_period_s
             self._drift_m = (self._drift_m + self.vel_bias * step
                              + rng.normal(0.0, c.t265_pos_drift_mps_per_sqrt_s * np.sqrt(step), 3))
+            if pos_m is None or quat is None or vel_mps is None:
+                raise ValueError("SensorModel.t265: a sample is due, the true state is needed")
             r0 = self._yaw0_rot
             self._t265_queue.append(T265Sample(
                 t_s,
