@@ -21,17 +21,61 @@ See ``docs/events.md``.
 Per hop: ``takeoff_cog_height_m`` (CoG height at lift-off), ``apex_cog_height_m`` (max CoG
 height before the next touchdown), ``cog_jump_height_m`` = apex − take-off (the paper's
 definition). Hop count = number of lift-offs (the paper: times the leg left the ground).
+
+Every function takes a time series and events either as pandas DataFrames (analysis,
+``recover``, the tests) or as column mappings (``{name: numpy array}``: what a single
+run passes, so that a run never imports pandas, issue 15), and returns events of the
+kind it was given (:func:`detect_hops`: a DataFrame for a DataFrame, else a
+``dict`` of numpy columns) with the same values.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Literal, TypeAlias
 
 import numpy as np
-import pandas as pd
 
 # one definition of the events.parquet contract
 from .results.contract import EVENT_COLUMNS, EVENT_TRUTH_COLUMNS
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+#: a table: a DataFrame, or equal-length columns by name (numpy arrays), in order
+Table: TypeAlias = "pd.DataFrame | Mapping[str, Any]"
+
+
+def column(tab: Table, name: str, dtype: Any = float) -> np.ndarray:
+    """Column ``name`` of ``tab`` as a numpy array of ``dtype`` (a DataFrame's through
+    ``Series.to_numpy``, as before)."""
+    x = tab[name]
+    return x.to_numpy(dtype=dtype) if hasattr(x, "to_numpy") else np.asarray(x, dtype)
+
+
+def n_rows(tab: Table) -> int:
+    """Rows of ``tab`` (a column mapping's: its first column's length)."""
+    if isinstance(tab, Mapping):
+        return len(next(iter(tab.values()))) if tab else 0
+    return len(tab)
+
+
+def _copy(tab: Table) -> Any:
+    """A copy to add columns to: a DataFrame's ``copy()``, a mapping as a new dict."""
+    return dict(tab) if isinstance(tab, Mapping) else tab.copy()
+
+
+def _names(tab: Table) -> list[str]:
+    return list(tab.keys()) if isinstance(tab, Mapping) else list(tab.columns)
+
+
+def _events_like(ts: Table, cols: dict[str, np.ndarray]) -> Any:
+    """``cols`` as the events of ``ts``' kind: a DataFrame for a DataFrame."""
+    if isinstance(ts, Mapping):
+        return cols
+    import pandas as pd
+
+    return pd.DataFrame(cols)
 
 
 def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
@@ -57,21 +101,27 @@ def _debounce(on_ground: np.ndarray, t: np.ndarray, min_flight_s: float,
     return np.array(g, bool)
 
 
-def ground_signal(ts: pd.DataFrame, source: Literal["contact", "detector"]) -> np.ndarray:
+def phases(ts: Table) -> np.ndarray:
+    """The ``phase`` column as an array of str (a DataFrame's through ``astype(str)``)."""
+    x = ts["phase"]
+    return x.astype(str).to_numpy() if hasattr(x, "to_numpy") else np.asarray(x).astype(str)
+
+
+def ground_signal(ts: Table, source: Literal["contact", "detector"]) -> np.ndarray:
     if source == "contact":
         if "foot_contact" not in ts:
             raise ValueError("no foot_contact column (only simulated trials log contact truth)")
-        return ts["foot_contact"].to_numpy(dtype=bool)
+        return column(ts, "foot_contact", bool)
     if source == "detector":
         if "phase" not in ts:
             raise ValueError("no phase column")
-        return ~(ts["phase"].astype(str).to_numpy() == "flight")
+        return ~(phases(ts) == "flight")
     raise ValueError(f"unknown event source {source!r}; valid: contact, detector")
 
 
-def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "contact", *,
+def detect_hops(ts: Table, source: Literal["contact", "detector"] = "contact", *,
                 min_flight_s: float = 0.03, min_stance_s: float = 0.02,
-                min_jump_m: float = 0.01, cog: str = "cog") -> pd.DataFrame:
+                min_jump_m: float = 0.01, cog: str = "cog") -> Any:
     """A row per lift-off (EVENT_COLUMNS). ``touchdown_t`` is NaN if the log ends in the air.
     Heights from the column ``{cog}_z``: ``cog`` (the robot's own sensors, every backend)
     or ``cog_true`` (simulation truth).
@@ -79,15 +129,15 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
     A "flight" whose CoG jump height is known and below ``min_jump_m`` is no hop (the
     foot lifted off the floor by the wire pretension while the robot is seated) and is
     dropped; with an unknown CoG (NaN) every flight counts."""
-    if len(ts) == 0:
-        return pd.DataFrame({c: pd.Series(dtype="int64" if c == "hop" else "float64")
-                             for c in EVENT_COLUMNS})
-    t = ts["t"].to_numpy(dtype=float)
+    if n_rows(ts) == 0:
+        return _events_like(ts, {c: np.zeros(0, np.int64 if c == "hop" else np.float64)
+                                 for c in EVENT_COLUMNS})
+    t = column(ts, "t")
     zc = f"{cog}_z"
-    z = ts[zc].to_numpy(dtype=float) if zc in ts else np.full(len(t), np.nan)
+    z = column(ts, zc) if zc in ts else np.full(len(t), np.nan)
     g = _debounce(ground_signal(ts, source), t, min_flight_s, min_stance_s)
     lift = np.flatnonzero(g[:-1] & ~g[1:]) + 1  # first airborne sample
-    rows: list[dict[str, Any]] = []
+    rows: list[tuple[int, float, float, float, float, float]] = []
     for i in lift:
         td = np.flatnonzero(g[i:])
         j = i + int(td[0]) if len(td) else len(g)
@@ -96,12 +146,11 @@ def detect_hops(ts: pd.DataFrame, source: Literal["contact", "detector"] = "cont
         take = float(z[i - 1])
         if np.isfinite(apex) and np.isfinite(take) and apex - take < min_jump_m:
             continue
-        rows.append({"hop": len(rows) + 1, "liftoff_t": float(t[i]),
-                     "touchdown_t": float(t[j]) if j < len(t) else float("nan"),
-                     "takeoff_cog_height_m": take, "apex_cog_height_m": apex,
-                     "cog_jump_height_m": apex - take})
-    df = pd.DataFrame(rows, columns=EVENT_COLUMNS)
-    return df.astype({"hop": "int64"} | {c: "float64" for c in EVENT_COLUMNS[1:]})
+        rows.append((len(rows) + 1, float(t[i]),
+                     float(t[j]) if j < len(t) else float("nan"), take, apex, apex - take))
+    cols = list(zip(*rows, strict=True)) if rows else [()] * len(EVENT_COLUMNS)
+    return _events_like(ts, {c: np.asarray(x, np.int64 if c == "hop" else np.float64)
+                             for c, x in zip(EVENT_COLUMNS, cols, strict=True)})
 
 
 def true_name(column: str) -> str:
@@ -113,17 +162,17 @@ def true_name(column: str) -> str:
 HEIGHT_COLUMNS = ("takeoff_cog_height_m", "apex_cog_height_m", "cog_jump_height_m")
 
 
-def heights_from(ts: pd.DataFrame, events: pd.DataFrame, cog: str) -> pd.DataFrame:
+def heights_from(ts: Table, events: Table, cog: str) -> Any:
     """The heights of the same hops (``events``' lift-offs and touchdowns) from another
     CoG column, ``{cog}_z``: take-off = the last sample before lift-off, apex = the
     highest one until touchdown (as :func:`detect_hops` does)."""
-    out = events.copy()
-    t = ts["t"].to_numpy(float)
+    out = _copy(events)
+    t = column(ts, "t")
     zc = f"{cog}_z"
-    z = ts[zc].to_numpy(float) if zc in ts else np.full(len(t), np.nan)
+    z = column(ts, zc) if zc in ts else np.full(len(t), np.nan)
     take, apex = [], []
-    for lo, td in zip(events["liftoff_t"].to_numpy(float),
-                      events["touchdown_t"].to_numpy(float), strict=True):
+    for lo, td in zip(column(events, "liftoff_t"), column(events, "touchdown_t"),
+                      strict=True):
         i = int(np.searchsorted(t, lo))
         j = int(np.searchsorted(t, td)) if np.isfinite(td) else len(t)
         seg = z[i:j]
@@ -135,38 +184,40 @@ def heights_from(ts: pd.DataFrame, events: pd.DataFrame, cog: str) -> pd.DataFra
     return out
 
 
-def with_true_heights(events: pd.DataFrame, true_events: pd.DataFrame) -> pd.DataFrame:
+def with_true_heights(events: Table, true_events: Table) -> Any:
     """``events`` with ``true_events``' heights of the same hops beside its own
     (``…_true_m``, :func:`true_name`)."""
-    out = events.copy()
+    out = _copy(events)
     for c in HEIGHT_COLUMNS:
-        out[true_name(c)] = true_events[c].to_numpy(float)
+        out[true_name(c)] = column(true_events, c)
     return out
 
 
-def hop_summary(events: pd.DataFrame) -> dict:
-    """Summary columns: hop count and the best hop's heights (highest CoG jump); with the
-    truth's heights beside them (``…_true_m``) if ``events`` has them."""
-    out: dict[str, Any] = {"hop_count": len(events), "takeoff_cog_height_m": None,
+def hop_summary(events: Table) -> dict:
+    """Summary columns: hop count and the best hop's heights (highest CoG jump: the
+    first such row, as ``idxmax``); with the truth's heights beside them (``…_true_m``)
+    if ``events`` has them."""
+    out: dict[str, Any] = {"hop_count": n_rows(events), "takeoff_cog_height_m": None,
            "apex_cog_height_m": None, "cog_jump_height_m": None}
-    ok = events.dropna(subset=["cog_jump_height_m"])
-    if len(ok):
-        best = ok.loc[ok["cog_jump_height_m"].idxmax()]
-        out.update(takeoff_cog_height_m=float(best["takeoff_cog_height_m"]),
-                   apex_cog_height_m=float(best["apex_cog_height_m"]),
-                   cog_jump_height_m=float(best["cog_jump_height_m"]))
+    jump = column(events, "cog_jump_height_m")
+    ok = ~np.isnan(jump)
+    best = int(np.flatnonzero(ok)[np.argmax(jump[ok])]) if ok.any() else -1
+    if best >= 0:
+        out.update(takeoff_cog_height_m=float(column(events, "takeoff_cog_height_m")[best]),
+                   apex_cog_height_m=float(column(events, "apex_cog_height_m")[best]),
+                   cog_jump_height_m=float(jump[best]))
     if true_name("cog_jump_height_m") in events:
         for c in HEIGHT_COLUMNS:
-            out[true_name(c)] = float(best[true_name(c)]) if len(ok) else None
+            out[true_name(c)] = float(column(events, true_name(c))[best]) if best >= 0 \
+                else None
     return out
 
 
-def match_events(truth: pd.DataFrame, detected: pd.DataFrame,
-                 max_lag_s: float = 0.1) -> np.ndarray:
+def match_events(truth: Table, detected: Table, max_lag_s: float = 0.1) -> np.ndarray:
     """For each detected hop the index of its truth hop (nearest lift-off within
     ``max_lag_s``, each truth hop used once, in the truth's order), -1 if none."""
-    lt = truth["liftoff_t"].to_numpy(float)
-    ld = detected["liftoff_t"].to_numpy(float)
+    lt = column(truth, "liftoff_t")
+    ld = column(detected, "liftoff_t")
     match = np.full(len(ld), -1, int)
     for i, t in enumerate(lt):
         if len(ld) == 0:
@@ -179,8 +230,7 @@ def match_events(truth: pd.DataFrame, detected: pd.DataFrame,
     return match
 
 
-def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
-                   max_lag_s: float = 0.1) -> dict:
+def compare_events(truth: Table, detected: Table, max_lag_s: float = 0.1) -> dict:
     """Match detected hops to truth hops (:func:`match_events`).
 
     Returns ``matched`` (count), ``missed`` (truth hops without a detection), ``spurious``
@@ -190,48 +240,46 @@ def compare_events(truth: pd.DataFrame, detected: pd.DataFrame,
     match = match_events(truth, detected, max_lag_s)
     j = np.flatnonzero(match >= 0)
     i = match[j]
-    lag_lo = detected["liftoff_t"].to_numpy(float)[j] - truth["liftoff_t"].to_numpy(float)[i]
-    lag_td = (detected["touchdown_t"].to_numpy(float)[j]
-              - truth["touchdown_t"].to_numpy(float)[i])
+    lag_lo = column(detected, "liftoff_t")[j] - column(truth, "liftoff_t")[i]
+    lag_td = column(detected, "touchdown_t")[j] - column(truth, "touchdown_t")[i]
     lag_td = lag_td[np.isfinite(lag_td)]
 
     def _ms(x: np.ndarray, f: Any) -> float:
         return float(f(x) * 1e3) if len(x) else float("nan")
 
-    return {"matched": len(j), "missed": int(len(truth) - len(j)),
-            "spurious": int(len(detected) - len(j)),
+    return {"matched": len(j), "missed": int(n_rows(truth) - len(j)),
+            "spurious": int(n_rows(detected) - len(j)),
             "liftoff_lag_ms": _ms(lag_lo, np.mean), "touchdown_lag_ms": _ms(lag_td, np.mean),
             "liftoff_lag_max_ms": _ms(np.abs(lag_lo), np.max),
             "touchdown_lag_max_ms": _ms(np.abs(lag_td), np.max)}
 
 
-def with_truth_events(events: pd.DataFrame, true_events: pd.DataFrame,
-                      max_lag_s: float = 0.1) -> pd.DataFrame:
+def with_truth_events(events: Table, true_events: Table, max_lag_s: float = 0.1) -> Any:
     """``events`` (the robot's) with the truth's hop beside each: its contact-timed
     lift-off and touchdown and its heights (``EVENT_TRUTH_COLUMNS`` of the results
     contract), matched by :func:`match_events`; NaN where the truth has no such hop."""
-    out = events.copy()
+    out = _copy(events)
     match = match_events(true_events, events, max_lag_s)
     ok = match >= 0
     idx = np.where(ok, match, 0)
     for c in ("liftoff_t", "touchdown_t", *HEIGHT_COLUMNS):
-        src = true_events[c].to_numpy(float)
-        vals = src[idx] if len(src) else np.full(len(out), np.nan)
+        src = column(true_events, c)
+        vals = src[idx] if len(src) else np.full(n_rows(events), np.nan)
         name = c + "_true" if c.endswith("_t") else true_name(c)
         out[name] = np.where(ok, vals, np.nan)
-    assert tuple(out.columns[len(events.columns):]) == EVENT_TRUTH_COLUMNS
+    assert tuple(_names(out)[len(_names(events)):]) == EVENT_TRUTH_COLUMNS
     return out
 
 
-def drift_m(ts: pd.DataFrame, cog: str = "cog") -> float:
+def drift_m(ts: Table, cog: str = "cog") -> float:
     """Largest horizontal distance of the CoG (``{cog}_x``, ``{cog}_y``: ``cog`` from the
     robot's sensors, ``cog_true`` the simulation's truth) from where it was at the first
     row. NaN if unknown."""
     cx, cy = f"{cog}_x", f"{cog}_y"
-    if cx not in ts or cy not in ts or len(ts) == 0:
+    if cx not in ts or cy not in ts or n_rows(ts) == 0:
         return float("nan")
-    x = ts[cx].to_numpy(float)
-    y = ts[cy].to_numpy(float)
+    x = column(ts, cx)
+    y = column(ts, cy)
     ok = np.isfinite(x) & np.isfinite(y)
     if not ok.any():
         return float("nan")

@@ -38,7 +38,7 @@ from .errors import (
 from .kinematics import WireKinematics
 from .registry import load_backend, load_trial
 from .robot import robot_params
-from .trial import TrialContext, TrialOutcome, TrialTimeout
+from .trial import Trial, TrialContext, TrialOutcome, TrialTimeout
 from .validation import validate_config
 
 log = logging.getLogger("ramiel_lab")
@@ -522,15 +522,26 @@ def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,
     """The trial's metrics and events (or None) from what was logged (a stopped trial
     keeps its hops so far); both from one detection, so they agree."""
     from .results import DiskFullError, read_timeseries
-    from .results.readers import call_summarizer
+    from .results.readers import call_summarizer, read_timeseries_columns
 
+    summarize = trial_summarizer(trial_cls)
+    if getattr(summarize, "__func__", None) is Trial.summarize.__func__:
+        return {}, None  # the base's: no fields (nothing to read; no pandas, issue 15)
     try:
         with contextlib.suppress(DiskFullError):  # the rows on disk are summarised
             rec.flush()
-        ts = read_timeseries(run_dir)  # our own live folder: the flushed rows, read-only
-        if not len(ts):
-            return {}, None
-        out, events = call_summarizer(trial_summarizer(trial_cls), ts, prov)
+        # our own live folder: the flushed rows, read-only; as numpy columns for a trial
+        # that summarises those (the hop trials: a run imports no pandas, issue 15)
+        ts: Any
+        if getattr(trial_cls, "summarizes_columns", False):
+            ts = read_timeseries_columns(run_dir)
+            if not ts or not len(next(iter(ts.values()))):
+                return {}, None
+        else:
+            ts = read_timeseries(run_dir)
+            if not len(ts):
+                return {}, None
+        out, events = call_summarizer(summarize, ts, prov)
     except Exception as e:  # noqa: BLE001 - metrics are a bonus; the record is not
         log.warning("could not summarise the partial time series: %s", e)
         return {}, None

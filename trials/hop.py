@@ -42,10 +42,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ramiel_lab import events as ev
 from ramiel_lab import validation as v
@@ -59,6 +58,9 @@ from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome, TrialTimeout
 
 from .falls import TruthFalls
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass
@@ -121,6 +123,9 @@ class _HopTrial(ClosedLoopTrial):
     _foot_height: FootHeight | None = None
 
     supports_viewer = True
+    #: :meth:`summarize_events` takes numpy columns (the runner's partial summary reads
+    #: them so, without pandas); DataFrames too (recover, analysis)
+    summarizes_columns = True
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -323,17 +328,21 @@ class _HopTrial(ClosedLoopTrial):
     def _extra_summary(self) -> dict[str, Any]:
         return {}
 
-    def _timeseries(self) -> pd.DataFrame:
+    def _timeseries(self) -> dict[str, np.ndarray]:
+        """The in-memory copy as columns (numpy arrays; what ``pd.DataFrame`` of the same
+        lists holds: a run imports no pandas, issue 15)."""
         rows = self._mem_rows
-        mem = dict(zip(_MEM_KEYS, map(list, zip(*rows, strict=True)), strict=True)) \
-            if rows else {}
+        mem: dict[str, Any] = dict(zip(_MEM_KEYS, map(list, zip(*rows, strict=True)),
+                                       strict=True)) if rows else {}
         if mem and all(x is None for x in mem["foot_contact"]):
             del mem["foot_contact"]  # hardware: no truth
             for k in _MEM_COG[3:]:
                 del mem[k]
-        ts = pd.DataFrame(mem)
-        ts["commanded_cog_height_m"] = self.extra_columns.get("commanded_cog_height_m",
-                                                               float("nan"))
+        ts = {k: np.asarray(x, dtype=object if k == "phase" or any(v is None for v in x)
+                            else None) for k, x in mem.items()}
+        n = len(rows) if rows else 0
+        ts["commanded_cog_height_m"] = np.full(
+            n, self.extra_columns.get("commanded_cog_height_m", float("nan")), float)
         return ts
 
     @classmethod
@@ -342,7 +351,7 @@ class _HopTrial(ClosedLoopTrial):
 
     @classmethod
     def summarize_events(cls, timeseries: Any,
-                         provenance: Mapping[str, Any]) -> tuple[dict[str, Any], pd.DataFrame]:
+                         provenance: Mapping[str, Any]) -> tuple[dict[str, Any], Any]:
         """:meth:`summarize` and the events its metrics come from (one detection), for the
         endings the trial does not summarise itself: Ctrl-C/SIGTERM, time limit, fault,
         crash (the runner) and kill -9 (``ramiel-lab recover``)."""
@@ -355,7 +364,7 @@ class _HopTrial(ClosedLoopTrial):
 HOPPING_PHASES = ("push", "stance", "flight")
 
 
-def hopping_liftoffs(ts: pd.DataFrame, events: pd.DataFrame) -> pd.DataFrame:
+def hopping_liftoffs(ts: ev.Table, events: Any) -> Any:
     """``events`` without the foot lift-offs that happen while the controller is not
     hopping (phase at the lift-off sample not in :data:`HOPPING_PHASES`), renumbered.
 
@@ -363,20 +372,23 @@ def hopping_liftoffs(ts: pd.DataFrame, events: pd.DataFrame) -> pd.DataFrame:
     landing (``land``) a robot that tips over on its landing legs lifts the foot for
     > ``min_flight_s`` and its true CoG rises > ``min_jump_m`` (2 cm measured) as it
     rolls over a landing leg, which the contact-truth event detection counted as a hop."""
-    if "phase" not in ts or len(events) == 0:
+    if "phase" not in ts or ev.n_rows(events) == 0:
         return events
-    t = ts["t"].to_numpy(float)
-    phase = ts["phase"].astype(str).to_numpy()
-    idx = np.clip(np.searchsorted(t, events["liftoff_t"].to_numpy(float)), 0, len(t) - 1)
+    t = ev.column(ts, "t")
+    phase = ev.phases(ts)
+    idx = np.clip(np.searchsorted(t, ev.column(events, "liftoff_t")), 0, len(t) - 1)
     keep = np.isin(phase[idx], HOPPING_PHASES)
     if keep.all():
         return events
-    out = events[keep].reset_index(drop=True)
-    out["hop"] = np.arange(1, len(out) + 1, dtype="int64")
+    if isinstance(events, Mapping):  # a run's columns
+        out = {c: np.asarray(x)[keep] for c, x in events.items()}
+    else:
+        out = events[keep].reset_index(drop=True)
+    out["hop"] = np.arange(1, int(keep.sum()) + 1, dtype="int64")
     return out
 
 
-def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
+def summarize_hops(ts: ev.Table) -> tuple[dict[str, Any], Any]:
     """Summary fields and the events table from a (possibly partial) time series.
 
     Every backend the same (what the robot measures): the hops are the controller's phase
@@ -388,8 +400,11 @@ def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
     (``liftoff_t_true``, ``touchdown_t_true``, ``…_true_m``; summary ``hop_count_true``,
     ``drift_true_m``), and the summary reports the difference: ``liftoff_error_ms`` and
     ``touchdown_error_ms`` (mean of the robot's instant − the contact's; ``…_max_ms`` the
-    largest absolute one)."""
-    has_truth = "foot_contact" in ts and ts["foot_contact"].notna().any()
+    largest absolute one).
+
+    ``ts``: a DataFrame (events as a DataFrame) or a column mapping (a run's in-memory
+    copy, :meth:`_HopTrial._timeseries`: events as numpy columns, no pandas)."""
+    has_truth = "foot_contact" in ts and _any_known(ts["foot_contact"])
     det = ev.detect_hops(ts, "detector")
     events = ev.heights_from(ts, refine_events(ts, det), "cog")
     if has_truth:
@@ -409,12 +424,24 @@ def summarize_hops(ts: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
         raw = ev.compare_events(true_ev, det)  # the controller's own phase, unrefined
         out["detector_liftoff_lag_ms"] = raw["liftoff_lag_ms"]
         out["detector_touchdown_lag_ms"] = raw["touchdown_lag_ms"]
-    cmd = ts["commanded_cog_height_m"].dropna() if "commanded_cog_height_m" in ts else []
-    out["commanded_cog_height_m"] = float(cmd.iloc[-1]) if len(cmd) else None
+    cmd = ev.column(ts, "commanded_cog_height_m") if "commanded_cog_height_m" in ts \
+        else np.zeros(0)
+    cmd = cmd[~np.isnan(cmd)]
+    out["commanded_cog_height_m"] = float(cmd[-1]) if len(cmd) else None
     out["drift_m"] = ev.drift_m(ts)
     if has_truth and "cog_true_x" in ts:
         out["drift_true_m"] = ev.drift_m(ts, cog="cog_true")
     return out, events
+
+
+def _any_known(x: Any) -> bool:
+    """A column has a value that is not missing (None/NaN/NA), as ``notna().any()``."""
+    if hasattr(x, "notna"):
+        return bool(x.notna().any())
+    a = np.asarray(x)
+    if a.dtype != object:
+        return bool((~np.isnan(a)).any()) if a.dtype.kind == "f" else len(a) > 0
+    return any(v is not None and v == v for v in a.tolist())
 
 
 class HighJumpTrial(_HopTrial):

@@ -21,10 +21,10 @@ instant stays. docs/events.md has the measured errors against the simulator's co
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 __all__ = ["FOOT_HEIGHT_COLUMN", "FootHeight", "foot_height_m", "refine_events"]
 
@@ -74,8 +74,8 @@ def foot_height_m(cog: Any, foot_z_leg_m: float, cog_z_m: float, q: Any, quat: A
                              + (1 - 2 * (x * x + y * y)) * dz)
 
 
-def refine_events(ts: pd.DataFrame, events: pd.DataFrame, *, rise_m: float = 0.005,
-                  search_s: float = 0.03, ground_window_s: float = 0.05) -> pd.DataFrame:
+def refine_events(ts: Any, events: Any, *, rise_m: float = 0.005, search_s: float = 0.03,
+                  ground_window_s: float = 0.05) -> Any:
     """``events`` (the controller's lift-offs and touchdowns, :func:`ramiel_lab.events.
     detect_hops` with ``source="detector"``) with each instant moved to where the foot
     height (column :data:`FOOT_HEIGHT_COLUMN`) crosses ``rise_m`` above the ground.
@@ -89,15 +89,20 @@ def refine_events(ts: pd.DataFrame, events: pd.DataFrame, *, rise_m: float = 0.0
 
     An instant is kept as declared where the signal is missing or does not cross in its
     window. Heights are not touched: take them again at the new instants
-    (:func:`ramiel_lab.events.heights_from`)."""
-    if FOOT_HEIGHT_COLUMN not in ts or len(events) == 0:
+    (:func:`ramiel_lab.events.heights_from`).
+
+    ``ts`` and ``events``: DataFrames, or column mappings (a run's, without pandas); the
+    result is of ``events``' kind."""
+    from ..events import column, n_rows
+
+    if FOOT_HEIGHT_COLUMN not in ts or n_rows(events) == 0:
         return events
-    t = ts["t"].to_numpy(float)
-    f = ts[FOOT_HEIGHT_COLUMN].to_numpy(float)
-    out = events.copy()
+    t = column(ts, "t")
+    f = column(ts, FOOT_HEIGHT_COLUMN)
+    out = dict(events) if isinstance(events, Mapping) else events.copy()
     lifts, tds = [], []
-    for lo, td in zip(events["liftoff_t"].to_numpy(float),
-                      events["touchdown_t"].to_numpy(float), strict=True):
+    for lo, td in zip(column(events, "liftoff_t"), column(events, "touchdown_t"),
+                      strict=True):
         new_lo, new_td = lo, td
         i = int(np.searchsorted(t, lo))
         g0 = np.flatnonzero((t >= lo - ground_window_s) & (t < lo))

@@ -17,13 +17,13 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from . import arrow
 from .contract import (
     CONFIG_FILE,
     CONFIG_KEY,
@@ -62,6 +62,9 @@ from .tables import (
     summary_table,
 )
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 try:  # POSIX advisory locks; released by the kernel when the process dies (even SIGKILL)
     import fcntl
 except ImportError:  # pragma: no cover - Windows: no liveness detection
@@ -70,8 +73,8 @@ except ImportError:  # pragma: no cover - Windows: no liveness detection
 #: ``summarize(timeseries_df, provenance)``: the trial's metrics from a (partial) time
 #: series, as a mapping of summary fields or as ``(fields, events_df_or_None)``.
 Summarizer = Callable[
-    [pd.DataFrame, dict[str, Any]],
-    Mapping[str, Any] | tuple[Mapping[str, Any], pd.DataFrame | None],
+    ["pd.DataFrame", dict[str, Any]],
+    "Mapping[str, Any] | tuple[Mapping[str, Any], pd.DataFrame | None]",
 ]
 
 
@@ -659,6 +662,19 @@ def read_timeseries(
         return pq.read_table(d / TIMESERIES_FILE, columns=columns).to_pandas()
     table = _timeseries_of(d, read_parts_view(d))
     return table.select(columns).to_pandas() if columns else table.to_pandas()
+
+
+def read_timeseries_columns(run_dir: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """The rows of :func:`read_timeseries`, as numpy columns by name (in order), without
+    pandas: what a single run's summary of a stopped trial reads (issue 15). Floats with
+    nulls come back NaN, other columns with nulls as object arrays holding None."""
+    d = Path(run_dir)
+    _check_trial_dir(d)
+    if not is_incomplete(d):
+        table = pq.read_table(d / TIMESERIES_FILE)
+    else:
+        table = _timeseries_of(d, read_parts_view(d))
+    return {name: arrow.to_numpy(table.column(name)) for name in table.column_names}
 
 
 def _summary_to_make(d: Path, summarize: Summarizer | None) -> bool:

@@ -43,13 +43,13 @@ import time
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .arrow import bool_array, string_array
 from .contract import (
     CONFIG_FILE,
     CONFIG_KEY,
@@ -94,6 +94,9 @@ from .tables import (
     summary_table,
     with_kind,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 try:  # POSIX advisory locks; released by the kernel when the process dies (even SIGKILL)
     import fcntl
@@ -757,10 +760,14 @@ class TrialRecorder:
                     arrays.append(_float_array(col))  # a row of the block: no copy
                 elif kind == _KIND_FLOAT:
                     arrays.append(_float_array(np.array(col, dtype=np.float64)))
-                elif kind == _KIND_BOOL:
-                    arrays.append(pa.array(col, type=pa.bool_()))
+                elif kind == _KIND_BOOL:  # (from buffers: pa.array imports pandas)
+                    col = tuple(col)
+                    got = bool_array(col)
+                    arrays.append(got if got is not None else pa.array(col, type=pa.bool_()))
                 else:
-                    arrays.append(pa.array(col, type=pa.string()))
+                    col = tuple(col)
+                    got = string_array(col)
+                    arrays.append(got if got is not None else pa.array(col, type=pa.string()))
             except (TypeError, ValueError, pa.ArrowException) as e:
                 raise ValueError(
                     f"timeseries column {name!r} ({self._schema.field(name).type}): bad value ({e})"
@@ -923,7 +930,7 @@ class TrialRecorder:
 
     # -- other files ----------------------------------------------------------------
 
-    def write_events(self, events: pd.DataFrame | list[dict]) -> None:
+    def write_events(self, events: pd.DataFrame | Mapping[str, Any] | list[dict]) -> None:
         """(Re)write ``events.parquet`` (atomic).  Must hold EVENT_COLUMNS; may be empty.
 
         Can be called again as hops happen (it rewrites the whole small file), so

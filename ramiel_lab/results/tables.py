@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Mapping
-from typing import Any
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 
+from . import arrow
 from .contract import (
     CONFIG_KEY,
     EVENT_COLUMNS,
@@ -31,6 +33,13 @@ from .contract import (
     SUMMARY_COLUMNS,
     SUMMARY_SCHEMA,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+#: events as a single run passes them: equal-length columns by name, in order (numpy
+#: arrays or lists), e.g. :func:`ramiel_lab.events.detect_hops` of a column mapping
+EventColumns = Mapping[str, Any]
 
 
 def jsonable(v: Any) -> Any:
@@ -77,14 +86,20 @@ def with_kind(md: Mapping[Any, Any], kind: str, **extra: str) -> dict[bytes, byt
 # --------------------------------------------------------------------------- summary
 
 
+def _is_pd_na(v: Any) -> bool:
+    """``v is pandas.NA``, without importing pandas (a single run never does)."""
+    pd_ = sys.modules.get("pandas")
+    return pd_ is not None and v is pd_.NA
+
+
 def _none_or_str(v: Any) -> str | None:
-    if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA:
+    if v is None or (isinstance(v, float) and math.isnan(v)) or _is_pd_na(v):
         return None
     return v if isinstance(v, str) else str(v)
 
 
 def _none_or_int(col: str, v: Any) -> int | None:
-    if v is None or v is pd.NA or (isinstance(v, (float, np.floating)) and math.isnan(v)):
+    if v is None or _is_pd_na(v) or (isinstance(v, (float, np.floating)) and math.isnan(v)):
         return None
     if isinstance(v, (bool, np.bool_)):
         raise ValueError(f"summary column {col!r} must be an integer or None, got bool {v!r}")
@@ -96,7 +111,7 @@ def _none_or_int(col: str, v: Any) -> int | None:
 
 
 def _float_or_nan(col: str, v: Any) -> float:
-    if v is None or v is pd.NA:
+    if v is None or _is_pd_na(v):
         return math.nan
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ValueError(f"summary column {col!r} must be a number or None, got {v!r}")
@@ -150,6 +165,135 @@ def summary_table(
         row[c] = _float_or_nan(c, row[c])
 
     extras = [c for c in summary if c not in SUMMARY_COLUMNS]
+    typed = {f.name: f for f in (extra_schema or [])}
+    built = _summary_arrow(row, {c: summary[c] for c in extras}, typed)
+    if built is None:  # an extra of a kind only pandas types the same: its own path
+        built = _summary_pandas(row, {c: summary[c] for c in extras}, typed)
+    table, md = built
+    md.update(with_kind(metadata, "summary", **(extra_meta or {})))
+    return table.replace_schema_metadata(md)
+
+
+# --------------------------------------------------------------------------- pandas metadata
+# The "pandas" schema metadata pyarrow writes for a DataFrame (Table.from_pandas): the
+# readers' ``to_pandas()`` needs it to read a nullable int column back as ``Int64``. A
+# single run builds its tables without pandas (issue 15: +45 MB and ~0.3 s of imports)
+# and writes the same JSON, byte for byte, for the column kinds it builds itself;
+# tests/test_tables_arrow.py holds it against ``Table.from_pandas``.
+
+#: (pandas_type, numpy_type) of a column, by what it holds
+_PD_INT64_NULLABLE = ("int64", "Int64")
+_PD_FLOAT = ("float64", "float64")
+_PD_INT = ("int64", "int64")
+_PD_BOOL = ("bool", "bool")
+_PD_OBJECT_STR = ("unicode", "object")  # object column of str (the contract's strings)
+_PD_NONE = ("empty", "object")  # object column of one None: arrow type null
+_PD_STR = ("object", "str")  # pandas >= 3's inferred ``str`` column (large_string)
+
+
+@cache
+def _versions() -> tuple[str, str] | None:
+    """(pyarrow's, pandas') version strings, without importing pandas; None if pandas is
+    not installed or older than 3 (its inferred string dtype differs: its own path)."""
+    from importlib import metadata
+
+    try:
+        pd_version = metadata.version("pandas")
+    except metadata.PackageNotFoundError:
+        return None
+    major = pd_version.split(".", 1)[0]
+    if not major.isdigit() or int(major) < 3:
+        return None
+    return pa.__version__, pd_version
+
+
+def _pandas_metadata(fields: list[tuple[str, tuple[str, str]]]) -> dict[bytes, bytes]:
+    versions = _versions()
+    assert versions is not None
+    cols = [{"name": name, "field_name": name, "pandas_type": kind[0],
+             "numpy_type": kind[1], "metadata": None} for name, kind in fields]
+    md = {"index_columns": [], "column_indexes": [], "columns": cols, "attributes": {},
+          "creator": {"library": "pyarrow", "version": versions[0]},
+          "pandas_version": versions[1]}
+    return {b"pandas": json.dumps(md).encode()}
+
+
+def _scalar_column(v: Any) -> tuple[pa.Array, tuple[str, str]] | None:
+    """A one-row column of ``v`` typed as pandas infers ``[v]``, or None where this does
+    not know the answer (the caller takes the pandas path)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    got: pa.Array | None
+    if v is None:
+        return arrow.nulls(1), _PD_NONE
+    if isinstance(v, bool):
+        got, kind = arrow.bool_array([v]), _PD_BOOL
+    elif isinstance(v, int):
+        got, kind = arrow.int64_array([v]), _PD_INT
+    elif isinstance(v, float):
+        got, kind = arrow.float64_array([v], nan_is_null=True), _PD_FLOAT
+    elif isinstance(v, str):
+        got, kind = arrow.string_array([v], large=True), _PD_STR
+    else:
+        return None
+    return None if got is None else (got, kind)
+
+
+def _summary_arrow(
+    row: Mapping[str, Any], extras: Mapping[str, Any], typed: Mapping[str, pa.Field]
+) -> tuple[pa.Table, dict[bytes, bytes]] | None:
+    """The one-row summary table without pandas, or None (then :func:`_summary_pandas`)."""
+    if _versions() is None:
+        return None
+    arrays: list[pa.Array] = []
+    fields: list[pa.Field] = []
+    kinds: list[tuple[str, tuple[str, str]]] = []
+    for f in SUMMARY_SCHEMA:
+        c = f.name
+        if c in INT_SUMMARY:
+            got, kind = arrow.int64_array([row[c]]), _PD_INT64_NULLABLE
+        elif c in STR_SUMMARY:
+            got, kind = arrow.string_array([row[c]]), _PD_OBJECT_STR
+        else:
+            got, kind = arrow.float64_array([row[c]], nan_is_null=True), _PD_FLOAT
+        if got is None:
+            return None
+        arrays.append(got)
+        kinds.append((c, kind))
+        fields.append(f)
+    for c, v in extras.items():
+        f = typed.get(c)
+        if f is not None and f.type == pa.int64():
+            got, kind = arrow.int64_array([_none_or_int(c, v)]), _PD_INT64_NULLABLE
+        elif f is not None and f.type == pa.float64():
+            got, kind = arrow.float64_array([_float_or_nan(c, v)], nan_is_null=True), _PD_FLOAT
+        elif f is not None and (pa.types.is_integer(f.type) or pa.types.is_floating(f.type)):
+            return None  # (another width: pandas' conversion)
+        else:
+            scalar = _scalar_column(v)
+            got, kind = (None, _PD_NONE) if scalar is None else scalar
+        if got is None:
+            return None
+        arr = got
+        f = pa.field(c, arr.type) if f is None else f
+        if not arr.type.equals(f.type):
+            return None
+        arrays.append(arr)
+        fields.append(f)
+        kinds.append((c, kind))
+    if len({f.name for f in fields}) != len(fields):
+        return None  # (a name twice: what pandas makes of it, pandas decides)
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    return table, _pandas_metadata(kinds)
+
+
+def _summary_pandas(
+    row: Mapping[str, Any], extras: Mapping[str, Any], typed: Mapping[str, pa.Field]
+) -> tuple[pa.Table, dict[bytes, bytes]]:
+    """The one-row summary table through pandas (how every summary was built before
+    issue 15; now for the extras :func:`_summary_arrow` does not type)."""
+    import pandas as pd
+
     fixed = {
         c: pd.array([row[c]], dtype="Int64")
         if c in INT_SUMMARY
@@ -159,10 +303,8 @@ def summary_table(
     df = pd.DataFrame(fixed)
     schema = SUMMARY_SCHEMA
     if extras:
-        typed = {f.name: f for f in (extra_schema or [])}
         xcols: dict[str, Any] = {}
-        for c in extras:
-            v = summary[c]
+        for c, v in extras.items():
             f = typed.get(c)
             if f is not None and pa.types.is_integer(f.type):
                 xcols[c] = pd.array([_none_or_int(c, v)], dtype="Int64")
@@ -175,18 +317,20 @@ def summary_table(
         df = pd.concat([df, xdf], axis=1)
         schema = pa.schema(list(schema) + [typed.get(c) or xschema.field(c) for c in extras])
     table = pa.Table.from_pandas(df, schema=schema, preserve_index=False)
-    md = dict(table.schema.metadata or {})  # keeps pandas' metadata (Int64 round trip)
-    md.update(with_kind(metadata, "summary", **(extra_meta or {})))
-    return table.replace_schema_metadata(md)
+    return table, dict(table.schema.metadata or {})  # pandas' metadata: the Int64 round trip
 
 
 # --------------------------------------------------------------------------- events
 
 
-def events_frame(events: pd.DataFrame | list[dict] | None) -> pd.DataFrame:
+def events_frame(events: pd.DataFrame | EventColumns | list[dict] | None) -> pd.DataFrame:
     """``events`` as a DataFrame with EVENT_COLUMNS first, typed; raises ValueError."""
+    import pandas as pd
+
     if events is None:
         events = []
+    if isinstance(events, Mapping):
+        events = {c: list(v) for c, v in events.items()}
     df = pd.DataFrame(events) if not isinstance(events, pd.DataFrame) else events.copy()
     if len(df.columns) == 0 and len(df) == 0:
         df = pd.DataFrame({c: [] for c in EVENT_COLUMNS})
@@ -206,14 +350,65 @@ def events_frame(events: pd.DataFrame | list[dict] | None) -> pd.DataFrame:
     return df[EVENT_COLUMNS + extras]
 
 
-def events_table(events: pd.DataFrame | list[dict] | None, metadata: Mapping[str, str]) -> pa.Table:
-    df = events_frame(events)
-    extras = [c for c in df.columns if c not in EVENT_COLUMNS]
-    schema = EVENT_SCHEMA
-    if extras:
-        xschema = pa.Schema.from_pandas(df[extras], preserve_index=False)
-        schema = pa.schema(list(schema) + [xschema.field(c) for c in extras])
-    table = pa.Table.from_pandas(df, schema=schema, preserve_index=False)
+def _events_arrow(events: EventColumns) -> pa.Table | None:
+    """Event columns (numpy arrays, as the hop trials give them) as the events table
+    without pandas; None where only pandas types them the same (then its path)."""
+    if _versions() is None:
+        return None
+    cols = {c: np.asarray(v) for c, v in events.items()}
+    if not cols:
+        cols = {c: np.zeros(0, float) for c in EVENT_COLUMNS}
+    missing = [c for c in EVENT_COLUMNS if c not in cols]
+    if missing:
+        raise ValueError(f"events are missing column(s) {missing}; required: {EVENT_COLUMNS}")
+    n = {len(x) for x in cols.values()}
+    if len(n) != 1 or any(x.ndim != 1 for x in cols.values()):
+        return None
+    arrays: list[pa.Array] = []
+    fields: list[pa.Field] = []
+    kinds: list[tuple[str, tuple[str, str]]] = []
+    for c in EVENT_COLUMNS + [c for c in cols if c not in EVENT_COLUMNS]:
+        x = cols[c]
+        got: pa.Array | None
+        if c == "hop":
+            if x.dtype.kind not in "iu":
+                return None  # floats with NaN, objects: pandas' Int64 conversion decides
+            got, kind = arrow.int64_array(x.tolist()), _PD_INT64_NULLABLE
+        elif c in EVENT_COLUMNS or x.dtype.kind == "f":
+            if x.dtype.kind not in "fiub":
+                return None  # (strings to parse: pd.to_numeric's)
+            got, kind = arrow.float64_array(x, nan_is_null=True), _PD_FLOAT
+        elif x.dtype == np.int64:
+            got, kind = arrow.int64_array(x.tolist()), _PD_INT
+        elif x.dtype == np.bool_:
+            got, kind = arrow.bool_array(x), _PD_BOOL
+        else:
+            return None
+        if got is None:
+            return None
+        arr = got
+        arrays.append(arr)
+        fields.append(pa.field(c, arr.type))
+        kinds.append((c, kind))
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    return table.replace_schema_metadata(_pandas_metadata(kinds))
+
+
+def events_table(
+    events: pd.DataFrame | EventColumns | list[dict] | None, metadata: Mapping[str, str]
+) -> pa.Table:
+    """The events.parquet table: EVENT_COLUMNS first (``hop`` nullable int, the rest
+    float64), then any extra columns. Column mappings (what a run passes) are built
+    with pyarrow alone; a DataFrame or a list of rows through pandas, as before."""
+    table = _events_arrow(events) if isinstance(events, Mapping) else None
+    if table is None:
+        df = events_frame(events)
+        extras = [c for c in df.columns if c not in EVENT_COLUMNS]
+        schema = EVENT_SCHEMA
+        if extras:
+            xschema = pa.Schema.from_pandas(df[extras], preserve_index=False)
+            schema = pa.schema(list(schema) + [xschema.field(c) for c in extras])
+        table = pa.Table.from_pandas(df, schema=schema, preserve_index=False)
     md = dict(table.schema.metadata or {})
     md.update(with_kind(metadata, "events"))
     return table.replace_schema_metadata(md)
