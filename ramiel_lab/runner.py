@@ -525,7 +525,7 @@ def _summarize_partial(trial_cls: type, rec: Any, run_dir: Path,
     from .results.readers import call_summarizer, read_timeseries_columns
 
     summarize = trial_summarizer(trial_cls)
-    if getattr(summarize, "__func__", None) is Trial.summarize.__func__:
+    if getattr(summarize, "__func__", None) is getattr(Trial.summarize, "__func__", None):
         return {}, None  # the base's: no fields (nothing to read; no pandas, issue 15)
     try:
         with contextlib.suppress(DiskFullError):  # the rows on disk are summarised

@@ -113,10 +113,10 @@ def test_the_row_records_what_the_straightforward_row_did(overrides, tmp_path, m
 
     from ramiel_lab.control.loop import ClosedLoopTrial
 
-    mem: dict[str, pd.DataFrame] = {}  # the in-memory copy summarize() reads
+    mem: dict[str, Any] = {}  # the in-memory copy summarize() reads
 
     def kept(fn: Any, name: str) -> Any:
-        def timeseries(self: Any) -> pd.DataFrame:
+        def timeseries(self: Any) -> Any:
             mem[name] = fn(self)
             return mem[name]
         return timeseries
@@ -129,8 +129,11 @@ def test_the_row_records_what_the_straightforward_row_did(overrides, tmp_path, m
         m.setattr(_HopTrial, "_timeseries", kept(_old_timeseries, "old"))
         m.setattr(ClosedLoopTrial, "_log", _old_loop_log)
         old_ts, old_sum, old_ev = _run(overrides, tmp_path / "old")
-    assert len(mem["new"]) == len(new_ts) and "foot_height_est_m" in mem["new"]
-    pd.testing.assert_frame_equal(mem["new"], mem["old"], check_exact=True)
+    # the new copy is numpy columns (a run imports no pandas): the same names and values
+    assert len(mem["new"]["t"]) == len(new_ts) and "foot_height_est_m" in mem["new"]
+    assert list(mem["new"]) == list(mem["old"].columns)
+    for c, x in mem["new"].items():
+        np.testing.assert_array_equal(x, mem["old"][c].to_numpy(), err_msg=c)
     assert len(new_ts) > 300 and len(new_ts.columns) > 100
     assert list(new_ts.columns) == list(old_ts.columns)
     pd.testing.assert_frame_equal(new_ts, old_ts, check_exact=True)

@@ -613,14 +613,14 @@ class SmallDisk:
     def used(self) -> int:
         return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
 
-    def __call__(self, path: Path, data, *, fsync: bool) -> None:
+    def __call__(self, path: Path, data, *, fsync: bool, append: bool = False) -> None:
         room = self.capacity - self.used()
         if len(data) > room:
             self.refused += 1
-            with open(path, "wb") as f:
+            with open(path, "ab" if append else "wb") as f:
                 f.write(memoryview(data)[:max(room, 0)])
             raise OSError(28, "No space left on device", str(path))
-        self._write(path, data, fsync=fsync)
+        self._write(path, data, fsync=fsync, append=append)
 
 
 def _wide_row(k: int, rng: np.random.Generator) -> dict:
@@ -813,8 +813,8 @@ def test_held_rows_that_take_the_freed_room_leave_the_count_for_recover(tmp_path
     logged, _ = _fill(rec, np.random.default_rng(4), after_full=30)
     write = disk.__call__
 
-    def part_takes_the_rest(path: Path, data, *, fsync: bool) -> None:
-        write(path, data, fsync=fsync)
+    def part_takes_the_rest(path: Path, data, *, fsync: bool, append: bool = False) -> None:
+        write(path, data, fsync=fsync, append=append)
         if path.parent.name == "timeseries.parts":  # the held rows went in: nothing left
             disk.capacity = disk.used()
 

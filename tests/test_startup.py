@@ -66,7 +66,7 @@ IMPORTS_MAIN = textwrap.dedent("""
     import atexit, sys
     WATCH = ("cvxpy", "matplotlib", "glfw", "can", "ramiel_lab_plugins.wire_modules",
              "ramiel_lab_trials.stand", "ramiel_lab_trials.hop", "ramiel_lab_trials.calibration",
-             "scipy", "filterpy")
+             "scipy", "filterpy", "pandas")
     atexit.register(lambda: print("IMPORTED " + ",".join(m for m in WATCH if m in sys.modules),
                                   file=sys.stderr))
     sys.argv = ["ramiel-lab", *sys.argv[1:]]
@@ -164,3 +164,24 @@ def test_a_hop_run_imports_no_scipy(tmp_path):
     assert r.returncode == 0, (r.stdout, r.stderr)
     assert "max_duration_s=0.05 s reached" in r.stdout, r.stdout
     assert mods == {"ramiel_lab_trials.hop"}, mods
+
+
+def test_a_run_imports_no_pandas(tmp_path):
+    """(issue 15) A single run, to its end (the hop trial's events and summary, the
+    summary and events Parquet files, the timeseries consolidated), never imports pandas:
+    it cost a run +43-47 MB of its peak memory and 0.26-0.46 s. pandas stays what the
+    readers, ``stats``, ``plot`` and ``recover`` use. (The other tests here watch it too:
+    a calibration and a stopped hop trial, which summarise from the file.)"""
+    r, mods = imported("run", "trial=calibration", cwd=tmp_path)  # the robot's calibration
+    assert r.returncode == 0 and mods == {"ramiel_lab_trials.calibration"}, (r.stderr, mods)
+    r, mods = imported("run", "trial=continuous_hop", "trial.hops=1", "seed=2", cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert "status=completed hops=1" in r.stdout, r.stdout
+    assert mods == {"ramiel_lab_trials.hop"}, mods
+    # what it wrote reads back through the readers (with pandas, in this process)
+    from ramiel_lab import results
+
+    run_dir = next(p for p in (tmp_path / "runs").iterdir() if "continuous_hop" in p.name)
+    summary, events = results.read_summary(run_dir), results.read_events(run_dir)
+    assert str(summary["hop_count"].dtype) == "Int64" and summary["hop_count"].iloc[0] == 1
+    assert str(events["hop"].dtype) == "Int64" and len(events) == 1

@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -58,9 +58,6 @@ from ramiel_lab.schemas import TrialConfig, as_dataclass
 from ramiel_lab.trial import TrialOutcome, TrialTimeout
 
 from .falls import TruthFalls
-
-if TYPE_CHECKING:
-    import pandas as pd
 
 
 @dataclass
@@ -413,9 +410,9 @@ def summarize_hops(ts: ev.Table) -> tuple[dict[str, Any], Any]:
         events = ev.with_truth_events(events, true_ev)
     out = ev.hop_summary(events)
     out["event_source"] = "detector"
-    out["hop_count_detector"] = len(det)
+    out["hop_count_detector"] = ev.n_rows(det)
     if has_truth:
-        out["hop_count_true"] = out["hop_count_contact"] = len(true_ev)
+        out["hop_count_true"] = out["hop_count_contact"] = ev.n_rows(true_ev)
         err = ev.compare_events(true_ev, events)
         out["liftoff_error_ms"] = err["liftoff_lag_ms"]
         out["touchdown_error_ms"] = err["touchdown_lag_ms"]

@@ -32,9 +32,11 @@ def float64_array(values: Any, *, nan_is_null: bool = False) -> pa.Array:
     a = np.ascontiguousarray(np.asarray(values, dtype=np.float64))
     if a.ndim != 1:
         raise ValueError(f"a column must be one-dimensional, got shape {a.shape}")
-    valid = ~np.isnan(a) if nan_is_null else None
-    bitmap = _validity(valid) if valid is not None and len(a) else None
-    nulls = int(len(a) - np.count_nonzero(valid)) if bitmap is not None else 0
+    bitmap, nulls = None, 0
+    if nan_is_null and len(a):
+        valid = ~np.isnan(a)
+        bitmap = _validity(valid)
+        nulls = int(len(a) - np.count_nonzero(valid)) if bitmap is not None else 0
     return pa.Array.from_buffers(pa.float64(), len(a), [bitmap, pa.py_buffer(a)],
                                  null_count=nulls)
 
@@ -57,7 +59,7 @@ def int64_array(values: Sequence[Any]) -> pa.Array | None:
                                  null_count=nulls)
 
 
-def bool_array(values: Sequence[Any]) -> pa.Array | None:
+def bool_array(values: Sequence[Any] | np.ndarray) -> pa.Array | None:
     """bool from Python/numpy bools and None (null); None for anything else."""
     if isinstance(values, np.ndarray) and values.dtype == np.bool_ and values.ndim == 1:
         bits = np.asarray(values)

@@ -114,11 +114,12 @@ def is_disk_full(exc: BaseException) -> bool:
     return isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
 
 
-def write_file(path: Path, data: bytes | pa.Buffer, *, fsync: bool) -> None:
-    """Create ``path`` holding ``data`` (fsynced if asked): every byte the results store
-    writes goes through here (the tests put a small disk here, see
-    tests/test_recorder_unit.py ``SmallDisk``)."""
-    with open(path, "wb") as f:
+def write_file(path: Path, data: bytes | pa.Buffer, *, fsync: bool,
+               append: bool = False) -> None:
+    """Create ``path`` holding ``data`` (``append``: add ``data`` to its end; fsynced if
+    asked): every byte the results store writes goes through here (the tests put a small
+    disk here, see tests/test_recorder_unit.py ``SmallDisk``)."""
+    with open(path, "ab" if append else "wb") as f:
         f.write(data)
         if fsync:
             f.flush()
@@ -347,10 +348,90 @@ def _stream_parts(run_dir: Path, metadata: Mapping[Any, Any] | None, *,
             PROVENANCE_KEY.encode() in sc.metadata or CONFIG_KEY.encode() in sc.metadata)),
             None) or metadata_from_folder(run_dir)
     md = with_kind(metadata, "timeseries")
-    sink = pa.BufferOutputStream()  # then written at once through write_file
-    bad: list[Path] = []
+    final = run_dir / TIMESERIES_FILE
+    sink = _ChunkSink(tmp_name(final))  # to the temp file as it is encoded, then renamed
+    try:
+        _write_streamed(sink, first.with_metadata(md), schemas, md)
+        sink.finish(fsync=fsync)
+        os.replace(sink.path, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            sink.path.unlink()
+        raise
+    if fsync:
+        fsync_dir(run_dir)
+    return sink.n_good, sink.n_rows, sink.bad
+
+
+class _ChunkSink:
+    """A file object for the Parquet writer: the encoded bytes go to ``path`` through
+    :func:`write_file` (``append``) in pieces of ~CHUNK_BYTES, so that the file is never
+    whole in memory (issue 15: holding all of it, ~6.5 MB for an 8.9 s hop trial, was
+    most of ``finish``'s +16 MB at the run's peak). An error writing (a full disk) is
+    kept and raised by :meth:`finish`, not thrown through the writer."""
+
+    CHUNK_BYTES = 1 << 20
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._buf: list[bytes] = []
+        self._n = self._pos = 0
+        self._started = False
+        self.error: OSError | None = None
+        self.closed = False
+        self.n_good = self.n_rows = 0
+        self.bad: list[Path] = []
+
+    def write(self, data: Any) -> int:
+        b = bytes(data)
+        self._buf.append(b)
+        self._n += len(b)
+        self._pos += len(b)
+        if self._n >= self.CHUNK_BYTES:
+            self._drain(fsync=False)
+        return len(b)
+
+    def _drain(self, *, fsync: bool) -> None:
+        if self.error is not None:
+            self._buf, self._n = [], 0
+            return
+        data = b"".join(self._buf)
+        self._buf, self._n = [], 0
+        try:
+            write_file(self.path, data, fsync=fsync, append=self._started)
+        except OSError as e:
+            self.error = e
+        self._started = True
+
+    def finish(self, *, fsync: bool) -> None:
+        self._drain(fsync=fsync)
+        if self.error is not None:
+            raise self.error
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readable(self) -> bool:
+        return False
+
+
+def _write_streamed(sink: _ChunkSink, schema: pa.Schema,
+                    schemas: list[tuple[Path, pa.Schema | None]], md: dict[bytes, bytes]) -> None:
+    bad = sink.bad
     n_good = n_rows = 0
-    with pq.ParquetWriter(sink, first.with_metadata(md)) as writer:
+    with pq.ParquetWriter(sink, schema) as writer:
         held: list[pa.Table] = []
         n_held = 0
         for p, sc in schemas:
@@ -372,8 +453,7 @@ def _stream_parts(run_dir: Path, metadata: Mapping[Any, Any] | None, *,
         if held:
             writer.write_table(pa.concat_tables(held), row_group_size=1 << 30)
             n_rows += n_held
-    atomic_write_bytes(sink.getvalue(), run_dir / TIMESERIES_FILE, fsync=fsync)
-    return n_good, n_rows, bad
+    sink.n_good, sink.n_rows = n_good, n_rows
 
 
 # --------------------------------------------------------------------------- recorder
