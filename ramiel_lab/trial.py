@@ -32,7 +32,7 @@ class TrialOutcome:
     status: str  # completed | fell | aborted | fault
     status_reason: str = ""
     summary: dict[str, Any] = field(default_factory=dict)  # extra / metric columns
-    events: Any | None = None  # pandas DataFrame of events.parquet rows, if any
+    events: Any | None = None  # events.parquet rows, if any: a DataFrame or numpy columns
     refused: bool = False  # the request itself was invalid (nothing moved): exit code 2
     # a stop (Ctrl-C/SIGTERM) came while the trial was storing its result and waited for
     # it (errors.stops_deferred): the record keeps this status, the run still ends 130
