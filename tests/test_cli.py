@@ -29,8 +29,8 @@ def test_version_and_help(tmp_path):
         r = cli(*sub, "--help", cwd=tmp_path) if sub == [] else cli(*sub, cwd=tmp_path)
         assert r.returncode == 0, (sub, r.stderr)
         assert len(r.stdout.splitlines()) > 3
-    r = cli("run", "--help", cwd=tmp_path)
-    assert "trial" in r.stdout and "backend" in r.stdout  # Hydra lists the config groups
+        if sub == ["run", "--help"]:  # Hydra lists the config groups
+            assert "trial" in r.stdout and "backend" in r.stdout, r.stdout
 
 
 @pytest.mark.parametrize("override, needle", [

@@ -77,6 +77,7 @@ def _true_jumps(tmp: Path, *overrides: str) -> list[float]:
     return [float(x) for x in ev["cog_jump_height_true_m"]]
 
 
+@pytest.mark.slow  # two whole 8-hop trials under plant=lab
 def test_lab_hops_keep_their_height(tmp_path: Path):
     """8 hops under plant=lab: every true jump within 20 % of the first; with the
     adaptation off the height decays (the issue, μ 0.24: 0.29 m -> 0.05 m; the fitted

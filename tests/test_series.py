@@ -313,7 +313,8 @@ def _stop_series(tmp_path: Path, args: list[str], running: int,
     return series, rec, out, err
 
 
-@pytest.mark.parametrize("how", ["ctrl-c", "sigterm-cli"])
+# ctrl-c (stop, then resume: two series of 100 s-limited trials) is slow; sigterm-cli stays
+@pytest.mark.parametrize("how", [pytest.param("ctrl-c", marks=pytest.mark.slow), "sigterm-cli"])
 def test_a_stop_ends_the_series_with_complete_aborted_records(tmp_path, how):
     """Ctrl-C in a terminal: SIGINT to the whole process group — the CLI and all its
     joblib workers, here one of them idle (3 workers, 2 trials): an idle worker that died
@@ -355,6 +356,7 @@ MODES = {  # launcher overrides -> (seeds, trials running at the stop)
 }
 
 
+@pytest.mark.slow  # the launcher matrix: 6 series stopped; n_jobs=2 SIGTERM also above
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("mode", list(MODES))
 def test_a_stop_ends_the_series_in_every_launcher_mode(tmp_path, mode, sig):

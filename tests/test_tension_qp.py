@@ -170,6 +170,7 @@ def test_shape_errors(name):
 # --------------------------------------------------------------------------- feasible
 
 
+@pytest.mark.slow  # the same properties on 300 examples: test_feasible_hypothesis (default run)
 def test_feasible_10000_random_instances_agree(kin, fast, ref):
     """10 000 seeded instances over the whole range; τ = −J_mᵀ f₀, f₀ in the box."""
     rng = np.random.default_rng(20240603)
