@@ -257,6 +257,7 @@ PROMISE_S = 0.5  # README: every logged row is in a part within 0.5 s
 SLACK_S = 0.03
 
 
+@pytest.mark.slow  # it busies every core on purpose: the other xdist worker crawls meanwhile
 def test_flush_promise_holds_with_the_cpu_saturated(tmp_path, calibrations):
     """A real trial with every core busy beside it, killed -9 2 s after its first row:
     each part reached the disk (file mtime) within 0.5 s of the oldest row in it being

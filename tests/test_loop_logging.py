@@ -104,7 +104,10 @@ def _run(overrides: list[str], root: Path) -> tuple[pd.DataFrame, pd.DataFrame, 
 
 @pytest.mark.parametrize("overrides", [
     # one hop with simulator truth: seated, pretension, push, flight, landing, limp
-    ["trial=continuous_hop", "trial.hops=1", "seed=2", "plant=ideal"],
+    # (slow: two whole trials; the high_jump case below runs the same row code to its time
+    # limit in the default run; the landing and the limp after a hop only in the full run)
+    pytest.param(["trial=continuous_hop", "trial.hops=1", "seed=2", "plant=ideal"],
+                 marks=pytest.mark.slow),
     # stopped by the time limit mid-hop (the limp ticks after the loop's last)
     ["trial=high_jump", "seed=0", "trial.max_duration_s=2.0"],
 ])

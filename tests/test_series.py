@@ -256,8 +256,9 @@ def test_resume_runs_only_what_is_not_done(tmp_path):
         assert now[s] == d and (d / "summary.parquet").read_bytes() == before[s]
     assert summary(now[1])["series_id"] == series.name
     assert "2 done earlier, skipped" in r.stdout
-    # resume=SERIES_DIR: nothing left to do
-    r = cli(*args, f"resume={series}", cwd=tmp_path)
+    # resume=SERIES_DIR: nothing left to do (one worker: the jobs in the CLI's own process,
+    # no worker processes started only to skip; the launcher is not part of the overrides)
+    r = cli("-m", "hydra.launcher.n_jobs=1", *args[2:], f"resume={series}", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert len(trial_dirs(series)) == 3 and record(series)["runs"][-1]["ran"] == 0
     # another sweep is not this series
@@ -384,6 +385,7 @@ def test_a_stop_ends_the_series_in_every_launcher_mode(tmp_path, mode, sig):
 # --------------------------------------------------------------------------- submitit, SLURM
 
 
+@pytest.mark.slow  # the launcher matrix's second launcher (joblib: the default run's series)
 def test_submitit_local_series_end_to_end(tmp_path):
     r = cli("-m", "hydra/launcher=submitit_local", "trial=calibration", "seed=0,1",
             cwd=tmp_path)
