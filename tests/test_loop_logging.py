@@ -104,12 +104,11 @@ def _run(overrides: list[str], root: Path) -> tuple[pd.DataFrame, pd.DataFrame, 
 
 @pytest.mark.parametrize("overrides", [
     # one hop with simulator truth: seated, pretension, push, flight, landing, limp
-    # (slow: two whole trials; the high_jump case below runs the same row code to its time
-    # limit in the default run; the landing and the limp after a hop only in the full run)
-    pytest.param(["trial=continuous_hop", "trial.hops=1", "seed=2", "plant=ideal"],
+    ["trial=continuous_hop", "trial.hops=1", "seed=2", "plant=ideal"],
+    # stopped by the time limit mid-hop (the limp ticks after the loop's last); slow: two
+    # whole trials, and the hop case above already runs every phase's row by default
+    pytest.param(["trial=high_jump", "seed=0", "trial.max_duration_s=2.0"],
                  marks=pytest.mark.slow),
-    # stopped by the time limit mid-hop (the limp ticks after the loop's last)
-    ["trial=high_jump", "seed=0", "trial.max_duration_s=2.0"],
 ])
 def test_the_row_records_what_the_straightforward_row_did(overrides, tmp_path, monkeypatch):
     from ramiel_lab_trials.hop import _HopTrial
