@@ -39,7 +39,13 @@ ROUNDOFF = ("z+1e-12", "z-1e-12", "z+1e-11", "roll+1e-12")
 REAL = ("kp_att+1%", "ff_force+1%", "swap_roll_pitch")
 
 
-@pytest.mark.parametrize("name", [n for n, _ in CASES])
+#: the long ones run in CI only (``make test-all``): a stand trial of its full duration and
+#: a second lab hop seed; the default run keeps one case per trial kind and plant
+SLOW_CASES = {"stand_ideal_s1", "hop_lab_s4"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES
+                                  else n for n, _ in CASES])
 def test_fixed_seed_behaviour_unchanged(name: str, tmp_path: Path) -> None:
     want = EXPECTED[name]
     got = run_case(want["overrides"], tmp_path)
@@ -47,6 +53,7 @@ def test_fixed_seed_behaviour_unchanged(name: str, tmp_path: Path) -> None:
     assert not bad, f"{name}: " + "; ".join(bad)
 
 
+@pytest.mark.slow  # four lab trials: CI only (make test-all)
 def test_seed_set_behaviour_unchanged(tmp_path: Path) -> None:
     names = [n for n, _ in SEED_SET]
     got = [run_case(EXPECTED[n]["overrides"], tmp_path / n) for n in names]
