@@ -59,10 +59,14 @@ STAGE_A: tuple[tuple[str, float, float, float], ...] = (
     ("plant.transit_friction.stribeck_mu", 0.0, 0.6, 0.10),
     ("plant.transit_friction.stribeck_speed_mps", 0.2, 3.0, 1.0),
 )
-#: stage B: the disturbance's impulse scale, a grid inside its bound (N s)
+#: stage B: the disturbance's impulse scale σ, a stated grid (N s). Each drawn impulse is
+#: min(|N(0, σ)|, contact_impulse_max_ns = 1.0 N s): the cap is the physical bound
+#: (docs/plant.md), σ only its spread; σ above the cap piles more draws at the cap, and
+#: σ -> infinity is every contact at the cap. The grid reaches 2 x the cap so that the
+#: optimum, if there is one short of "every contact at the bound", is interior.
 STAGE_B_KEY = "plant.tether.contact_impulse_std_ns"
-STAGE_B_GRID = (0.1, 0.2, 0.3, 0.45, 0.65)
-STAGE_B_BOUNDS = (0.0, 1.0)  # the physical bound: contact_impulse_max_ns (docs/plant.md)
+STAGE_B_GRID = (0.45, 0.65, 0.9, 1.3, 2.0)
+STAGE_B_BOUNDS = (0.0, 2.0)  # σ's search bounds (N s); the impulse itself stays <= the cap
 KEEP = ("status", "status_reason", "end_reason", "end_state", "hop_count",
         "hop_count_detector", "takeoff_cog_height_m", "apex_cog_height_m",
         "cog_jump_height_m", "takeoff_cog_height_true_m", "apex_cog_height_true_m",

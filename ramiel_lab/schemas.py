@@ -223,6 +223,10 @@ class TetherConfig:
     contact_impulse_max_ns: float = 1.0  # bound: the cable's mass x (relative speed + g T)
     contact_at_start: bool = False  # also at the seated start push (body rising > min_sink)
     contact_start_impulse_max_ns: float = 0.25  # … bounded by the cable's weight x T only
+    # per trial: the probability that the slack cable lies draped over the seated robot;
+    # the start push then lifts and drags it like a landing does: its bound is
+    # contact_impulse_max_ns instead of contact_start_impulse_max_ns (0 = never, no draw)
+    contact_start_draped_prob: float = 0.0
 
 
 @dataclass

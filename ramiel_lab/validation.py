@@ -500,6 +500,7 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{t}.contact_impulse_std_ns", ge=0, lt=50, unit="N s")
     number(cfg, f"{t}.contact_impulse_max_ns", ge=0, lt=50, unit="N s")
     number(cfg, f"{t}.contact_start_impulse_max_ns", ge=0, lt=50, unit="N s")
+    number(cfg, f"{t}.contact_start_draped_prob", ge=0, le=1)
 
 
 # --------------------------------------------------------------------------- all of it

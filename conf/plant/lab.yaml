@@ -68,6 +68,11 @@ tether:
   contact_impulse_max_ns: 1.0    # ASSUMED bound: 0.255 kg x (3 m/s relative speed) + 0.255 kg x g x 0.1 s
   contact_at_start: true         # DATA (Sec. V-B: the cable is there from the start; Table II has a 0)
   contact_start_impulse_max_ns: 0.25  # ASSUMED bound: the cable at rest, its weight over 0.1 s
+  # ASSUMED (not measured; chosen, not searched, for about Table II's one 0 in 16): in 1
+  # trial in 10 the slack cable lies draped over the seated robot; its start push then
+  # lifts and drags it like a landing (bound contact_impulse_max_ns); a push > ~0.5 N s
+  # leaves the start stance sideways and the robot never leaves the ground (docs/plant.md)
+  contact_start_draped_prob: 0.1
   contact_duration_s: 0.1        # ASSUMED (about a stance)
   contact_min_air_s: 0.1
   contact_min_sink_mps: 0.5

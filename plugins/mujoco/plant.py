@@ -258,9 +258,11 @@ def draw_event_impulse_ns(rng: np.random.Generator, cfg: TetherConfig,
                           kind: str = "landing") -> float:
     """One cable contact's impulse: |N(0, ``contact_impulse_std_ns``)|, never above the
     bound a cable of its mass can give (docs/plant.md): ``contact_impulse_max_ns`` at a
-    landing (the loop's momentum at the relative speed plus its weight over the contact),
-    ``contact_start_impulse_max_ns`` at the seated start (the cable at rest: its weight
-    only)."""
+    landing (the loop's momentum at the relative speed plus its weight over the contact)
+    and at the start of a trial whose cable lies draped over the seated robot
+    (``kind="start_draped"``: the start push lifts and drags it at the same speeds),
+    ``contact_start_impulse_max_ns`` at any other seated start (the cable hangs clear, at
+    rest: its weight only)."""
     j = abs(float(rng.normal(0.0, cfg.contact_impulse_std_ns)))
     bound = cfg.contact_start_impulse_max_ns if kind == "start" else cfg.contact_impulse_max_ns
     return min(j, float(bound))
@@ -315,8 +317,10 @@ class PlantDraws:
     swing_phase_rad: np.ndarray = field(default_factory=lambda: np.zeros(2))
     contact_amplitude_n: float = 0.0  # the cable's push at every landing
     contact_direction: np.ndarray = field(default_factory=lambda: np.zeros(2))  # unit x, y
-    #: per-event pushes drawn so far: (time s, kind "start"/"landing", impulse N s, angle rad)
+    #: per-event pushes drawn so far: (time s, kind "start"/"start_draped"/"landing",
+    #: impulse N s, angle rad)
     events: list[tuple[float, str, float, float]] = field(default_factory=list)
+    start_draped: bool = False  # the cable lies draped over the seated robot (per trial)
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -327,6 +331,7 @@ class PlantDraws:
             "tether_swing_phase_rad": [float(x) for x in self.swing_phase_rad],
             "tether_contact_amplitude_n": float(self.contact_amplitude_n),
             "tether_contact_direction": [float(x) for x in self.contact_direction],
+            "tether_start_draped": bool(self.start_draped),
         }
 
 
@@ -377,8 +382,14 @@ class Plant:
                 self.draws.contact_direction = away / float(np.linalg.norm(away))
         # per-event pushes: their own stream (one draw from the trial rng, only when on)
         self._event_on = bool(self.tether.enabled and self.tether.contact_impulse_std_ns > 0.0)
-        self._event_rng = (np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
-                           if self._event_on else None)
+        ev_seed = int(rng.integers(0, 2**63 - 1)) if self._event_on else 0
+        self._event_rng = np.random.default_rng(ev_seed) if self._event_on else None
+        # the cable draped over the seated robot (per trial; a stream of its own, derived
+        # from the event seed, so the events' draws are the same with or without it)
+        p_drape = float(self.tether.contact_start_draped_prob)
+        self.draws.start_draped = bool(
+            self._event_on and p_drape > 0.0
+            and np.random.default_rng([ev_seed, 1]).uniform() < p_drape)
         self._event = (-math.inf, 0.0, 0.0, 0.0)  # start t, amplitude N, unit x, y
         self._started = False
         self.landing = LandingDetector(self.tether.contact_min_air_s,
@@ -578,7 +589,7 @@ class Plant:
             self._new_event(t_s, "landing")
         elif (tc.contact_at_start and not self._started and foot_contact
               and vz > tc.contact_min_sink_mps):
-            self._new_event(t_s, "start")
+            self._new_event(t_s, "start_draped" if self.draws.start_draped else "start")
         if foot_contact and vz > tc.contact_min_sink_mps:
             self._started = True
         t0, a, ux, uy = self._event

@@ -309,7 +309,11 @@ class HopController:
         v_h = float(np.hypot(vel[0], vel[1]))
         tilt = math.atan2(math.hypot(rot[0, 2], rot[1, 2]), rot[2, 2])
         seen = {
-            "horizontal_speed": (self.mode == "flight" and v_h > g.warn_speed_mps,
+            # in flight (the speed the next stance must absorb) and in the start push's
+            # stance (hops == 0: the seated push, whose lift-off speed is this speed)
+            "horizontal_speed": ((self.mode == "flight"
+                                  or (self.mode == "stance" and self.hops == 0))
+                                 and v_h > g.warn_speed_mps,
                                  f"horizontal speed {v_h:.2f} m/s > "
                                  f"controller.hop.warn_speed_mps={g.warn_speed_mps}"),
             "joint_range": (bool(np.any(q[:2] > self._q_soft) or np.any(q[:2] < self._q_soft_lo)),
