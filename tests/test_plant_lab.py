@@ -163,3 +163,107 @@ def test_lab_hop_distribution_is_table_ii_like(tmp_path: Path):
     paper_kind = h["end_reasons"].get("horizontal_speed", 0) + h["end_reasons"].get(
         "joint_range", 0)
     assert paper_kind >= int(np.ceil(0.5 * sum(c < 8 for c in h["counts"]))), h["end_reasons"]
+
+
+# --------------------------------------------------------------------------- the paper's 0
+# (Table II's 0: the trial failed at the start push, the leg never left the ground)
+
+
+def test_draped_start_bound_and_rate():
+    """A cable draped over the seated robot bounds the start push like a landing (1.0 N s),
+    a cable hanging clear by its weight only (0.25 N s); the draped trials come at the
+    stated rate, from a stream of their own."""
+    from ramiel_lab.schemas import TetherConfig
+    from ramiel_lab_plugins.mujoco.plant import draw_event_impulse_ns, start_draped
+
+    t = TetherConfig(enabled=True, contact_impulse_std_ns=5.0, contact_impulse_max_ns=1.0,
+                     contact_start_impulse_max_ns=0.25)
+    rng = np.random.default_rng(0)
+    assert max(draw_event_impulse_ns(rng, t, "start_draped") for _ in range(500)) == \
+        pytest.approx(1.0)
+    assert max(draw_event_impulse_ns(rng, t, "start") for _ in range(500)) == \
+        pytest.approx(0.25)
+    rate = np.mean([start_draped(s, 0.1) for s in range(4000)])
+    assert rate == pytest.approx(0.1, abs=0.015)
+    assert not any(start_draped(s, 0.0) for s in range(200))
+    assert all(start_draped(s, 1.0) for s in range(200))
+
+
+def _lab_backend(overrides: list[str], seed: int):
+    from ramiel_lab.robot import robot_params
+    from ramiel_lab.runner import compose_config
+    from ramiel_lab_plugins.mujoco.backend import MujocoBackend
+
+    cfg = compose_config(["plant=lab", *overrides])
+    be = MujocoBackend(cfg.backend, robot_params(cfg.robot), control_rate_hz=1000.0,
+                       rng=np.random.default_rng(seed), plant=cfg.plant)
+    be.connect()
+    return be
+
+
+def test_draped_start_changes_only_the_start_bound():
+    """Draped or not, the per-event stream draws the same impulses and directions; only
+    the start push's cap differs (kind "start_draped"), and describe() records it."""
+    evs = {}
+    for p in (0.0, 1.0):
+        be = _lab_backend(["plant.tether.contact_impulse_std_ns=5.0",
+                           f"plant.tether.contact_start_draped_prob={p}"], seed=7)
+        try:
+            pl = be.plant
+            pl._event_push(0.5, True, 1.0)  # the start push (body rising, foot down)
+            pl._event_push(0.8, False, 2.0)  # lift-off
+            pl._event_push(1.2, True, -2.0)  # a landing
+            evs[p] = list(pl.draws.events)
+            assert pl.describe()["tether_start_draped"] is (p == 1.0)
+        finally:
+            be.shutdown()
+    (k0, j0), (k1, j1) = [(e[0][1], e[0][2]) for e in (evs[0.0], evs[1.0])]
+    assert (k0, k1) == ("start", "start_draped")
+    assert j0 == pytest.approx(0.25) and j1 == pytest.approx(1.0)  # |N(0, 5)| > both caps
+    assert evs[0.0][0][3] == evs[1.0][0][3]  # same direction
+    assert evs[0.0][1][1:] == evs[1.0][1][1:]  # the landing: the same draw
+
+
+def test_start_push_stance_warns_on_horizontal_speed():
+    """The early warning watches the start push's stance (no lift-off yet) for horizontal
+    speed: a start push that leaves sideways faster than warn_speed_mps is not completed
+    (the paper's 0); in a later stance the speed is being absorbed and does not count."""
+    from ramiel_lab.control.hopping import HopController
+    from ramiel_lab.kinematics import WireKinematics
+    from ramiel_lab.robot import robot_params
+    from ramiel_lab.runner import compose_config
+
+    cfg = compose_config(["trial=continuous_hop"])
+    robot = robot_params(cfg.robot)
+    kin = WireKinematics(robot)
+    q, rot = np.array([0.0, 0.0, 0.5]), np.eye(3)
+    for hops, v, fires in ((0, 0.85, True), (1, 0.85, False), (0, 0.79, False)):
+        ctrl = HopController(cfg.controller.hop, robot, kin, 1e-3, height_m=0.4, hops=8,
+                             until_failure=True)
+        ctrl.mode, ctrl.hops = "stance", hops
+        vel = np.array([v / np.sqrt(2), v / np.sqrt(2), 0.0])
+        got = [ctrl.failing_hop(k * 1e-3, q, rot, vel) for k in range(40)]
+        if fires:
+            assert got[19] is None and got[20] is not None, (hops, v)
+            assert got[20][0] == "horizontal_speed"
+        else:
+            assert got == [None] * 40, (hops, v)
+
+
+def test_draped_start_push_can_end_a_trial_with_no_hop(tmp_path: Path):
+    """The paper's 0: a draped cable's start push at its 1.0 N s bound (std 40 N s: every
+    draw at the cap) leaves the start stance sideways, the early warning lands the robot
+    from that stance and the leg never leaves the ground (hop_count 0, detector and
+    contact truth); the same trial with the cable hanging clear (0.25 N s) hops."""
+    base = ["plant=lab", "plant.tether.contact_impulse_std_ns=40",
+            "plant.tether.contact_impulse_max_ns=1.0"]
+    rows = _run([Job(i, "hop", 60, (*base, f"plant.tether.contact_start_draped_prob={p}",
+                                    "trial=continuous_hop", "trial.hops=8",
+                                    "trial.until_failure=true", "seed=60"),
+                     str(tmp_path / f"p{p}")) for i, p in enumerate((1.0, 0.0))])
+    draped, clear = sorted(rows, key=lambda r: r["point"])
+    print("\n", [(r["hop_count"], r["end_reason"], r["status_reason"][:90]) for r in rows])
+    assert draped["hop_count"] == 0 and draped["hop_count_detector"] == 0, draped
+    assert draped["end_reason"] == "horizontal_speed", draped
+    assert "after 0 lift-off" in draped["status_reason"], draped
+    assert clear["hop_count"] >= 1, clear

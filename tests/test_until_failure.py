@@ -123,8 +123,9 @@ def test_failing_hop_categories_and_persistence(parts, cat, q, tilt, vel, modes)
     for mode in ("flight", "stance"):
         ctrl = _ctrl(parts, True)
         ctrl.mode = mode
+        ctrl.hops = 1  # a stance after a landing (the start push's stance: test_plant_lab)
         got = [ctrl.failing_hop(k * 1e-3, qv, rot, v) for k in range(40)]
-        if mode not in modes:  # horizontal speed counts in flight only
+        if mode not in modes:  # horizontal speed counts in flight (and the start push) only
             assert got == [None] * 40
             continue
         first = next(k for k, w in enumerate(got) if w)

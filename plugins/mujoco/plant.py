@@ -268,6 +268,13 @@ def draw_event_impulse_ns(rng: np.random.Generator, cfg: TetherConfig,
     return min(j, float(bound))
 
 
+def start_draped(event_seed: int, prob: float) -> bool:
+    """Whether a trial's slack cable lies draped over the seated robot (probability
+    ``prob``; ``contact_start_draped_prob``): from a stream of its own derived from the
+    event stream's seed, so the per-event draws are the same with and without it."""
+    return prob > 0.0 and float(np.random.default_rng([int(event_seed), 1]).uniform()) < prob
+
+
 class LandingDetector:
     """A landing, as the plant's physics sees it (the simulator's foot contact, not the
     robot's estimate): the foot touches the floor after ``min_air_s`` off it, while the
@@ -386,10 +393,8 @@ class Plant:
         self._event_rng = np.random.default_rng(ev_seed) if self._event_on else None
         # the cable draped over the seated robot (per trial; a stream of its own, derived
         # from the event seed, so the events' draws are the same with or without it)
-        p_drape = float(self.tether.contact_start_draped_prob)
-        self.draws.start_draped = bool(
-            self._event_on and p_drape > 0.0
-            and np.random.default_rng([ev_seed, 1]).uniform() < p_drape)
+        self.draws.start_draped = bool(self._event_on and start_draped(
+            ev_seed, float(self.tether.contact_start_draped_prob)))
         self._event = (-math.inf, 0.0, 0.0, 0.0)  # start t, amplitude N, unit x, y
         self._started = False
         self.landing = LandingDetector(self.tether.contact_min_air_s,
