@@ -76,7 +76,8 @@ spool that runs the wrong way or far too fast (788 N peaks at a 1 m landing with
 
 Until failure (``until_failure=True``, ``trial.until_failure``): :meth:`HopController.failing_hop`
 watches the estimates in stance and flight — the T265 horizontal speed in flight (what the
-next stance must absorb) above ``warn_speed_mps``, a gimbal joint within
+next stance must absorb) and in the start push's stance (before the first lift-off: the
+speed it will leave with) above ``warn_speed_mps``, a gimbal joint within
 ``warn_joint_margin_rad`` of its range, the body tilt above ``warn_tilt_rad``, each held for
 ``warn_persist_s``. The first one (``end_cause``) ends the hopping: in flight the gimbal
 target is clipped to the warning range and the touchdown becomes ``land``; in stance the
@@ -300,8 +301,9 @@ class HopController:
         """The early-warning detector (``until_failure``), estimates only: a
         (category, detail) once a warning has held for ``warn_persist_s``, else None.
 
-        * ``horizontal_speed`` (flight only: the speed the next stance must absorb) —
-          |v_H| (T265) > ``warn_speed_mps``;
+        * ``horizontal_speed`` (flight: the speed the next stance must absorb; and the
+          start push's stance, ``hops == 0``: a seated push that goes sideways is not
+          completed, the paper's 0) — |v_H| (T265) > ``warn_speed_mps``;
         * ``joint_range`` — a gimbal estimate within ``warn_joint_margin_rad`` of its range;
         * ``tilt`` — estimated body tilt > ``warn_tilt_rad``.
         """
