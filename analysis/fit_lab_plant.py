@@ -10,7 +10,8 @@ A. **Losses** (transit-point friction: capstan μ at speed, its Stribeck excess 
    paper's 0.73 ± 0.07 m and 1.59 ± 0.10 m (both true rises: DESIGN.md §3) and the true 1 m
    take-off against 0.90 m (±0.05 m). The jumps' rise does not depend on the landing
    disturbances, so stage A runs them at the disturbance's starting value.
-B. **Disturbances** (the cable's per-event push: its impulse scale) by a stated grid on
+B. **Disturbances** (the cable's per-event push: its impulse scale σ, each draw capped at
+   the 1.0 N s the cable's mass allows; the grid reaches 2 x the cap) by a stated grid on
    ``continuous_hop trial.hops=8 trial.until_failure=true`` over the training seeds 0-15,
    friction at stage A's best: the loss is the energy distance (scipy.stats) between the
    simulated hop counts and Table II's 16 counts, plus the jumps' loss of stage A at that

@@ -64,7 +64,7 @@ tether:
   contact_force_std_n: 0.0
   # The cable's contact per EVENT (every landing and the seated start push), drawn at the
   # event: impulse |N(0, std)| capped by what a 0.255 kg cable (1.7 m x 0.15 kg/m) can give
-  contact_impulse_std_ns: 0.65   # FITTED: the largest value of the stage B grid 0.1-0.65 N s (loss still falling there: not converged; bound 1.0)
+  contact_impulse_std_ns: 0.65   # FITTED: stage B grid 0.45, 0.65, 0.9, 1.3, 2.0 N s (interior minimum; the loss is flat: 23.98-24.48)
   contact_impulse_max_ns: 1.0    # ASSUMED bound: 0.255 kg x (3 m/s relative speed) + 0.255 kg x g x 0.1 s
   contact_at_start: true         # DATA (Sec. V-B: the cable is there from the start; Table II has a 0)
   contact_start_impulse_max_ns: 0.25  # ASSUMED bound: the cable at rest, its weight over 0.1 s
