@@ -173,8 +173,9 @@ def test_draped_start_bound_and_rate():
     """A cable draped over the seated robot bounds the start push like a landing (1.0 N s),
     a cable hanging clear by its weight only (0.25 N s); the draped trials come at the
     stated rate, from a stream of their own."""
-    from ramiel_lab.schemas import TetherConfig
     from ramiel_lab_plugins.mujoco.plant import draw_event_impulse_ns, start_draped
+
+    from ramiel_lab.schemas import TetherConfig
 
     t = TetherConfig(enabled=True, contact_impulse_std_ns=5.0, contact_impulse_max_ns=1.0,
                      contact_start_impulse_max_ns=0.25)
@@ -190,9 +191,10 @@ def test_draped_start_bound_and_rate():
 
 
 def _lab_backend(overrides: list[str], seed: int):
+    from ramiel_lab_plugins.mujoco.backend import MujocoBackend
+
     from ramiel_lab.robot import robot_params
     from ramiel_lab.runner import compose_config
-    from ramiel_lab_plugins.mujoco.backend import MujocoBackend
 
     cfg = compose_config(["plant=lab", *overrides])
     be = MujocoBackend(cfg.backend, robot_params(cfg.robot), control_rate_hz=1000.0,
