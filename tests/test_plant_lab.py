@@ -148,18 +148,19 @@ def test_lab_high_jumps_where_the_fit_put_them(tmp_path: Path):
 def test_lab_hop_distribution_is_table_ii_like(tmp_path: Path):
     """16 seeds of continuous_hop hops=8 until_failure: the issue's shape targets that the
     fit reaches (>= 5 hops in 3-9 of 16, >= 4 distinct counts, >= 2 trials with 3-6 hops),
-    the median within 2 of Table II's 2 (the issue wants 2 ± 1: the model gives 3-4), the
-    Cramér-von Mises two-sample test against Table II not rejecting at 1 % (at 5 % it is
-    borderline: p = 0.050 on the held-out seeds, 0.038 on these), never a 9th hop, and the
-    paper's failure (horizontal speed / joint range) ending most early trials."""
+    the median within Table II's 2 ± 1 (the model gives 3), the Cramér-von Mises two-sample
+    test against Table II not rejecting at 5 % (measured with the draped start and the
+    start-stance warning: p = 0.350 on these seeds, 0.113 on the held-out ones), never a
+    9th hop, and the paper's failure (horizontal speed / joint range) ending most early
+    trials."""
     trials = _run(jobs_for(0, {}, ["plant=lab"], tmp_path, hop_seeds=HOP_SEEDS))
     h = hop_stats(trials)
     print("\nhop counts", h["counts"], "end reasons", h["end_reasons"], "CvM p",
           h["cvm_pvalue"])
     assert not any(t["status"] == "error" for t in trials), [t["status_reason"] for t in trials]
-    assert h["cvm_pvalue"] >= 0.01, h["counts"]
+    assert h["cvm_pvalue"] >= 0.05, h["counts"]
     assert 3 <= h["ge5"] <= 9 and h["distinct"] >= 4 and h["n_3_to_6"] >= 2, h["counts"]
-    assert h["median"] <= 4 and max(h["counts"]) <= 8, h["counts"]
+    assert h["median"] <= 3 and max(h["counts"]) <= 8, h["counts"]
     paper_kind = h["end_reasons"].get("horizontal_speed", 0) + h["end_reasons"].get(
         "joint_range", 0)
     assert paper_kind >= int(np.ceil(0.5 * sum(c < 8 for c in h["counts"]))), h["end_reasons"]
