@@ -10,7 +10,8 @@ A. **Losses** (transit-point friction: capstan μ at speed, its Stribeck excess 
    paper's 0.73 ± 0.07 m and 1.59 ± 0.10 m (both true rises: DESIGN.md §3) and the true 1 m
    take-off against 0.90 m (±0.05 m). The jumps' rise does not depend on the landing
    disturbances, so stage A runs them at the disturbance's starting value.
-B. **Disturbances** (the cable's per-event push: its impulse scale) by a stated grid on
+B. **Disturbances** (the cable's per-event push: its impulse scale σ, each draw capped at
+   the 1.0 N s the cable's mass allows; the grid reaches 2 x the cap) by a stated grid on
    ``continuous_hop trial.hops=8 trial.until_failure=true`` over the training seeds 0-15,
    friction at stage A's best: the loss is the energy distance (scipy.stats) between the
    simulated hop counts and Table II's 16 counts, plus the jumps' loss of stage A at that
@@ -59,10 +60,14 @@ STAGE_A: tuple[tuple[str, float, float, float], ...] = (
     ("plant.transit_friction.stribeck_mu", 0.0, 0.6, 0.10),
     ("plant.transit_friction.stribeck_speed_mps", 0.2, 3.0, 1.0),
 )
-#: stage B: the disturbance's impulse scale, a grid inside its bound (N s)
+#: stage B: the disturbance's impulse scale σ, a stated grid (N s). Each drawn impulse is
+#: min(|N(0, σ)|, contact_impulse_max_ns = 1.0 N s): the cap is the physical bound
+#: (docs/plant.md), σ only its spread; σ above the cap piles more draws at the cap, and
+#: σ -> infinity is every contact at the cap. The grid reaches 2 x the cap so that the
+#: optimum, if there is one short of "every contact at the bound", is interior.
 STAGE_B_KEY = "plant.tether.contact_impulse_std_ns"
-STAGE_B_GRID = (0.1, 0.2, 0.3, 0.45, 0.65)
-STAGE_B_BOUNDS = (0.0, 1.0)  # the physical bound: contact_impulse_max_ns (docs/plant.md)
+STAGE_B_GRID = (0.45, 0.65, 0.9, 1.3, 2.0)
+STAGE_B_BOUNDS = (0.0, 2.0)  # σ's search bounds (N s); the impulse itself stays <= the cap
 KEEP = ("status", "status_reason", "end_reason", "end_state", "hop_count",
         "hop_count_detector", "takeoff_cog_height_m", "apex_cog_height_m",
         "cog_jump_height_m", "takeoff_cog_height_true_m", "apex_cog_height_true_m",
