@@ -35,7 +35,7 @@ from ramiel_lab.schemas import as_dataclass
 from ramiel_lab.sensing import RopeForceEstimator
 
 from .config import MujocoBackendConfig
-from .model import ModelIndex, build_spec, model_hash, scene_xml
+from .model import ModelIndex, compiled_scene, scene_xml
 from .plant import Plant, as_index, plant_robot
 from .sensors import SensorModel
 
@@ -138,9 +138,8 @@ class MujocoBackend(Backend):
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _connect(self) -> None:
-        spec = build_spec(self.plant_robot, self.cfg)
-        self.model = spec.compile()
-        self.xml_hash = model_hash(spec.to_xml())
+        # compiled once per process: run's range check compiled this scene already
+        self.model, self.xml_hash = compiled_scene(self.plant_robot, self.cfg)
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model, self.plant_robot)
         self._dof_ix = as_index(self.idx.spool_dof)
@@ -305,7 +304,7 @@ class MujocoBackend(Backend):
             raise ConfigError(missing_display())
         try:
             bcfg = as_dataclass(cfg.backend, MujocoBackendConfig)
-            build_spec(robot_params(cfg.robot), bcfg).compile()
+            compiled_scene(robot_params(cfg.robot), bcfg)  # the backend reuses it
         except ValueError as e:
             raise ConfigError(
                 f"MuJoCo cannot compile the model from this config: "

@@ -24,9 +24,11 @@ D0 + s_i + g_i(q) and the rope is taut when s_i + g_i(q) = L_ref_i.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass, is_dataclass
 from typing import Any
 
 import mujoco
@@ -407,6 +409,56 @@ def scene_xml(robot: RobotParams, backend_cfg: Any = None) -> str:
 
 def model_hash(xml: str) -> str:
     return hashlib.sha256(xml.encode()).hexdigest()[:16]
+
+
+#: compiled scenes of this process, by :func:`_scene_key`: ``ramiel-lab run``'s range
+#: check compiles the scene (``MujocoBackend.check_config``) and the backend then builds
+#: the same one; building the spec costs ~20 ms, its MJCF text ~1.5 ms, the copy ~0.3 ms
+_compiled: dict[str, tuple[mujoco.MjModel, str]] = {}
+_COMPILED_MAX = 8  # a series' jobs in one worker each build one or two scenes
+
+
+def _plain(x: Any) -> Any:
+    """``x`` as JSON-able values (what :func:`build_spec` reads from it)."""
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    if isinstance(x, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(x, resolve=True)
+    if is_dataclass(x) and not isinstance(x, type):
+        return asdict(x)
+    if isinstance(x, np.ndarray):
+        return [x.dtype.str, list(x.shape), x.tobytes().hex()]
+    return x
+
+
+def _scene_key(robot: RobotParams, backend_cfg: Any) -> str | None:
+    """Everything :func:`build_spec` reads (the robot's config tree and every field of
+    :class:`RobotParams`, the backend config), as one string; None if some value has no
+    exact JSON form (then the scene is compiled afresh)."""
+    fields = {k: _plain(v) for k, v in vars(robot).items()}
+    try:
+        return json.dumps([type(robot).__qualname__, fields, _plain(_cfg(backend_cfg))],
+                          sort_keys=True, allow_nan=True)
+    except (TypeError, ValueError):
+        return None
+
+
+def compiled_scene(robot: RobotParams, backend_cfg: Any = None) -> tuple[mujoco.MjModel, str]:
+    """The compiled scene and the SHA-256 prefix of its MJCF (:func:`model_hash`), compiled
+    once per process for the same inputs: each call returns its own copy of the model
+    (the backend's plant changes its parameters), equal bit for bit to a fresh
+    ``build_model(robot, backend_cfg)``. MuJoCo's ``ValueError`` for a bad model passes."""
+    key = _scene_key(robot, backend_cfg)
+    hit = _compiled.get(key) if key is not None else None
+    if hit is None:
+        spec = build_spec(robot, backend_cfg)
+        model = spec.compile()
+        hit = (model, model_hash(spec.to_xml()))
+        if key is not None:
+            if len(_compiled) >= _COMPILED_MAX:
+                _compiled.pop(next(iter(_compiled)))
+            _compiled[key] = hit
+    return copy.deepcopy(hit[0]), hit[1]
 
 
 @dataclass(frozen=True)
