@@ -96,8 +96,12 @@ def get(cfg: Any, key: str, default: Any = _MISSING) -> Any:
     """``cfg.<key>`` for a dotted key on a DictConfig, a dataclass or a dict."""
     node = cfg
     for part in key.split("."):
-        if isinstance(node, dict) or (hasattr(node, "keys") and hasattr(node, "get")
-                                      and not hasattr(node, "__dataclass_fields__")):
+        # asked of the type: ``hasattr(dict_config, "__dataclass_fields__")`` looks the name
+        # up as a config key, and OmegaConf formats an error for the miss (~0.1 ms each,
+        # ~1,300 of them in one range check)
+        kind = type(node)
+        if isinstance(node, dict) or (hasattr(kind, "keys") and hasattr(kind, "get")
+                                      and not hasattr(kind, "__dataclass_fields__")):
             if part not in node:
                 if default is _MISSING:
                     raise ConfigError(f"missing config key {key!r}")

@@ -353,3 +353,45 @@ def test_the_simulated_instance_key_names_the_plant():
 
     cfg = compose_config(["plant=lab"])
     assert instance_key(Robot, robot_params(cfg.robot), cfg.plant) == "mujoco-ramiel"
+
+
+def test_get_reads_every_kind_of_node_without_omegaconf_errors(monkeypatch):
+    """``validation.get`` walks DictConfigs, dataclasses and dicts; on a DictConfig it
+    must not probe attribute names (each miss makes OmegaConf format an error: the range
+    check did ~1,300 of them, a third of its time)."""
+    import dataclasses
+
+    import omegaconf._utils
+    from omegaconf import OmegaConf
+
+    from ramiel_lab import validation as v
+
+    @dataclasses.dataclass
+    class Leaf:
+        keys: float = 2.0  # a field named like a mapping's method: still an attribute
+
+    cfg = OmegaConf.create({"a": {"b": 1.5, "d": {"e": [1, 2]}}})
+    mixed = {"x": OmegaConf.create({"leaf": Leaf()}), "y": {"z": 3}}
+    formatted = []
+    real = omegaconf._utils.format_and_raise
+
+    def spy(*a, **k):
+        formatted.append(a)
+        return real(*a, **k)
+
+    monkeypatch.setattr(omegaconf._utils, "format_and_raise", spy)
+    monkeypatch.setattr(omegaconf.base, "format_and_raise", spy)
+    assert v.get(cfg, "a.b") == 1.5
+    assert list(v.get(cfg, "a.d.e")) == [1, 2]
+    assert v.get(cfg, "a.missing", None) is None
+    assert v.get(mixed, "y.z") == 3
+    assert v.get(Leaf(), "keys") == 2.0
+    with pytest.raises(ConfigError, match="missing config key 'a.b.c'"):
+        v.get(cfg, "a.b.c")
+    with pytest.raises(ConfigError, match="missing config key 'a.nope'"):
+        v.get(cfg, "a.nope")
+    assert formatted == []
+    validate_config(compose_config(["trial=continuous_hop"]))
+    # what is left is numpy probing ListConfigs for its array protocols (robot_params,
+    # the scene's build): 42 here; it was ~1,300 with get() probing attribute names
+    assert len(formatted) < 100
