@@ -161,6 +161,33 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+#: ``cfg.plant`` as a PlantConfig, by the JSON of its values: OmegaConf's merge with the
+#: structured schema costs ~17 ms, and a run needs it four times (the instance key of the
+#: pre-check's and the run's calibration look-up and of the provenance, the backend)
+_plants: dict[str, Any] = {}
+
+
+def _plant_of(cfg: DictConfig) -> Any:
+    """``cfg.plant`` converted once per process (None without one). Read only: the
+    backend gets :func:`_plant_copy`."""
+    from .schemas import plant_config
+
+    node = cfg.get("plant")
+    if node is None:
+        return None
+    key = json.dumps(OmegaConf.to_container(node, resolve=True), sort_keys=True,
+                     default=repr)
+    if key not in _plants:
+        _plants[key] = plant_config(node)
+    return _plants[key]
+
+
+def _plant_copy(cfg: DictConfig) -> Any:
+    import copy
+
+    return copy.deepcopy(_plant_of(cfg))
+
+
 def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
                      echo: Callable[[str], None] = print) -> calib.Calibration | None:
     """The calibration record ``cfg.calibration`` names, checked against the robot; None
@@ -168,7 +195,7 @@ def find_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any, *,
     calibrates first). Runs nothing. Raises :class:`CalibrationError` for a missing,
     malformed or mismatched record, and on hardware when there is none."""
     results_dir = Path(cfg.results_dir)
-    key = instance_key(backend_cls, robot, cfg.get("plant"))
+    key = instance_key(backend_cls, robot, _plant_of(cfg))
     kin = WireKinematics(robot)
     if cfg.calibration != "latest":
         cal = calib.Calibration.from_file(Path(cfg.calibration))
@@ -201,7 +228,7 @@ def resolve_calibration(cfg: DictConfig, backend_cls: type[Backend], robot: Any,
     cal = find_calibration(cfg, backend_cls, robot, echo=echo)
     if cal is not None:
         return cal
-    key = instance_key(backend_cls, robot, cfg.get("plant"))
+    key = instance_key(backend_cls, robot, _plant_of(cfg))
     results_dir = Path(cfg.results_dir)
     # parallel trials of a series: one calibrates, the others wait and use its record
     with calib.instance_lock(results_dir, key, on_wait=lambda: echo(
@@ -352,14 +379,14 @@ def run_trial(cfg: DictConfig, run_dir: Path | None = None, *,
             trial_id=trial_id, trial=cfg.trial.name, backend=cfg.backend.name,
             seed=int(cfg.seed), series_id=cfg.series_id,
             calibration_id=cal.calibration_id if cal else None,
-            robot_instance=instance_key(backend_cls, robot, cfg.get("plant")))
+            robot_instance=instance_key(backend_cls, robot, _plant_of(cfg)))
         base = {"trial_id": trial_id, "trial": cfg.trial.name, "backend": cfg.backend.name,
                 "seed": int(cfg.seed), "series_id": cfg.series_id,
                 "calibration_id": cal.calibration_id if cal else None}
         rng = np.random.default_rng(int(cfg.seed))
         try:  # a backend that cannot be built from this config is a config error
             backend = backend_cls(cfg.backend, robot, control_rate_hz=cfg.control_rate_hz,
-                                  rng=rng, plant=cfg.get("plant"))
+                                  rng=rng, plant=_plant_copy(cfg))
             backend.connect()
         except (ValueError, TypeError) as e:
             raise ConfigError(f"backend {cfg.backend.name!r} cannot be built from this "
