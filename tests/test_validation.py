@@ -386,9 +386,9 @@ def test_get_reads_every_kind_of_node_without_omegaconf_errors(monkeypatch):
     assert v.get(cfg, "a.missing", None) is None
     assert v.get(mixed, "y.z") == 3
     assert v.get(Leaf(), "keys") == 2.0
-    with pytest.raises(ConfigError, match="missing config key 'a.b.c'"):
+    with pytest.raises(ConfigError, match=re.escape("missing config key 'a.b.c'")):
         v.get(cfg, "a.b.c")
-    with pytest.raises(ConfigError, match="missing config key 'a.nope'"):
+    with pytest.raises(ConfigError, match=re.escape("missing config key 'a.nope'")):
         v.get(cfg, "a.nope")
     assert formatted == []
     validate_config(compose_config(["trial=continuous_hop"]))
