@@ -150,7 +150,9 @@ def test_lab_hop_distribution_is_table_ii_like(tmp_path: Path):
     fit reaches (>= 5 hops in 3-9 of 16, >= 4 distinct counts, >= 2 trials with 3-6 hops),
     the median within Table II's 2 ± 1 (the model gives 3), the Cramér-von Mises two-sample
     test against Table II not rejecting at 5 % (measured with the draped start and the
-    start-stance warning: p = 0.350 on these seeds, 0.113 on the held-out ones), never a
+    start-stance warning: p = 0.350 on these seeds, 0.113 on the held-out ones — but 0.025
+    on the fit's own training seeds 0-15, docs/fit: with 16 trials a seed set alone moves p
+    across 5 %, so this is a check of these seeds, not a proof of the model), never a
     9th hop, and the paper's failure (horizontal speed / joint range) ending most early
     trials."""
     trials = _run(jobs_for(0, {}, ["plant=lab"], tmp_path, hop_seeds=HOP_SEEDS))

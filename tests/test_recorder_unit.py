@@ -958,3 +958,47 @@ def test_the_disk_full_count_comes_from_the_consolidated_file_when_the_parts_are
     assert gap is not None and gap.rows == 10
     assert gap.t_before == pytest.approx(0.089) and gap.seconds == pytest.approx(0.010)
     assert disk_full_gap(info, PartsView()).rows == 30  # nothing to count from: the marker
+
+
+def _log_wide(run: Path, n: int) -> TrialRecorder:
+    rec = _rec(run)
+    rng = np.random.default_rng(0)
+    for k in range(n):
+        rec.log(_wide_row(k, rng))
+        if k % 500 == 499:
+            rec.flush()
+    return rec
+
+
+def test_the_consolidation_streamed_in_small_pieces_is_the_same_file(tmp_path, monkeypatch):
+    """``finish`` streams timeseries.parquet in ~CHUNK_BYTES pieces (``write_file(append=
+    True)``): many small pieces give the very bytes one piece gives."""
+    files = {}
+    for name, chunk in (("one", 1 << 30), ("many", 4096)):
+        monkeypatch.setattr(recorder._ChunkSink, "CHUNK_BYTES", chunk)
+        rec = _log_wide(tmp_path / name, 3000)
+        rec.finish({"status": "completed"})
+        files[name] = (tmp_path / name / "timeseries.parquet").read_bytes()
+    assert len(files["many"]) > 20 * 4096  # (so it did take many pieces)
+    assert files["many"] == files["one"]
+    assert pq.read_metadata(tmp_path / "many" / "timeseries.parquet").num_rows == 3000
+
+
+def test_a_disk_that_fills_during_the_streamed_consolidation_keeps_every_part(tmp_path,
+                                                                           monkeypatch):
+    monkeypatch.setattr(recorder._ChunkSink, "CHUNK_BYTES", 4096)
+    run = tmp_path / "run"
+    rec = _log_wide(run, 3000)
+    rec.flush()
+    disk = SmallDisk(tmp_path, capacity=0)
+    # room for the summary and the freed reserve, not for the whole consolidated file
+    disk.capacity = disk.used() + 150_000
+    monkeypatch.setattr(recorder, "write_file", disk)
+    with pytest.raises(recorder.DiskFullError):
+        rec.finish({"status": "completed"})
+    assert disk.refused >= 1
+    assert not (run / "timeseries.parquet").exists()  # no half file under the final name
+    assert _rows_in_parts(run) == 3000  # every part kept
+    disk.capacity = 10**9
+    recover(run)
+    assert pq.read_metadata(run / "timeseries.parquet").num_rows == 3000

@@ -296,6 +296,17 @@ def test_the_events_table_is_pandas_table(events):
     assert got.equals(want, check_metadata=True), (got.schema, want.schema)
 
 
+@pytest.mark.parametrize("empty", [{}, [], None])
+def test_no_events_are_built_without_pandas_and_equal_its_table(empty):
+    """A trial without a hop (a stopped calibration, a 0-hop trial) writes an empty events
+    table: pyarrow's own (a run imports no pandas), equal to the pandas-built one."""
+    assert T._events_arrow({}) is not None
+    got = T.events_table(empty, {"k": "v"})
+    want = _old_events_table([], {"k": "v"})
+    assert got.num_rows == 0
+    assert got.equals(want, check_metadata=True), (got.schema, want.schema)
+
+
 def test_events_columns_missing_a_required_one_are_refused():
     ev = _events(2, False)
     del ev["apex_cog_height_m"]

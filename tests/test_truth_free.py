@@ -37,7 +37,10 @@ from ramiel_lab.results.contract import SUMMARY_TRUTH_COLUMNS
 from ramiel_lab.robot import robot_params
 from ramiel_lab.runner import compose_config, run_trial
 
-pytestmark = pytest.mark.slow
+#: the default run keeps one truth-free trial (a snapped wire, one hop: the shortest) as
+#: its guard of the sensing rule; the fall and the until_failure stop run in CI
+#: (``make test-all``)
+SLOW_CASES = {"fall", "until_failure"}
 
 _BACKEND_DIR = str(Path(sys.modules[MujocoBackend.__module__].__file__).resolve().parent)
 
@@ -132,7 +135,8 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES
+                                  else c for c in CASES])
 def test_a_truth_free_run_does_exactly_what_the_run_with_truth_does(tmp_path, monkeypatch,
                                                                      case):
     ov = CASES[case]

@@ -666,8 +666,9 @@ def read_timeseries(
 
 def read_timeseries_columns(run_dir: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """The rows of :func:`read_timeseries`, as numpy columns by name (in order), without
-    pandas: what a single run's summary of a stopped trial reads (issue 15). Floats with
-    nulls come back NaN, other columns with nulls as object arrays holding None."""
+    pandas: what a single run's summary of a stopped trial reads (issue 15). float64 and
+    bool columns come back as native arrays (float nulls as NaN); every other column
+    (integers, float32, strings) as an object array of Python values, None for a null."""
     d = Path(run_dir)
     _check_trial_dir(d)
     if not is_incomplete(d):

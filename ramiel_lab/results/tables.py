@@ -356,8 +356,8 @@ def _events_arrow(events: EventColumns) -> pa.Table | None:
     if _versions() is None:
         return None
     cols = {c: np.asarray(v) for c, v in events.items()}
-    if not cols:
-        cols = {c: np.zeros(0, float) for c in EVENT_COLUMNS}
+    if not cols:  # no events (a trial without a hop): the same empty, typed table
+        cols = {c: np.zeros(0, np.int64 if c == "hop" else float) for c in EVENT_COLUMNS}
     missing = [c for c in EVENT_COLUMNS if c not in cols]
     if missing:
         raise ValueError(f"events are missing column(s) {missing}; required: {EVENT_COLUMNS}")
@@ -400,6 +400,8 @@ def events_table(
     """The events.parquet table: EVENT_COLUMNS first (``hop`` nullable int, the rest
     float64), then any extra columns. Column mappings (what a run passes) are built
     with pyarrow alone; a DataFrame or a list of rows through pandas, as before."""
+    if events is None or (isinstance(events, list) and not events):
+        events = {}  # no events: pyarrow's empty table, not pandas' (a run imports none)
     table = _events_arrow(events) if isinstance(events, Mapping) else None
     if table is None:
         df = events_frame(events)
