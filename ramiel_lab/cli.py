@@ -233,10 +233,19 @@ def _validate(argv: list[str], *, check_results: bool = True,
         if check_results and run_args.hydra_keys:
             _check_output_dir(full.hydra, multirun=multirun)
     except RamielError as e:
+        _close(locals().get("session"))
         fail(str(e), e.exit_code)
     except Exception as e:  # noqa: BLE001
+        _close(locals().get("session"))
         fail(describe_config_error(e))
     return out
+
+
+def _close(session: Any) -> None:
+    """Clear the Hydra state a refused run set up (a caller in this process may compose
+    again: tests, notebooks)."""
+    if session is not None:
+        session.close()
 
 
 def _task_config(full: Any) -> Any:
@@ -460,6 +469,9 @@ def run(hydra_args: tuple[str, ...]) -> None:
             series.stopped = series.stopped or isinstance(e, KeyboardInterrupt)
             series.finish(error=None if series.stopped else e)
         raise
+    finally:
+        if composed is not None:  # Hydra's global state, for a caller in this process
+            composed.session.close()
     if series is not None:
         code = series.finish()
         click.echo(series.report())
@@ -494,7 +506,9 @@ def _backend_hook(overrides: tuple[str, ...], attr: str, what: str) -> tuple[Any
     exit 2, if that backend has none)."""
     from .registry import load_backend
 
-    cfg = _validate(list(overrides), check_results=False, check_ranges=False).cfg
+    composed = _validate(list(overrides), check_results=False, check_ranges=False)
+    composed.session.close()  # nothing more to compose: leave no Hydra state behind
+    cfg = composed.cfg
     hook = getattr(load_backend(cfg.backend.name), attr, None)
     if hook is None:
         fail(f"backend {cfg.backend.name!r} has no {what}")
@@ -564,6 +578,7 @@ def model_export(path: Path, overrides: tuple[str, ...]) -> None:
     if problem:
         fail(f"cannot write {path}: {problem}")
     composed = _validate(list(overrides), check_results=False)
+    composed.session.close()  # nothing more to compose: leave no Hydra state behind
     cfg = composed.cfg
     backend_cls = load_backend(cfg.backend.name)
     export = getattr(backend_cls, "export_model", None)

@@ -21,6 +21,21 @@ def compose_config(overrides: list[str] | None = None):
         return compose("config", overrides=list(overrides or []))
 
 
+@pytest.fixture(autouse=True)
+def _no_hydra_left_initialized():
+    """Every test leaves Hydra's global state as it found it: the CLI run in-process
+    (CliRunner) must clear what it set up, or a later test's composition in the same
+    xdist worker fails ("GlobalHydra is already initialized")."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    before = GlobalHydra.instance().is_initialized()
+    yield
+    after = GlobalHydra.instance().is_initialized()
+    if after and not before:
+        GlobalHydra.instance().clear()
+        pytest.fail("the test left Hydra's GlobalHydra initialized")
+
+
 @pytest.fixture(scope="session")
 def cfg():
     return compose_config()
