@@ -100,11 +100,37 @@ def exit_interrupted(msg: object = "interrupted (Ctrl-C/SIGTERM)") -> NoReturn:
 _interrupted = False  # set by the handler below: a stop was asked for in this process
 
 
+#: inside :func:`interrupts_deferred`: depth, and the signal that came meanwhile
+_deferring = 0
+_pending_signal: int | None = None
+
+
 def raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    """Signal handler: note the stop (:func:`was_interrupted`), raise KeyboardInterrupt."""
-    global _interrupted
+    """Signal handler: note the stop (:func:`was_interrupted`), raise KeyboardInterrupt
+    (at the end of an :func:`interrupts_deferred` block if one is running)."""
+    global _interrupted, _pending_signal
     _interrupted = True
+    if _deferring:
+        _pending_signal = signum
+        return
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """A Ctrl-C/SIGTERM that arrives inside the block is raised when it ends, not in the
+    middle: for a write that a KeyboardInterrupt would leave half done (a BLF container's
+    header without its data makes the whole frame log unreadable). Only for our own
+    handler (:func:`install_sigterm_handler`); Python's default one raises at once."""
+    global _deferring, _pending_signal
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+    if not _deferring and _pending_signal is not None:
+        signum, _pending_signal = _pending_signal, None
+        raise KeyboardInterrupt(f"signal {signum}")
 
 
 def note_interrupted() -> None:

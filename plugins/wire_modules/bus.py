@@ -26,7 +26,7 @@ from typing import Any
 
 import can
 
-from ramiel_lab.errors import BackendFault, ConfigError
+from ramiel_lab.errors import BackendFault, ConfigError, interrupts_deferred
 
 from . import protocol
 from .config import BusConfig
@@ -55,6 +55,20 @@ def open_bus(interface: str, bus_cfg: BusConfig, channel: str,
                           f"{type(e).__name__}: {e}") from None
 
 
+class _WholeContainerBLFWriter(can.BLFWriter):
+    """python-can's BLFWriter whose containers and final header are written whole: a
+    Ctrl-C in the middle of one (header written, data not) left the frame log unreadable
+    from there on ("BLFParseError: Could not find next object"; seen once in CI)."""
+
+    def _flush(self) -> None:
+        with interrupts_deferred():
+            super()._flush()
+
+    def stop(self) -> None:
+        with interrupts_deferred():
+            super().stop()
+
+
 class FrameLog:
     """Every frame sent and received, into ``<dir>/frames.blf`` (python-can BLFWriter),
     with ``frames.json`` (DBC hash, bus map) and ``frames.dbc`` beside it."""
@@ -66,7 +80,7 @@ class FrameLog:
     def __init__(self, directory: Path, bus_map: list[dict[str, Any]], epoch_s: float) -> None:
         directory.mkdir(parents=True, exist_ok=True)
         self.path = directory / self.BLF
-        self._writer: can.BLFWriter | None = can.BLFWriter(str(self.path))
+        self._writer: can.BLFWriter | None = _WholeContainerBLFWriter(str(self.path))
         self.epoch_s = epoch_s
         meta = {"dbc_sha256": protocol.dbc_sha256(), "dbc_file": protocol.DBC_PATH.name,
                 "dbc_copy": self.DBC, "blf_channel": "bus index + 1", "buses": bus_map,
