@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-all lint bench install clean
+.PHONY: run test test-quick lint bench install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -18,13 +18,14 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/ramiel-lab run trial=continuous_hop
 
-# the default suite: everything but the tests marked slow (pyproject's addopts)
+# the test command (README; what CI runs): the lint gate and every test, slow ones
+# included: -m "" overrides pyproject's addopts -m 'not slow'
 test: lint $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
-
-# everything, slow tests included (what CI runs): -m "" overrides addopts' -m 'not slow'
-test-all: lint $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m ""
+
+# the quick loop while developing: everything but the tests marked slow
+test-quick: lint $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # the lint gate: ruff (rules in pyproject.toml) on everything, mypy on the core package
 lint: $(STAMP)

@@ -39,7 +39,7 @@ ROUNDOFF = ("z+1e-12", "z-1e-12", "z+1e-11", "roll+1e-12")
 REAL = ("kp_att+1%", "ff_force+1%", "swap_roll_pitch")
 
 
-#: the long ones run in CI only (``make test-all``): a stand trial of its full duration and
+#: the long ones run in CI only (``make test``): a stand trial of its full duration and
 #: a second lab hop seed; the default run keeps one case per trial kind and plant
 SLOW_CASES = {"stand_ideal_s1", "hop_lab_s4"}
 
@@ -53,7 +53,7 @@ def test_fixed_seed_behaviour_unchanged(name: str, tmp_path: Path) -> None:
     assert not bad, f"{name}: " + "; ".join(bad)
 
 
-@pytest.mark.slow  # four lab trials: CI only (make test-all)
+@pytest.mark.slow  # four lab trials: CI only (make test)
 def test_seed_set_behaviour_unchanged(tmp_path: Path) -> None:
     names = [n for n, _ in SEED_SET]
     got = [run_case(EXPECTED[n]["overrides"], tmp_path / n) for n in names]

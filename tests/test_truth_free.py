@@ -39,7 +39,7 @@ from ramiel_lab.runner import compose_config, run_trial
 
 #: the default run keeps one truth-free trial (a snapped wire, one hop: the shortest) as
 #: its guard of the sensing rule; the fall and the until_failure stop run in CI
-#: (``make test-all``)
+#: (``make test``)
 SLOW_CASES = {"fall", "until_failure"}
 
 _BACKEND_DIR = str(Path(sys.modules[MujocoBackend.__module__].__file__).resolve().parent)
