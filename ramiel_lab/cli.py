@@ -201,6 +201,7 @@ def _validate(argv: list[str], *, check_results: bool = True,
     args, first, sweeps = run_args.args, run_args.first, run_args.sweeps
     multirun = bool(args.multirun)
     parser = OverridesParser.create()
+    session: Any = None
     try:
         session = HydraSession(args, _chosen_plugins(run_args))
         full = session.compose(first + run_args.hydra, multirun=multirun)
@@ -233,10 +234,10 @@ def _validate(argv: list[str], *, check_results: bool = True,
         if check_results and run_args.hydra_keys:
             _check_output_dir(full.hydra, multirun=multirun)
     except RamielError as e:
-        _close(locals().get("session"))
+        _close(session)
         fail(str(e), e.exit_code)
     except Exception as e:  # noqa: BLE001
-        _close(locals().get("session"))
+        _close(session)
         fail(describe_config_error(e))
     return out
 
