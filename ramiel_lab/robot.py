@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,13 +62,35 @@ class RobotParams:
         return lo, hi
 
 
+#: RobotParams by the JSON of the robot node's values: building the read-only tree costs
+#: ~25 ms and a run needs it three to four times (the range check, the calibration
+#: look-up, the trial); each caller gets its own arrays (see :func:`robot_params`)
+_built: dict[str, RobotParams] = {}
+
+
 def robot_params(robot_cfg: DictConfig | Any) -> RobotParams:
-    """Build :class:`RobotParams` from the composed ``robot`` config node."""
+    """Build :class:`RobotParams` from the composed ``robot`` config node.
+
+    A DictConfig's build is kept per process by its values; every call returns its own
+    copies of the arrays (callers may change them), sharing the read-only config tree."""
     if isinstance(robot_cfg, DictConfig):
-        cfg = OmegaConf.create(OmegaConf.to_container(robot_cfg, resolve=True))
-        OmegaConf.set_readonly(cfg, True)
-    else:
-        cfg = robot_cfg
+        values = OmegaConf.to_container(robot_cfg, resolve=True)
+        key = json.dumps(values, sort_keys=True, default=repr)
+        built = _built.get(key)
+        if built is None:
+            cfg = OmegaConf.create(values)
+            OmegaConf.set_readonly(cfg, True)
+            built = _built[key] = _build(cfg)
+        return dataclasses.replace(
+            built, **{f: getattr(built, f).copy() for f in _ARRAY_FIELDS})
+    return _build(robot_cfg)
+
+
+_ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(RobotParams)
+                      if f.type in ("np.ndarray", np.ndarray))
+
+
+def _build(cfg: Any) -> RobotParams:
     wires = list(cfg.wires)
     if len(wires) != N_WIRES:
         from .errors import ConfigError

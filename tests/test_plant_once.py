@@ -44,3 +44,33 @@ def test_plant_converted_once_with_the_same_values(monkeypatch):
     assert len(keys) == 3
     assert len(calls) == 3
     runner._plants.clear()
+
+
+def test_robot_params_built_once_per_values_with_arrays_of_its_own(monkeypatch):
+    """``robot_params`` builds the read-only tree once per robot values (issue 15: ~25 ms
+    each, 3-4 times a run); every caller still gets arrays it may change, and other values
+    give other parameters."""
+    from dataclasses import fields
+
+    import numpy as np
+
+    from ramiel_lab import robot as robot_mod
+
+    robot_mod._built.clear()
+    builds = []
+    real = robot_mod._build
+    monkeypatch.setattr(robot_mod, "_build", lambda c: builds.append(c) or real(c))
+    node = compose_config([]).robot
+    a, b = robot_params(node), robot_params(compose_config([]).robot)
+    assert len(builds) == 1
+    fresh = real(robot_mod.OmegaConf.create(robot_mod.OmegaConf.to_container(node)))
+    for f in fields(a):
+        va, vb, vf = getattr(a, f.name), getattr(b, f.name), getattr(fresh, f.name)
+        if isinstance(va, np.ndarray):
+            assert va is not vb and np.array_equal(va, vb) and np.array_equal(va, vf)
+        else:
+            assert va == vb == vf
+    a.body_anchors_m[0, 0] += 1.0  # a caller's change stays its own
+    assert robot_params(node).body_anchors_m[0, 0] == fresh.body_anchors_m[0, 0]
+    other = robot_params(compose_config(["robot.motor.current_limit_a=40"]).robot)
+    assert len(builds) == 2 and other.i_max_a == 40.0 != a.i_max_a

@@ -93,13 +93,13 @@ p₀ = k v_H + k_v (v_H − v_des) (Raibert's form).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..kinematics import reflected_spool_inertia
 from ..robot import RobotParams
 from ..schemas import as_dataclass
 from .schemas import HopGains
@@ -142,11 +142,27 @@ def _slide_columns(kin: Any, slide_m: np.ndarray) -> np.ndarray:
     return np.array([kin.jacobian(np.array([0.0, 0.0, float(s)]))[:, 2] for s in slide_m])
 
 
-def _spool_mass_on_slide(robot: RobotParams, kin: Any, slide_m: np.ndarray) -> np.ndarray:
+def _spool_mass_on_slide(robot: RobotParams, kin: Any, slide_m: np.ndarray,
+                         columns: np.ndarray | None = None) -> np.ndarray:
     """The spools' reflected inertia the slide drags [kg] at the slide values ``slide_m``,
-    zero roll/pitch (for m_eff = m_B + this)."""
-    return np.array([reflected_spool_inertia(robot, kin, np.array([0.0, 0.0, float(s)]))[2]
-                     for s in slide_m])
+    zero roll/pitch (for m_eff = m_B + this): the slide entry of
+    :func:`~ramiel_lab.kinematics.reflected_spool_inertia`, a·Σ J_is², from the slide
+    columns (``columns``: :func:`_slide_columns` of the same values, if already made)."""
+    js = _slide_columns(kin, slide_m) if columns is None else columns
+    return robot.spool_armature_kg * np.sum(js**2, axis=1)
+
+
+def _interp_row(xs: list[float], cols: list[list[float]], x: float) -> list[float]:
+    """Every column of a table at ``x``, linearly interpolated on the increasing grid
+    ``xs`` and clamped at its ends (``np.interp``'s formula, for one scalar)."""
+    if x <= xs[0]:
+        return [c[0] for c in cols]
+    if x >= xs[-1]:
+        return [c[-1] for c in cols]
+    j = bisect.bisect_right(xs, x) - 1
+    dx = x - xs[j]
+    h = xs[j + 1] - xs[j]
+    return [(c[j + 1] - c[j]) / h * dx + c[j] for c in cols]
 
 
 def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: float,
@@ -181,26 +197,34 @@ def physics_bound(robot: RobotParams, kin: Any, *, x_start_m: float, x_lo_m: flo
     v_wire_50a = (v_supply - r_ohm * i_max) / (ke * rad_per_m)
     grid = np.linspace(min(x_start_m, x_lo_m) - 0.01, x_lo_m + 0.01, 80)
     js = _slide_columns(kin, grid)
-    m_spool = _spool_mass_on_slide(robot, kin, grid)
+    m_spool = _spool_mass_on_slide(robot, kin, grid, js)
     jl, jr = js[:, :3], js[:, 3:]  # lifting, retracting wires
     j_lo = float(np.interp(x_lo_m, grid, np.abs(jl[:, 0])))
     v_motor = (m_b / m_tot) * v_wire_50a / max(j_lo, 1e-6)
     h_motor = v_motor**2 / (2 * G)
-    # integrate the stroke with the torque-speed curve
+    # integrate the stroke with the torque-speed curve, in plain floats with one table
+    # look-up a step (np.interp on scalars made this ~60 ms of every hop trial's start)
+    cols = [jl[:, i].tolist() for i in range(3)] + [jr[:, i].tolist()
+                                                    for i in range(jr.shape[1])]
+    cols.append(m_spool.tolist())
+    xs = grid.tolist()
+    n_ret = jr.shape[1]
+    k_emf = ke * rad_per_m
     x, v, peak_w = float(x_start_m), 0.0, 0.0
     for _ in range(int(5.0 / dt_s)):
         if x >= x_lo_m:
             break
-        jabs = np.abs(np.array([np.interp(x, grid, jl[:, i]) for i in range(3)]))
-        w = jabs * v  # wire speeds (winding in)
-        peak_w = max(peak_w, float(w.max()))
-        i_lim = np.minimum(i_max, (v_supply - ke * rad_per_m * w) / r_ohm)
-        f = np.clip(gear * i_lim, 0.0, f_max)
-        m_eff = m_b + float(np.interp(x, grid, m_spool))
+        at = _interp_row(xs, cols, x)
+        push = 0.0
+        for ji in at[:3]:
+            jabs = abs(ji)
+            w = jabs * v  # the wire's speed (winding in)
+            peak_w = max(peak_w, w)
+            f = min(max(gear * min(i_max, (v_supply - k_emf * w) / r_ohm), 0.0), f_max)
+            push += f * jabs
         # the retracting wires at f_min oppose the extension (J_is > 0: they lengthen)
-        j_ret = sum(float(np.interp(x, grid, jr[:, i])) for i in range(jr.shape[1]))
-        force = float(f @ jabs) - m_b * G - f_min_n * j_ret
-        a = force / m_eff
+        force = push - m_b * G - f_min_n * sum(at[3:3 + n_ret])
+        a = force / (m_b + at[-1])  # m_eff
         v = max(0.0, v + a * dt_s)
         x += v * dt_s
     v_cog = (m_b / m_tot) * v
