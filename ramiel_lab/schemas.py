@@ -227,6 +227,15 @@ class TetherConfig:
     # the start push then lifts and drags it like a landing does: its bound is
     # contact_impulse_max_ns instead of contact_start_impulse_max_ns (0 = never, no draw)
     contact_start_draped_prob: float = 0.0
+    # the FIRST landing's draw (the loop hung at rest through the seated start, so the robot
+    # meets it at its full sink speed): |N(0, this)| instead of contact_impulse_std_ns,
+    # still capped at contact_impulse_max_ns (0 = the same as every landing's)
+    contact_first_landing_std_ns: float = 0.0
+    # the cable lying against the seated robot, dragged up by the start stance: a constant
+    # horizontal force min(|N(0, std)|, max) from the start push until the foot first
+    # leaves the floor (direction uniform; a stream of its own; 0 = off, no draw)
+    start_drag_force_std_n: float = 0.0
+    start_drag_force_max_n: float = 0.5
 
 
 @dataclass

@@ -505,6 +505,9 @@ def validate_plant(cfg: Any) -> None:
     number(cfg, f"{t}.contact_impulse_max_ns", ge=0, lt=50, unit="N s")
     number(cfg, f"{t}.contact_start_impulse_max_ns", ge=0, lt=50, unit="N s")
     number(cfg, f"{t}.contact_start_draped_prob", ge=0, le=1)
+    number(cfg, f"{t}.contact_first_landing_std_ns", ge=0, lt=50, unit="N s")
+    number(cfg, f"{t}.start_drag_force_std_n", ge=0, lt=50, unit="N")
+    number(cfg, f"{t}.start_drag_force_max_n", ge=0, lt=50, unit="N")
 
 
 # --------------------------------------------------------------------------- all of it

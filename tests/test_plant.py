@@ -381,6 +381,62 @@ def test_event_pushes_drawn_per_landing():
         be.shutdown()
 
 
+def _event_sequence(pl, dur: float) -> list[tuple[float, float]]:
+    """The start push, a flight and two landings through ``Plant._event_push``: the
+    forces at a few instants (seated, mid-start, late in the start stance, in flight,
+    mid-landing 1, mid-landing 2)."""
+    out = [pl._event_push(0.0, True, 0.0), pl._event_push(0.5, True, 1.0)]
+    out.append(pl._event_push(0.5 + dur / 2, True, 1.5))
+    out.append(pl._event_push(0.75, True, 1.5))  # start stance, after the push's contact
+    out.append(pl._event_push(0.8, False, 2.0))  # lift-off
+    pl._event_push(1.2, True, -2.0)
+    out.append(pl._event_push(1.2 + dur / 2, True, -1.0))
+    pl._event_push(1.5, False, 2.0)
+    pl._event_push(1.9, True, -2.0)
+    out.append(pl._event_push(1.9 + dur / 2, True, -1.0))
+    return out
+
+
+def test_first_landing_spread_and_start_drag():
+    """The two candidate structures of docs/plant.md 'Item 3, again' (both off in
+    plant=lab): ``contact_first_landing_std_ns`` scales only the first landing's draw
+    (the same normal draw: every other event identical); ``start_drag_force_*`` adds a
+    constant horizontal force from the start push until the foot first leaves the
+    floor, drawn from a stream of its own (the events' draws identical), none after."""
+    base = ["plant=lab", "plant.tether.contact_impulse_std_ns=0.5",
+            "plant.tether.contact_at_start=true", "plant.tether.contact_start_draped_prob=0"]
+    runs = {}
+    for name, extra in (("base", []),
+                        ("first", ["plant.tether.contact_first_landing_std_ns=0.05"]),
+                        ("drag", ["plant.tether.start_drag_force_std_n=0.3",
+                                  "plant.tether.start_drag_force_max_n=0.4"])):
+        be = _backend(base + extra, seed=3)
+        try:
+            pl = be.plant
+            assert pl is not None
+            f = _event_sequence(pl, pl.tether.contact_duration_s)
+            runs[name] = (f, list(pl.draws.events), pl.draws.start_drag_n,
+                          pl.draws.start_drag_angle_rad)
+        finally:
+            be.shutdown()
+    (fb, eb, db, _), (ff, ef, df, _), (fd, ed, dd, ad) = runs["base"], runs["first"], runs["drag"]
+    assert db == 0.0 and df == 0.0 and 0.0 < dd <= 0.4
+    # first landing: its impulse scaled by 0.05/0.5 (the same |z|), the others the same
+    assert [e[1] for e in ef] == ["start", "landing", "landing"]
+    assert ef[1][2] == pytest.approx(eb[1][2] * 0.1, rel=1e-12)
+    assert ef[0] == eb[0] and ef[2] == eb[2] and ef[1][3] == eb[1][3]
+    assert ff[:5] == fb[:5] and ff[6] == fb[6] and ff[5] != fb[5]
+    # start drag: the same events; a constant extra force in the start stance only
+    assert ed == eb
+    want = (dd * math.cos(ad), dd * math.sin(ad))
+    assert fd[0] == (0.0, 0.0)  # seated, before the start push
+    for i in (1, 2, 3):
+        np.testing.assert_allclose(np.subtract(fd[i], fb[i]), want, atol=1e-12)
+    assert fd[3] != (0.0, 0.0) and fb[3] == (0.0, 0.0)
+    assert fd[4] == fb[4] == (0.0, 0.0)  # in the air: the drag is over
+    assert fd[5:] == fb[5:]  # and it does not come back at the landings
+
+
 def test_landing_detector():
     """A landing: the foot touches down after >= min_air_s off the floor with the body
     coming down; the seated push-off (foot meets the floor, body rising) and contact

@@ -76,3 +76,11 @@ tether:
   contact_duration_s: 0.1        # ASSUMED (about a stance)
   contact_min_air_s: 0.1
   contact_min_sink_mps: 0.5
+  # Two candidate structures for Table II's mode at 2, measured and NOT adopted (off; the
+  # values below are the schema's defaults; docs/plant.md "Item 3, again"): the first
+  # landing's own spread (the loop met at rest: bound still contact_impulse_max_ns), and
+  # the cable lying against the seated robot, dragged up through the start stance
+  # (ASSUMED bound if used: the weight of the lying part, 0.5 m x 0.15 kg/m x g = 0.74 N)
+  contact_first_landing_std_ns: 0.0
+  start_drag_force_std_n: 0.0
+  start_drag_force_max_n: 0.5

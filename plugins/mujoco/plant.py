@@ -255,17 +255,31 @@ def event_push_amplitude_n(impulse_ns: float, cfg: TetherConfig) -> float:
 
 
 def draw_event_impulse_ns(rng: np.random.Generator, cfg: TetherConfig,
-                          kind: str = "landing") -> float:
+                          kind: str = "landing", std_ns: float | None = None) -> float:
     """One cable contact's impulse: |N(0, ``contact_impulse_std_ns``)|, never above the
     bound a cable of its mass can give (docs/plant.md): ``contact_impulse_max_ns`` at a
     landing (the loop's momentum at the relative speed plus its weight over the contact)
     and at the start of a trial whose cable lies draped over the seated robot
     (``kind="start_draped"``: the start push lifts and drags it at the same speeds),
     ``contact_start_impulse_max_ns`` at any other seated start (the cable hangs clear, at
-    rest: its weight only)."""
-    j = abs(float(rng.normal(0.0, cfg.contact_impulse_std_ns)))
+    rest: its weight only). ``std_ns``: the spread instead of ``contact_impulse_std_ns``
+    (the first landing's, ``contact_first_landing_std_ns``); the same normal draw scaled."""
+    sd = cfg.contact_impulse_std_ns if std_ns is None else std_ns
+    j = abs(float(rng.normal(0.0, sd)))
     bound = cfg.contact_start_impulse_max_ns if kind == "start" else cfg.contact_impulse_max_ns
     return min(j, float(bound))
+
+
+def draw_start_drag(event_seed: int, cfg: TetherConfig) -> tuple[float, float]:
+    """The cable lying against the seated robot (``start_drag_force_std_n`` > 0): the
+    constant horizontal force (N) it pulls with while the start stance drags it up,
+    min(|N(0, std)|, ``start_drag_force_max_n``), and its direction (rad, uniform); from a
+    stream of its own derived from the event seed (the events' draws stay the same)."""
+    if cfg.start_drag_force_std_n <= 0.0:
+        return 0.0, 0.0
+    r = np.random.default_rng([int(event_seed), 2])
+    f = min(abs(float(r.normal(0.0, cfg.start_drag_force_std_n))), cfg.start_drag_force_max_n)
+    return f, float(r.uniform(0.0, 2.0 * math.pi))
 
 
 def start_draped(event_seed: int, prob: float) -> bool:
@@ -328,6 +342,8 @@ class PlantDraws:
     #: impulse N s, angle rad)
     events: list[tuple[float, str, float, float]] = field(default_factory=list)
     start_draped: bool = False  # the cable lies draped over the seated robot (per trial)
+    start_drag_n: float = 0.0  # the cable lying against it: its pull in the start stance
+    start_drag_angle_rad: float = 0.0
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -339,6 +355,8 @@ class PlantDraws:
             "tether_contact_amplitude_n": float(self.contact_amplitude_n),
             "tether_contact_direction": [float(x) for x in self.contact_direction],
             "tether_start_draped": bool(self.start_draped),
+            "tether_start_drag_n": float(self.start_drag_n),
+            "tether_start_drag_angle_rad": float(self.start_drag_angle_rad),
         }
 
 
@@ -395,8 +413,13 @@ class Plant:
         # from the event seed, so the events' draws are the same with or without it)
         self.draws.start_draped = bool(self._event_on and start_draped(
             ev_seed, float(self.tether.contact_start_draped_prob)))
+        if self._event_on:
+            self.draws.start_drag_n, self.draws.start_drag_angle_rad = draw_start_drag(
+                ev_seed, self.tether)
         self._event = (-math.inf, 0.0, 0.0, 0.0)  # start t, amplitude N, unit x, y
         self._started = False
+        self._drag = 0  # the start drag: 0 before the start push, 1 on, 2 over
+        self._event_landings = 0
         self.landing = LandingDetector(self.tether.contact_min_air_s,
                                        self.tether.contact_min_sink_mps)
         self._event_landing = LandingDetector(self.tether.contact_min_air_s,
@@ -442,6 +465,8 @@ class Plant:
         self.landing_t = -math.inf
         self._event = (-math.inf, 0.0, 0.0, 0.0)
         self._started = False
+        self._drag = 0
+        self._event_landings = 0
         self._event_landing = LandingDetector(self.tether.contact_min_air_s,
                                               self.tether.contact_min_sink_mps)
         if self.rope.compliance_enabled:
@@ -597,16 +622,31 @@ class Plant:
             self._new_event(t_s, "start_draped" if self.draws.start_draped else "start")
         if foot_contact and vz > tc.contact_min_sink_mps:
             self._started = True
+        # the start drag: from the start push until the foot first leaves the floor
+        dx = dy = 0.0
+        if self._drag == 0 and self._started and self.draws.start_drag_n > 0.0:
+            self._drag = 1
+        if self._drag == 1:
+            if foot_contact:
+                fd, ad = self.draws.start_drag_n, self.draws.start_drag_angle_rad
+                dx, dy = fd * math.cos(ad), fd * math.sin(ad)
+            else:
+                self._drag = 2
         t0, a, ux, uy = self._event
         dt = t_s - t0
         if not 0.0 <= dt < tc.contact_duration_s:
-            return 0.0, 0.0
+            return dx, dy
         f = a * math.sin(math.pi * dt / tc.contact_duration_s)
-        return f * ux, f * uy
+        return f * ux + dx, f * uy + dy
 
     def _new_event(self, t_s: float, kind: str) -> None:
         assert self._event_rng is not None
-        j = draw_event_impulse_ns(self._event_rng, self.tether, kind)
+        std: float | None = None
+        if kind == "landing":
+            self._event_landings += 1
+            if self._event_landings == 1 and self.tether.contact_first_landing_std_ns > 0.0:
+                std = self.tether.contact_first_landing_std_ns
+        j = draw_event_impulse_ns(self._event_rng, self.tether, kind, std)
         ang = float(self._event_rng.uniform(0.0, 2.0 * math.pi))
         self._event = (t_s, event_push_amplitude_n(j, self.tether), math.cos(ang), math.sin(ang))
         self.draws.events.append((t_s, kind, j, ang))
