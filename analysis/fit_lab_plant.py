@@ -1,8 +1,13 @@
 """Fit the ``plant=lab`` preset's loss and disturbance parameters to the paper (Sec. V).
 
 Every evaluation is real simulated trials, run in-process through
-:func:`ramiel_lab.runner.run_trial` (spawned worker processes, no CLI). Two stages, each a
-search over named parameters with bounds (``STAGE_A``, ``STAGE_B``):
+:func:`ramiel_lab.runner.run_trial` (spawned worker processes, no CLI), with the base
+overrides ``BASE_OVERRIDES``: ``plant=lab`` driven by ``controller/hop=paper``, the paper's
+energy shaping (eq. (3) with m_B alone, ẋ_des = √(2gh)): the numbers the fit compares
+with are the paper's own experiments, made with its controller (docs/plant.md §5).
+``--set controller/hop=default`` fits against the default controller instead (the fits
+before 2026-12-25 did). Two stages, each a search over named parameters with bounds
+(``STAGE_A``, ``STAGE_B``):
 
 A. **Losses** (transit-point friction: capstan μ at speed, its Stribeck excess at rest and
    the Stribeck speed) by bounded Nelder-Mead (scipy.optimize) on the two high jumps
@@ -13,9 +18,10 @@ A. **Losses** (transit-point friction: capstan μ at speed, its Stribeck excess 
 B. **Disturbances** (the cable's per-event push: its impulse scale σ, each draw capped at
    the 1.0 N s the cable's mass allows; the grid reaches 2 x the cap) by a stated grid on
    ``continuous_hop trial.hops=8 trial.until_failure=true`` over the training seeds 0-15,
-   friction at stage A's best: the loss is the energy distance (scipy.stats) between the
-   simulated hop counts and Table II's 16 counts, plus the jumps' loss of stage A at that
-   point (the start push's disturbance moves the jumps a little).
+   friction at each of stage A's ``--stage-b-top`` best points (3; a friction that fits
+   the jumps best need not leave the best hop counts): the loss is the energy distance
+   (scipy.stats) between the simulated hop counts and Table II's 16 counts, plus the
+   jumps' loss of stage A at that point (the start push's disturbance moves them a little).
 
 Then the best point is evaluated on held-out seeds (``--heldout-seeds``, default
 100-115; neither the fit nor the tests use them): 16 continuous hops (counts, the
@@ -51,6 +57,10 @@ JUMP_TARGETS_M = {1.0: (0.73, 0.07), 2.0: (1.59, 0.10)}  # commanded -> (true ri
 JUMP1_TAKEOFF_M = (0.90, 0.05)  # the 1 m jump's take-off CoG (motion capture) and its weight
 PAPER_HOPS = (2, 2, 2, 3, 8, 5, 2, 2, 2, 2, 6, 2, 0, 7, 2, 6)  # Table II
 TRAIN_SEEDS = tuple(range(16))
+#: every trial of the fit: the lab plant driven by the paper's controller as published
+#: (eq. (3) with m_B alone and xd_des = sqrt(2 g h): conf/controller/hop/paper.yaml), since
+#: the numbers it is compared with are the paper's own experiments (docs/plant.md §5)
+BASE_OVERRIDES = ("plant=lab", "controller/hop=paper")
 HELDOUT_SEEDS = tuple(range(100, 116))
 HOP_WEIGHT = 20.0  # loss units per unit of energy distance (≈ 1 per 0.05 of it)
 
@@ -283,8 +293,10 @@ def write_points_csv(points: list[dict[str, Any]], path: Path) -> None:
                         h.get("ad_pvalue"), p["wall_time_s"]])
 
 
-def stage_a(run: Runner, fixed: dict[str, float]) -> dict[str, float]:
-    """Bounded Nelder-Mead over STAGE_A on the two jumps; returns the best params."""
+def stage_a(run: Runner, fixed: dict[str, float]) -> list[dict[str, float]]:
+    """Bounded Nelder-Mead over STAGE_A on the two jumps; returns the ``--stage-b-top``
+    best points' params, best first (stage B tries each: the friction that fits the jumps
+    best need not leave the best hop-count distribution)."""
     import numpy as np
     from scipy.optimize import minimize
 
@@ -307,17 +319,24 @@ def stage_a(run: Runner, fixed: dict[str, float]) -> dict[str, float]:
     minimize(f, x0, method="Nelder-Mead", bounds=list(zip(lo, hi, strict=True)),
              options={"maxfev": run.args.stage_a_evals, "initial_simplex": np.array(simplex),
                       "xatol": 0.005, "fatol": 0.05})
-    best = min((p for p in run.points if p["stage"] == "A"), key=lambda p: p["loss"])
-    return {k: v for k, v in best["params"].items() if k in names}
+    ranked = sorted((p for p in run.points if p["stage"] == "A"), key=lambda p: p["loss"])
+    out: list[dict[str, float]] = []
+    for p in ranked:  # distinct points only (a clipped simplex can repeat one)
+        c = {k: v for k, v in p["params"].items() if k in names}
+        if c not in out:
+            out.append(c)
+    return out[:run.args.stage_b_top]
 
 
-def stage_b(run: Runner, fixed: dict[str, float]) -> dict[str, float]:
-    """The stated grid STAGE_B_GRID of the impulse scale on the training seeds."""
-    for v in run.args.stage_b_grid:
-        run.evaluate("B", {**fixed, STAGE_B_KEY: v}, jump_seeds=run.args.jump_seeds,
-                     hop_seeds=TRAIN_SEEDS[:run.args.hop_seeds])
+def stage_b(run: Runner, candidates: Sequence[dict[str, float]]) -> dict[str, float]:
+    """The stated grid STAGE_B_GRID of the impulse scale on the training seeds, for each
+    of stage A's candidates; returns the params of the lowest total loss."""
+    for fixed in candidates:
+        for v in run.args.stage_b_grid:
+            run.evaluate("B", {**fixed, STAGE_B_KEY: v}, jump_seeds=run.args.jump_seeds,
+                         hop_seeds=TRAIN_SEEDS[:run.args.hop_seeds])
     best = min((p for p in run.points if p["stage"] == "B"), key=lambda p: p["loss"])
-    return {STAGE_B_KEY: best["params"][STAGE_B_KEY]}
+    return dict(best["params"])
 
 
 def targets_table(h: dict[str, Any], js: dict[str, Any]) -> list[str]:
@@ -413,13 +432,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "paper's Sec. V by simulated trials (stage A: bounded Nelder-Mead on "
                     "the jumps; stage B: a grid on the hop-count distribution; then the "
                     "held-out seeds).")
-    ap.add_argument("--set", action="append", default=["plant=lab"], metavar="OVERRIDE",
-                    help="config overrides for every trial (default: plant=lab)")
+    ap.add_argument("--set", action="append", default=list(BASE_OVERRIDES),
+                    metavar="OVERRIDE",
+                    help="config overrides for every trial, after the base "
+                         f"{' '.join(BASE_OVERRIDES)} (the paper's experiments ran the "
+                         "paper's controller: controller/hop=paper)")
     ap.add_argument("--jump-seeds", type=_seeds, default=(0, 1),
                     help="training seeds of the high jumps (0,1)")
     ap.add_argument("--hop-seeds", type=int, default=16, help="training hop seeds 0..N-1 (16)")
     ap.add_argument("--stage-a-evals", type=int, default=12,
                     help="Nelder-Mead evaluations of stage A (12)")
+    ap.add_argument("--stage-b-top", type=int, default=3,
+                    help="stage A's best points that stage B tries (3)")
     ap.add_argument("--stage-b-grid", type=_floats,
                     default=STAGE_B_GRID, help="impulse scales of stage B, N s")
     ap.add_argument("--heldout-seeds", type=_seeds, default=HELDOUT_SEEDS,
@@ -430,8 +454,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("fit_lab_plant"),
                     help="folder for fit_points.csv/.json, fit_lab_plant.json/.md")
     args = ap.parse_args(argv)
-    if args.workers < 1 or args.stage_a_evals < 0 or not 0 < args.hop_seeds <= 16:
-        ap.error("--workers >= 1, --stage-a-evals >= 0, --hop-seeds in 1..16")
+    if args.workers < 1 or args.stage_a_evals < 0 or not 0 < args.hop_seeds <= 16 \
+            or args.stage_b_top < 1:
+        ap.error("--workers >= 1, --stage-a-evals >= 0, --hop-seeds in 1..16, "
+                 "--stage-b-top >= 1")
     lo_b, hi_b = STAGE_B_BOUNDS
     if any(not lo_b <= v <= hi_b for v in args.stage_b_grid):
         ap.error(f"--stage-b-grid values must lie in [{lo_b}, {hi_b}] N s")
@@ -445,8 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         best: dict[str, float] = {}
         if not args.heldout_only:
             start_b = {STAGE_B_KEY: args.stage_b_grid[len(args.stage_b_grid) // 2]}
-            best = stage_a(run, start_b)
-            best.update(stage_b(run, best))
+            best = stage_b(run, stage_a(run, start_b))
         ho = run.evaluate("heldout", best, jump_seeds=args.heldout_seeds,
                           jump2_seeds=args.heldout_seeds[:4], hop_seeds=args.heldout_seeds)
     finally:
@@ -458,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    + " ".join(sys.argv[1:] if argv is None else argv),
         "base_overrides": args.set, "wall_time_s": round(time.monotonic() - t0, 1),
         "stage_a_space": [list(b) for b in STAGE_A],
-        "stage_b": {"key": STAGE_B_KEY, "grid": list(args.stage_b_grid),
+        "stage_b": {"key": STAGE_B_KEY, "grid": list(args.stage_b_grid), "top": args.stage_b_top,
                     "bounds": list(STAGE_B_BOUNDS)},
         "train_seeds": {"jumps": list(args.jump_seeds),
                         "hops": list(TRAIN_SEEDS[:args.hop_seeds])},

@@ -80,14 +80,17 @@ def robot_params(robot_cfg: DictConfig | Any) -> RobotParams:
         if built is None:
             cfg = OmegaConf.create(values)
             OmegaConf.set_readonly(cfg, True)
-            built = _built[key] = _build(cfg)
-        return dataclasses.replace(
-            built, **{f: getattr(built, f).copy() for f in _ARRAY_FIELDS})
+            built = _build(cfg)
+            if len(_built) >= _BUILT_MAX:  # a fit's worker meets many perturbed robots
+                _built.pop(next(iter(_built)))
+            _built[key] = built
+        return dataclasses.replace(built, **{
+            f.name: getattr(built, f.name).copy() for f in dataclasses.fields(built)
+            if isinstance(getattr(built, f.name), np.ndarray)})
     return _build(robot_cfg)
 
 
-_ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(RobotParams)
-                      if f.type in ("np.ndarray", np.ndarray))
+_BUILT_MAX = 8
 
 
 def _build(cfg: Any) -> RobotParams:

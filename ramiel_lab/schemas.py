@@ -229,7 +229,8 @@ class TetherConfig:
     contact_start_draped_prob: float = 0.0
     # the FIRST landing's draw (the loop hung at rest through the seated start, so the robot
     # meets it at its full sink speed): |N(0, this)| instead of contact_impulse_std_ns,
-    # still capped at contact_impulse_max_ns (0 = the same as every landing's)
+    # still capped at contact_impulse_max_ns (0 = the same as every landing's; like the
+    # start drag below, only with the per-event pushes on: contact_impulse_std_ns > 0)
     contact_first_landing_std_ns: float = 0.0
     # the cable lying against the seated robot, dragged up by the start stance: a constant
     # horizontal force min(|N(0, std)|, max) from the start push until the foot first

@@ -195,3 +195,21 @@ def test_continuous_hop_beyond_the_physics_bound_is_refused(tmp_path):
     s = pq.read_table(d / "summary.parquet").to_pylist()[0]
     assert s["status"] == "aborted" and s["status_reason"].startswith("refused")
     assert s["hop_count"] == 0 and s["commanded_cog_height_m"] == 5.0
+
+
+def test_the_bound_refuses_in_the_commands_own_units(tmp_path):
+    """The physics bound is a CoG rise (2.07 m, README). The default controller's command
+    is the CoG rise; with the leg's pick-up not made up (``controller/hop=paper``) a
+    command h asks the slide for √(2gh) only, a CoG rise of (m_B/M)² h: 2.2 m is beyond
+    the bound for the first and within it for the second (bound × (10.3/9.8)² = 2.29 m)."""
+    from ramiel_lab.runner import compose_config, run_trial
+
+    got = {}
+    for hop in ("default", "paper"):
+        cfg = compose_config([f"results_dir={tmp_path / hop}", "trial=continuous_hop",
+                              "trial.hop_height_m=2.2", f"controller/hop={hop}",
+                              "trial.max_duration_s=0.001"])
+        got[hop] = run_trial(cfg, echo=lambda *a: None).summary
+    assert got["default"]["status"] == "aborted", got["default"]
+    assert got["default"]["status_reason"].startswith("refused"), got["default"]
+    assert "refused" not in str(got["paper"]["status_reason"]), got["paper"]

@@ -20,7 +20,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from ramiel_lab.control.hopping import HopController
+from ramiel_lab.control.hopping import G, HopController
 from ramiel_lab.kinematics import WireKinematics
 from ramiel_lab.robot import robot_params
 from ramiel_lab.runner import compose_config, run_trial
@@ -90,3 +90,24 @@ def test_lab_hops_keep_their_height(tmp_path: Path):
     off = _true_jumps(tmp_path / "off", "controller.hop.energy_adapt_gain=0")
     print("adaptation off, true jumps:", np.round(off, 3))
     assert min(off) / off[0] < 0.7, off  # the criterion above fails without it
+
+
+def test_paper_controller_reads_eq3_literally():
+    """``controller/hop=paper`` (the controller the plant fit drives ``plant=lab`` with):
+    the paper's eq. (3) as published, E and E_des with m_B alone and ẋ_des = √(2gh)/cos α;
+    the default picks up the resting leg (× M/m_B, DESIGN.md §5) and counts the spools'
+    inertia in E. Nothing else differs."""
+    cfgs = {name: compose_config([f"controller/hop={name}"]) for name in ("default", "paper")}
+    robot = robot_params(cfgs["default"].robot)
+    ctl = {name: HopController(c.controller.hop, robot, WireKinematics(robot), 0.001,
+                               height_m=1.0, hops=1) for name, c in cfgs.items()}
+    m_b, m_tot = float(robot.cfg.body.mass_kg), robot.total_mass_kg
+    v = float(np.sqrt(2.0 * G * 1.0))
+    assert ctl["paper"].desired_slide_speed(1.0) == pytest.approx(v, rel=1e-4)
+    assert ctl["paper"].desired_slide_speed(0.9) == pytest.approx(v / 0.9, rel=1e-4)
+    assert ctl["default"].desired_slide_speed(1.0) == pytest.approx(v * m_tot / m_b, rel=1e-4)
+    x = ctl["paper"].x_lo - 0.2
+    assert ctl["paper"].m_eff(x) == pytest.approx(m_b)
+    assert ctl["default"].m_eff(x) > m_b + 0.1  # the spools' reflected inertia
+    a, b = (dict(cfgs[n].controller.hop) for n in ("default", "paper"))
+    assert {k for k in a if a[k] != b[k]} == {"use_spool_mass", "leg_pickup_compensation"}

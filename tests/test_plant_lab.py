@@ -4,8 +4,9 @@ that neither the fit (training 0-15, held-out 100-115) nor the other tests use:
 
 - the fit's statistics on hand-made data (energy distance, Cramér-von Mises and
   Anderson-Darling against Table II; the jumps' loss);
-- ``high_jump`` 1 m and 2 m: the TRUE CoG rises (both of the paper's rises are true rises,
-  DESIGN.md §3) where the fit put them (docs/plant.md "Fit");
+- ``high_jump`` 1 m and 2 m under the paper's controller (the fit's base overrides): the
+  TRUE CoG rises (both of the paper's rises are true rises, DESIGN.md §3) within the
+  paper's (docs/plant.md "Fit"); the default controller higher at 1 m;
 - (slow) ``continuous_hop trial.hops=8 trial.until_failure=true`` over 16 seeds: the
   hop-count distribution not rejected against Table II, and the paper's failure path.
 
@@ -22,6 +23,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from ramiel_lab_analysis.fit_lab_plant import (
+    BASE_OVERRIDES,
     JUMP_TARGETS_M,
     PAPER_HOPS,
     Job,
@@ -121,41 +123,48 @@ def test_hop_count_ignores_foot_lifted_while_landing():
 #: seeds of these tests: neither the fit's training (0-15) nor its held-out (100-115) ones
 JUMP_SEEDS = (60, 61)
 HOP_SEEDS = tuple(range(200, 216))
-#: where the fit put the true rises (docs/plant.md "Fit", held-out means); the paper's
-#: 0.73 / 1.59 m are not both reachable with this controller (docs/plant.md says why)
-FIT_RISE_M = {1.0: (0.925, 0.05), 2.0: (1.52, 0.08)}
 
 
-def test_lab_high_jumps_where_the_fit_put_them(tmp_path: Path):
-    """Both jumps' TRUE CoG rise (mean of two seeds) where the fit put them; relatively
-    less loss at the harder jump than the constant-μ capstan gave (1 m 0.763 / 2 m 1.183,
-    the issue's measurement); the 1 m take-off at the paper's 0.90 m (±0.05)."""
-    trials = _run(jobs_for(0, {}, ["plant=lab"], tmp_path, jump_seeds=JUMP_SEEDS))
+def test_lab_high_jumps_reach_the_papers_rises(tmp_path: Path):
+    """Driven by the paper's controller as published (``controller/hop=paper``, the fit's
+    base: the paper's numbers are its experiments), both jumps' TRUE CoG rise (mean of two
+    seeds) within the paper's 0.73 ± 0.07 / 1.59 ± 0.10 m, the 1 m take-off at its 0.90 m
+    (± 0.05), relatively less loss at the harder jump than the constant-μ capstan gave
+    (1 m 0.763 / 2 m 1.183, the issue's measurement). The default controller (the leg's
+    pick-up and the spools' inertia made up, DESIGN.md §5) jumps higher at 1 m on the same
+    robot: what the lab's runs predict (docs/plant.md §5)."""
+    trials = _run(jobs_for(0, {}, list(BASE_OVERRIDES), tmp_path, jump_seeds=JUMP_SEEDS))
     js = jump_stats(trials)
     print("\n", {k: (v["rise_true_m"], v["takeoff_true_m"], v["sat"]) for k, v in js.items()})
     assert not any(t["status"] == "error" for t in trials), trials
     r1, r2 = js["jump1"]["rise_true_m"], js["jump2"]["rise_true_m"]
     for h, r in ((1.0, r1), (2.0, r2)):
-        want, tol = FIT_RISE_M[h]
+        want, tol = JUMP_TARGETS_M[h]
         assert abs(r - want) <= tol, (h, r)
     assert r2 / r1 > 1.183 / 0.763 + 0.05, (r1, r2)
     assert abs(js["jump1"]["takeoff_true_m"] - 0.90) <= 0.05
-    t2, tol2 = JUMP_TARGETS_M[2.0]
-    assert abs(r2 - t2) <= 2 * tol2, r2  # the 2 m jump near the paper's true 1.59 m
+    # measured 2026-12-25: 1 m 0.717 m, 2 m 1.496 m (0.006 m inside the paper's band: the
+    # fit's point sits at its lower edge, docs/plant.md §5), the default controller 0.923 m
+    ours = _run(jobs_for(1, {}, ["plant=lab"], tmp_path, jump_seeds=JUMP_SEEDS,
+                         jump2_seeds=()))
+    r1_ours = jump_stats(ours)["jump1"]["rise_true_m"]
+    print(" default controller, 1 m:", r1_ours)
+    assert r1_ours > r1 + 0.1, (r1_ours, r1)
 
 
 @pytest.mark.slow
 def test_lab_hop_distribution_is_table_ii_like(tmp_path: Path):
-    """16 seeds of continuous_hop hops=8 until_failure: the issue's shape targets that the
-    fit reaches (>= 5 hops in 3-9 of 16, >= 4 distinct counts, >= 2 trials with 3-6 hops),
-    the median within Table II's 2 ± 1 (the model gives 3), the Cramér-von Mises two-sample
-    test against Table II not rejecting at 5 % (measured with the draped start and the
-    start-stance warning: p = 0.350 on these seeds, 0.113 on the held-out ones — but 0.025
-    on the fit's own training seeds 0-15, docs/fit: with 16 trials a seed set alone moves p
-    across 5 %, so this is a check of these seeds, not a proof of the model), never a
+    """16 seeds of continuous_hop hops=8 until_failure under the fit's base overrides (the
+    paper's energy shaping): the issue's shape targets that the fit reaches (>= 5 hops in
+    3-9 of 16, >= 4 distinct counts, >= 2 trials with 3-6 hops), the median within Table
+    II's 2 ± 1, the Cramér-von Mises two-sample test against Table II not rejecting at 5 %
+    (measured 2026-12-25 on these seeds: counts 3, 0, 2, 7, 8, 1, 0, 2, 3, 0, 7, 1, 4, 8, 6,
+    0, median 2.5, p = 0.214; 0.062 and 0.151 on seeds 300-315 and 500-515, 0.077 on the
+    held-out 100-115, 0.149 on the training 0-15: with 16 trials a seed set alone moves p
+    by that much, so this is a check of these seeds, not a proof of the model), never a
     9th hop, and the paper's failure (horizontal speed / joint range) ending most early
     trials."""
-    trials = _run(jobs_for(0, {}, ["plant=lab"], tmp_path, hop_seeds=HOP_SEEDS))
+    trials = _run(jobs_for(0, {}, list(BASE_OVERRIDES), tmp_path, hop_seeds=HOP_SEEDS))
     h = hop_stats(trials)
     print("\nhop counts", h["counts"], "end reasons", h["end_reasons"], "CvM p",
           h["cvm_pvalue"])

@@ -111,6 +111,17 @@ _STATIC_COLUMNS = {**LOG_COLUMNS, "commanded_cog_height_m": float("nan"),
                    FOOT_HEIGHT_COLUMN: float("nan")}
 
 
+def _command_per_cog_rise(ctx: Any) -> float:
+    """A commanded height per metre of the CoG rise it asks for: 1 when the controller
+    makes up the leg's pick-up (the command is the CoG's rise); (M/m_B)² when it does not
+    (``controller.hop.leg_pickup_compensation=false``, ``controller/hop=paper``: the command
+    sets the slide's take-off speed √(2gh), and the CoG then rises (m_B/M)² h), so that the
+    physics bound (a CoG rise) refuses what the drives cannot make in either reading."""
+    if bool(ctx.cfg.controller.hop.get("leg_pickup_compensation", True)):
+        return 1.0
+    return (ctx.robot.total_mass_kg / float(ctx.robot.cfg.body.mass_kg)) ** 2
+
+
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
     _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
@@ -461,7 +472,9 @@ class HighJumpTrial(_HopTrial):
         b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(ctx.robot.cfg.seated_slide_m),
                           x_lo_m=x_lo, f_min_n=float(ctx.cfg.controller.qp.f_min_n))
         self.bound = b
-        limit = float(c.bound_margin) * b.bound_m  # h itself: checked by check_config
+        # h itself: checked by check_config; the bound is a CoG rise, the command one
+        # only with the leg's pick-up made up (_command_per_cog_rise)
+        limit = float(c.bound_margin) * b.bound_m * _command_per_cog_rise(ctx)
         target = h
         if h > limit:
             msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
@@ -507,13 +520,14 @@ class ContinuousHopTrial(_HopTrial):
         b = physics_bound(ctx.robot, ctx.kin, x_start_m=float(ctx.robot.cfg.seated_slide_m),
                           x_lo_m=float(gains.x0_m) - float(gains.phase_threshold_m),
                           f_min_n=float(ctx.cfg.controller.qp.f_min_n))
-        if h > b.bound_m:  # as high_jump refuses it: the drives would saturate (and, in
+        limit = b.bound_m * _command_per_cog_rise(ctx)
+        if h > limit:  # as high_jump refuses it: the drives would saturate (and, in
             # simulation, the wires snapped at 5 m asked for)
             msg = (f"hop height {h:.2f} m is beyond what the motors can make: physics bound "
                    f"{b.bound_m:.2f} m ({b.how})")
             ctx.echo(f"continuous_hop: refused: {msg}")
             return TrialOutcome("aborted", f"refused: {msg}; use trial.hop_height_m ≤ "
-                                f"{b.bound_m:.2f}", {"commanded_cog_height_m": h,
+                                f"{limit:.2f}", {"commanded_cog_height_m": h,
                                                      "hop_count": 0, "end_reason": "refused"},
                                 refused=True)
         until = bool(c.until_failure)

@@ -1,8 +1,8 @@
 # The lab's RAMIEL as the paper reports it: transit-point friction, a compliant rope,
 # the power cable hung from 2 m, sensor biases, the T265's latency and drift. Each value below is
-# marked FITTED (analysis/fit_lab_plant.py against the paper's Sec. V; result and rerun
-# command in docs/plant.md "Fit", every evaluated point in docs/fit/), DATA / DATA SHEET
-# or ASSUMED.
+# marked FITTED (analysis/fit_lab_plant.py against the paper's Sec. V, its trials driven by
+# the paper's energy shaping, controller/hop=paper; result and rerun command in
+# docs/plant.md "Fit", every evaluated point in docs/fit/), DATA / DATA SHEET or ASSUMED.
 defaults:
   - base_plant
   - _self_
@@ -33,7 +33,8 @@ sensors:
 # Transit-point friction, capstan with a Stribeck coefficient mu(v) = mu + stribeck_mu
 # exp(-(v/stribeck_speed)^2): the paper (Sec. V-A) blames it for jumping 0.3-0.4 m short.
 # FITTED = analysis/fit_lab_plant.py stage A (bounded Nelder-Mead on both jumps' true
-# rises, docs/fit/fit_points.csv point 6; docs/plant.md "Fit": not both reachable)
+# rises under controller/hop=paper) then stage B (the hop counts): docs/fit/fit_points.csv
+# point 24 (stage A's point 6, its third best; docs/plant.md "Fit")
 transit_friction:
   enabled: true
   mu: 0.1333                     # FITTED (stage A, bounds 0-0.4): mu at speed
@@ -64,7 +65,7 @@ tether:
   contact_force_std_n: 0.0
   # The cable's contact per EVENT (every landing and the seated start push), drawn at the
   # event: impulse |N(0, std)| capped by what a 0.255 kg cable (1.7 m x 0.15 kg/m) can give
-  contact_impulse_std_ns: 0.65   # FITTED: stage B grid 0.45, 0.65, 0.9, 1.3, 2.0 N s (interior minimum; the loss is flat: 23.98-24.48)
+  contact_impulse_std_ns: 2.0    # FITTED: stage B grid 0.45-2.0 N s over stage A's 3 best points; minimum at the grid's top (2 x the cap: most contacts at the 1.0 N s cap), docs/plant.md §5
   contact_impulse_max_ns: 1.0    # ASSUMED bound: 0.255 kg x (3 m/s relative speed) + 0.255 kg x g x 0.1 s
   contact_at_start: true         # DATA (Sec. V-B: the cable is there from the start; Table II has a 0)
   contact_start_impulse_max_ns: 0.25  # ASSUMED bound: the cable at rest, its weight over 0.1 s

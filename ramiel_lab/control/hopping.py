@@ -51,6 +51,9 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 
     ẋ_des = √(2 g h) · (M / m_B) / cos α,   α = leg tilt from the vertical (estimate).
 
+(``leg_pickup_compensation=false``: without the M / m_B, the paper's eq. (3) read
+literally, ẋ_des = √(2 g h) / cos α — the CoG then rises at most (m_B / M)² h.)
+
 Hop-to-hop energy adaptation (``energy_adapt_gain``, :meth:`HopController._adapt_energy`):
 the stance target is E_des + δ; at each lift-off δ grows by gain × the shortfall of the
 estimated lift-off energy against a reference (E_des after the first lift-off, the first
@@ -317,7 +320,8 @@ class HopController:
 
     def desired_slide_speed(self, cos_alpha: float) -> float:
         v_cog = math.sqrt(2.0 * G * max(self.height_m, 0.0))
-        return v_cog * (self.m_tot / self.m_b) / max(cos_alpha, 0.5)
+        pickup = self.m_tot / self.m_b if self.g.leg_pickup_compensation else 1.0
+        return v_cog * pickup / max(cos_alpha, 0.5)
 
     def energy(self, x: float, xd: float) -> float:
         return 0.5 * self.m_eff(x) * xd * xd - (self.g.ff_force_n - self.m_b * G) * (x - self.x_lo)

@@ -20,11 +20,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+#: plant=lab as the fixture was recorded: the cable's impulse scale pinned at the value the
+#: preset had then (the 2026-12-25 refit moved it to 2.0 N s), so that a refit of the
+#: preset is not mistaken for, or hidden behind, a change of the loop's arithmetic
+LAB = ["plant=lab", "plant.tether.contact_impulse_std_ns=0.65"]
 #: (name, overrides): every case runs with its own results_dir (its own calibration)
 CASES: list[tuple[str, list[str]]] = [
     ("hop_ideal_s2", ["trial=continuous_hop", "seed=2", "plant=ideal"]),
-    ("hop_lab_s2", ["trial=continuous_hop", "seed=2", "plant=lab"]),
-    ("hop_lab_s4", ["trial=continuous_hop", "seed=4", "plant=lab"]),
+    ("hop_lab_s2", ["trial=continuous_hop", "seed=2", *LAB]),
+    ("hop_lab_s4", ["trial=continuous_hop", "seed=4", *LAB]),
     ("jump_ideal_s0", ["trial=high_jump", "seed=0", "plant=ideal"]),
     # (stand under plant=lab ends on the tilt limit itself, 0.250 rad > 0.25 for seeds 0
     # and 1: the last bit of any arithmetic decides when; a poor regression case)
@@ -33,7 +37,7 @@ CASES: list[tuple[str, list[str]]] = [
 #: the seed set judged as a whole (tests/data/loop_tolerance.py: seed_set_mismatches):
 #: plant=lab, where round-off matters most, three hops each (one of them falls)
 SEED_SET: list[tuple[str, list[str]]] = [
-    (f"hop3_lab_s{s}", ["trial=continuous_hop", f"seed={s}", "plant=lab", "trial.hops=3"])
+    (f"hop3_lab_s{s}", ["trial=continuous_hop", f"seed={s}", *LAB, "trial.hops=3"])
     for s in (0, 1, 3, 5)
 ]
 #: summary columns that must not change (wall time, ids and paths do)

@@ -23,6 +23,7 @@ energy_adapt_max_j: 150.0
 f_slide_max_n: 2000.0
 stance_min_force_n: 20.0
 use_spool_mass: true
+leg_pickup_compensation: true   # xd_des x M/m_B (DESIGN.md §5); controller/hop=paper turns it and use_spool_mass off
 # ---- flight: hold x0, foot placement p0 = k v_H ----
 kp_slide_n_per_m: 4000.0
 kd_slide_ns_per_m: 150.0
