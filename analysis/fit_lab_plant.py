@@ -3,8 +3,10 @@
 Every evaluation is real simulated trials, run in-process through
 :func:`ramiel_lab.runner.run_trial` (spawned worker processes, no CLI), with the base
 overrides ``BASE_OVERRIDES``: ``plant=lab`` driven by ``controller/hop=paper``, the paper's
-energy shaping (eq. (3) with m_B alone, ẋ_des = √(2gh)): the numbers the fit compares
-with are the paper's own experiments, made with its controller (docs/plant.md §5).
+energy shaping as we read it (eq. (3) with m_B alone, ẋ_des = √(2gh)): the numbers the fit
+compares with are the paper's own experiments, made with its controller (docs/plant.md
+§5; an assumption, and one that moves part of the shortfall the paper puts on friction
+onto the controller).
 ``--set controller/hop=default`` fits against the default controller instead (the fits
 before 2026-12-25 did). Two stages, each a search over named parameters with bounds
 (``STAGE_A``, ``STAGE_B``):
@@ -18,8 +20,9 @@ A. **Losses** (transit-point friction: capstan μ at speed, its Stribeck excess 
 B. **Disturbances** (the cable's per-event push: its impulse scale σ, each draw capped at
    the 1.0 N s the cable's mass allows; the grid reaches 2 x the cap) by a stated grid on
    ``continuous_hop trial.hops=8 trial.until_failure=true`` over the training seeds 0-15,
-   friction at each of stage A's ``--stage-b-top`` best points (3; a friction that fits
-   the jumps best need not leave the best hop counts): the loss is the energy distance
+   friction at each of stage A's ``--stage-b-top`` best points (3, chosen after a first run
+   — docs/plant.md §5; with 1 or 2 the fit picks another point; a friction that fits the
+   jumps best need not leave the best hop counts): the loss is the energy distance
    (scipy.stats) between the simulated hop counts and Table II's 16 counts, plus the
    jumps' loss of stage A at that point (the start push's disturbance moves them a little).
 
@@ -57,9 +60,10 @@ JUMP_TARGETS_M = {1.0: (0.73, 0.07), 2.0: (1.59, 0.10)}  # commanded -> (true ri
 JUMP1_TAKEOFF_M = (0.90, 0.05)  # the 1 m jump's take-off CoG (motion capture) and its weight
 PAPER_HOPS = (2, 2, 2, 3, 8, 5, 2, 2, 2, 2, 6, 2, 0, 7, 2, 6)  # Table II
 TRAIN_SEEDS = tuple(range(16))
-#: every trial of the fit: the lab plant driven by the paper's controller as published
+#: every trial of the fit: the lab plant driven by the paper's energy shaping as we read it
 #: (eq. (3) with m_B alone and xd_des = sqrt(2 g h): conf/controller/hop/paper.yaml), since
-#: the numbers it is compared with are the paper's own experiments (docs/plant.md §5)
+#: the numbers it is compared with are the paper's own experiments (docs/plant.md §5;
+#: ASSUMED: that its robot ran this form)
 BASE_OVERRIDES = ("plant=lab", "controller/hop=paper")
 HELDOUT_SEEDS = tuple(range(100, 116))
 HOP_WEIGHT = 20.0  # loss units per unit of energy distance (≈ 1 per 0.05 of it)

@@ -94,7 +94,7 @@ def test_lab_hops_keep_their_height(tmp_path: Path):
 
 def test_paper_controller_reads_eq3_literally():
     """``controller/hop=paper`` (the controller the plant fit drives ``plant=lab`` with):
-    the paper's eq. (3) as published, E and E_des with m_B alone and ẋ_des = √(2gh)/cos α;
+    eq. (3)'s masses, E and E_des with m_B alone, and ẋ_des = √(2gh)/cos α (our reading);
     the default picks up the resting leg (× M/m_B, DESIGN.md §5) and counts the spools'
     inertia in E. Nothing else differs."""
     cfgs = {name: compose_config([f"controller/hop={name}"]) for name in ("default", "paper")}

@@ -126,13 +126,15 @@ HOP_SEEDS = tuple(range(200, 216))
 
 
 def test_lab_high_jumps_reach_the_papers_rises(tmp_path: Path):
-    """Driven by the paper's controller as published (``controller/hop=paper``, the fit's
-    base: the paper's numbers are its experiments), both jumps' TRUE CoG rise (mean of two
-    seeds) within the paper's 0.73 ± 0.07 / 1.59 ± 0.10 m, the 1 m take-off at its 0.90 m
-    (± 0.05), relatively less loss at the harder jump than the constant-μ capstan gave
-    (1 m 0.763 / 2 m 1.183, the issue's measurement). The default controller (the leg's
-    pick-up and the spools' inertia made up, DESIGN.md §5) jumps higher at 1 m on the same
-    robot: what the lab's runs predict (docs/plant.md §5)."""
+    """Driven by the paper's energy shaping as we read it (``controller/hop=paper``, the
+    fit's base: the paper's numbers are its experiments), both jumps' TRUE CoG rise (mean
+    of two seeds) within issue 14's tolerances around the paper's 0.73 / 1.59 m (± 0.07 /
+    ± 0.10 m; the 2 m rise sits 6 mm inside: the fit's point is at the band's lower edge, a
+    deterministic trial on a fixed seed, so only a change of the model moves it), the 1 m
+    take-off at its 0.90 m (± 0.05), relatively less loss at the harder jump than the
+    constant-μ capstan gave (1 m 0.763 / 2 m 1.183, the issue's measurement). The default
+    controller (the leg's pick-up and the spools' inertia made up, DESIGN.md §5) jumps
+    higher at 1 m on the same robot: what the lab's runs predict (docs/plant.md §5)."""
     trials = _run(jobs_for(0, {}, list(BASE_OVERRIDES), tmp_path, jump_seeds=JUMP_SEEDS))
     js = jump_stats(trials)
     print("\n", {k: (v["rise_true_m"], v["takeoff_true_m"], v["sat"]) for k, v in js.items()})

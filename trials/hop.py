@@ -122,6 +122,15 @@ def _command_per_cog_rise(ctx: Any) -> float:
     return (ctx.robot.total_mass_kg / float(ctx.robot.cfg.body.mass_kg)) ** 2
 
 
+def _bound_as_command(ctx: Any, b: Any) -> str:
+    """The bound in the command's units, for a refusal's message, when they differ."""
+    k = _command_per_cog_rise(ctx)
+    if k == 1.0:
+        return ""
+    return (f"; {b.bound_m:.2f} m of CoG rise = a command of {k * b.bound_m:.2f} m without "
+            "the leg's pick-up (controller.hop.leg_pickup_compensation=false)")
+
+
 class _HopTrial(ClosedLoopTrial):
     extra_columns = _STATIC_COLUMNS
     _last_truth: SimTruth | None = None  # the last logged tick's (simulation only)
@@ -478,7 +487,7 @@ class HighJumpTrial(_HopTrial):
         target = h
         if h > limit:
             msg = (f"commanded CoG jump height {h:.2f} m is beyond what the motors can make: "
-                   f"physics bound {b.bound_m:.2f} m ({b.how})")
+                   f"physics bound {b.bound_m:.2f} m ({b.how}){_bound_as_command(ctx, b)}")
             if c.beyond_bound == "saturate":
                 target = limit
                 self._reason_prefix = f"saturated to {limit:.2f} m: {msg}"
@@ -524,7 +533,7 @@ class ContinuousHopTrial(_HopTrial):
         if h > limit:  # as high_jump refuses it: the drives would saturate (and, in
             # simulation, the wires snapped at 5 m asked for)
             msg = (f"hop height {h:.2f} m is beyond what the motors can make: physics bound "
-                   f"{b.bound_m:.2f} m ({b.how})")
+                   f"{b.bound_m:.2f} m ({b.how}){_bound_as_command(ctx, b)}")
             ctx.echo(f"continuous_hop: refused: {msg}")
             return TrialOutcome("aborted", f"refused: {msg}; use trial.hop_height_m ≤ "
                                 f"{limit:.2f}", {"commanded_cog_height_m": h,

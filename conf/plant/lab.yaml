@@ -65,7 +65,7 @@ tether:
   contact_force_std_n: 0.0
   # The cable's contact per EVENT (every landing and the seated start push), drawn at the
   # event: impulse |N(0, std)| capped by what a 0.255 kg cable (1.7 m x 0.15 kg/m) can give
-  contact_impulse_std_ns: 2.0    # FITTED: stage B grid 0.45-2.0 N s over stage A's 3 best points; minimum at the grid's top (2 x the cap: most contacts at the 1.0 N s cap), docs/plant.md §5
+  contact_impulse_std_ns: 2.0    # FITTED at the search bound: stage B grid 0.45-2.0 N s over stage A's 3 best points; values >= 0.9 cannot be told apart (losses within 1 unit); at 2.0 ~62 % of contacts sit at the 1.0 N s cap (docs/plant.md §5)
   contact_impulse_max_ns: 1.0    # ASSUMED bound: 0.255 kg x (3 m/s relative speed) + 0.255 kg x g x 0.1 s
   contact_at_start: true         # DATA (Sec. V-B: the cable is there from the start; Table II has a 0)
   contact_start_impulse_max_ns: 0.25  # ASSUMED bound: the cable at rest, its weight over 0.1 s

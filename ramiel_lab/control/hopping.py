@@ -51,8 +51,9 @@ picked up afterwards by internal forces, so the CoG leaves with m_B ẋ cos α /
 
     ẋ_des = √(2 g h) · (M / m_B) / cos α,   α = leg tilt from the vertical (estimate).
 
-(``leg_pickup_compensation=false``: without the M / m_B, the paper's eq. (3) read
-literally, ẋ_des = √(2 g h) / cos α — the CoG then rises at most (m_B / M)² h.)
+(``leg_pickup_compensation=false``: without the M / m_B, ẋ_des = √(2 g h) / cos α — our
+reading of the paper's "from the target hopping height" (eq. (3) gives E_des only); the CoG
+then rises at most (m_B / M)² h. ``controller/hop=paper``.)
 
 Hop-to-hop energy adaptation (``energy_adapt_gain``, :meth:`HopController._adapt_energy`):
 the stance target is E_des + δ; at each lift-off δ grows by gain × the shortfall of the

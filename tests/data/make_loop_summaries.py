@@ -22,7 +22,9 @@ import pandas as pd
 
 #: plant=lab as the fixture was recorded: the cable's impulse scale pinned at the value the
 #: preset had then (the 2026-12-25 refit moved it to 2.0 N s), so that a refit of the
-#: preset is not mistaken for, or hidden behind, a change of the loop's arithmetic
+#: preset is not mistaken for, or hidden behind, a change of the loop's arithmetic (the pin
+#: was added to loop_summaries.json's overrides by hand; its values are those recorded
+#: with the preset at 0.65, and the lab cases pass unchanged with it)
 LAB = ["plant=lab", "plant.tether.contact_impulse_std_ns=0.65"]
 #: (name, overrides): every case runs with its own results_dir (its own calibration)
 CASES: list[tuple[str, list[str]]] = [
