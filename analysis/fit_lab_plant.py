@@ -447,7 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--stage-a-evals", type=int, default=12,
                     help="Nelder-Mead evaluations of stage A (12)")
     ap.add_argument("--stage-b-top", type=int, default=3,
-                    help="stage A's best points that stage B tries (3)")
+                    help="stage A's best points that stage B tries "
+                         "(3; docs/plant.md §5: how 3 was chosen)")
     ap.add_argument("--stage-b-grid", type=_floats,
                     default=STAGE_B_GRID, help="impulse scales of stage B, N s")
     ap.add_argument("--heldout-seeds", type=_seeds, default=HELDOUT_SEEDS,
