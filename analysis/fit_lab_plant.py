@@ -439,8 +439,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=list(BASE_OVERRIDES),
                     metavar="OVERRIDE",
                     help="config overrides for every trial, after the base "
-                         f"{' '.join(BASE_OVERRIDES)} (the paper's experiments ran the "
-                         "paper's controller: controller/hop=paper)")
+                         f"{' '.join(BASE_OVERRIDES)} (the paper's energy shaping as we "
+                         "read it: docs/plant.md §5)")
     ap.add_argument("--jump-seeds", type=_seeds, default=(0, 1),
                     help="training seeds of the high jumps (0,1)")
     ap.add_argument("--hop-seeds", type=int, default=16, help="training hop seeds 0..N-1 (16)")

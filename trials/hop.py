@@ -117,7 +117,7 @@ def _command_per_cog_rise(ctx: Any) -> float:
     (``controller.hop.leg_pickup_compensation=false``, ``controller/hop=paper``: the command
     sets the slide's take-off speed √(2gh), and the CoG then rises (m_B/M)² h), so that the
     physics bound (a CoG rise) refuses what the drives cannot make in either reading."""
-    if bool(ctx.cfg.controller.hop.get("leg_pickup_compensation", True)):
+    if ctx.cfg.controller.hop.leg_pickup_compensation:
         return 1.0
     return (ctx.robot.total_mass_kg / float(ctx.robot.cfg.body.mass_kg)) ** 2
 

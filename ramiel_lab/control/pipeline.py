@@ -7,9 +7,10 @@
     τ ─ J_m(q̂) ─ tension QP ─▶ wire tensions f ─▶ Command.tensions(f)
 
 Nothing here reads :attr:`SensorReading.truth`: the pipeline runs the same with it removed
-(tests/test_sensing_rule.py). Slack wires are flagged from the wire modules' rope-force
-estimate (:attr:`SensorReading.tension_est_n`: motor current less the spool's inertial and
-friction force, :mod:`ramiel_lab.sensing`), never from the simulator's rope force. An
+(tests/test_sensing.py, tests/test_truth_free.py). Slack wires are flagged from the wire
+modules' rope-force estimate (:attr:`SensorReading.tension_est_n`: motor current less the
+spool's inertial and friction force, :mod:`ramiel_lab.sensing`), never from the simulator's
+rope force. An
 encoder-only slack detector (length beyond g(q̂) by a deadband) was tried and made the
 estimate run away (it down-weights the wires that disagree with a wrong estimate); not used.
 

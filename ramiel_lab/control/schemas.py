@@ -97,8 +97,8 @@ class HopGains:
     stance_min_force_n: float = 20.0  # stance slide force ≥ this: the foot stays pressed
     use_spool_mass: bool = True  # m_eff = m_B + armature · Σ J_is² in E
     # ẋ_des = √(2gh)·(M/m_B)/cos α: the leg resting on the ground at lift-off is picked up
-    # by the body (DESIGN.md §5 'Thrust'). False: as the paper's eq. (3) has it,
-    # ẋ_des = √(2gh)/cos α (the CoG then rises (m_B/M)² h at most; controller/hop=paper)
+    # by the body (DESIGN.md §5 'Thrust'). False: ẋ_des = √(2gh)/cos α, our reading of the
+    # paper's (the CoG then rises (m_B/M)² h at most; controller/hop=paper)
     leg_pickup_compensation: bool = True
     # hop-to-hop energy adaptation (0 = off): after each lift-off the estimated lift-off
     # energy E_lo is compared with a reference E_ref (E_des at the first lift-off, then
